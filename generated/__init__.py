@@ -1,0 +1,1 @@
+"""Checked-in artifacts written by `wmr-codegen generate`; do not edit."""

@@ -1,0 +1,117 @@
+"""`Model`: the derived plant (1)-(5) as numeric CasADi functions.
+
+Loading needs CasADi only: the functions are built by the module that
+`wmr-codegen generate` wrote, never by SymPy at run time.
+"""
+from __future__ import annotations
+
+import importlib.util
+import itertools
+import json
+from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from wmr_codegen.errors import InputError
+from wmr_codegen.fsutil import MANIFEST
+
+ArrayLike = Sequence[float] | np.ndarray
+_counter = itertools.count()
+
+
+def packaged_generated_dir() -> Path:
+    """The Table 1 artifacts installed with the package.
+
+    In a source checkout that was not installed, `wmr_codegen.generated` does
+    not exist (it is generated/ mapped by pyproject.toml); use generated/.
+    """
+    try:
+        return Path(str(resources.files("wmr_codegen.generated")))
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parents[1] / "generated"
+
+
+def _vec(x: ArrayLike | None, n: int, name: str) -> np.ndarray:
+    arr = np.zeros(n) if x is None else np.asarray(x, dtype=float).reshape(-1)
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must have {n} entries, got shape {np.shape(x)}")
+    return arr
+
+
+class Model:
+    """The WMR plant for one parameter set.
+
+    Convention of (5): M v' + B(v) v + tau_slip(v, slip, slip_rate) = tau, with
+    v = [phi_R', phi_L'], slip = [gamma_R', gamma_L', eta'] and x = [x_M, y_M,
+    theta, phi_R', phi_L'].
+    """
+
+    def __init__(self, functions: dict[str, ca.Function], params: dict[str, float], source: Path):
+        self.functions = functions
+        self.params = dict(params)
+        self.source = source
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> "Model":
+        """Load a directory written by `wmr-codegen generate`; None means packaged Table 1."""
+        directory = packaged_generated_dir() if path is None else Path(path)
+        module_file = directory / "model_functions.py"
+        if not module_file.is_file():
+            raise InputError(str(directory), None, "no model_functions.py: not a directory written by 'wmr-codegen generate'")
+        try:
+            manifest = json.loads((directory / MANIFEST).read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(str(directory / MANIFEST), None, f"unreadable manifest ({exc})") from None
+        spec = importlib.util.spec_from_file_location(f"_wmr_model_{next(_counter)}", module_file)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        functions = module.build()
+        if manifest.get("params") != module.PARAMS:
+            raise InputError(str(directory), None, "manifest and model_functions.py disagree on the parameters; regenerate")
+        return cls(functions, module.PARAMS, directory)
+
+    def _call(self, name: str, *args: Any) -> np.ndarray:
+        out = self.functions[name].call([ca.DM(a) for a in args])[0]
+        return np.array(out, dtype=float).squeeze(axis=-1) if out.shape[1] == 1 else np.array(out, dtype=float)
+
+    def M(self) -> np.ndarray:
+        """Inertia matrix of (5), 2x2."""
+        return self._call("M")
+
+    def B(self, v: ArrayLike) -> np.ndarray:
+        """Centrifugal and Coriolis matrix B(v) of (5), 2x2."""
+        return self._call("B", _vec(v, 2, "v"))
+
+    def tau_slip(self, v: ArrayLike, slip: ArrayLike, slip_rate: ArrayLike) -> np.ndarray:
+        """Slip-induced torque of (5), 2-vector."""
+        return self._call("tau_slip", _vec(v, 2, "v"), _vec(slip, 3, "slip"), _vec(slip_rate, 3, "slip_rate"))
+
+    def xdot(
+        self,
+        x: ArrayLike,
+        tau: ArrayLike,
+        slip: ArrayLike,
+        slip_rate: ArrayLike,
+        tau_dist: ArrayLike | None = None,
+    ) -> np.ndarray:
+        """Plant right-hand side: (3) with (1)-(2) for the pose, (5) for v'.
+
+        tau_dist is an extra disturbance torque, kept apart from tau_slip.
+        """
+        return self._call(
+            "xdot", _vec(x, 5, "x"), _vec(tau, 2, "tau"), _vec(slip, 3, "slip"),
+            _vec(slip_rate, 3, "slip_rate"), _vec(tau_dist, 2, "tau_dist"),
+        )
+
+    def h(self, zeta: ArrayLike) -> np.ndarray:
+        """h(zeta) of (12), 2x2."""
+        return self._call("h", _vec(zeta, 2, "zeta"))
+
+    def chi(self, zeta: ArrayLike, slip: ArrayLike) -> np.ndarray:
+        """chi(zeta, slip) of (12), 2-vector."""
+        return self._call("chi", _vec(zeta, 2, "zeta"), _vec(slip, 3, "slip"))
