@@ -61,6 +61,12 @@ def function_specs(model: DerivedModel) -> list[FunctionSpec]:
         ),
         ("h", [("zeta", zeta)], model.target.h, "h(zeta) of (12)."),
         (
+            "det_h",
+            [("zeta", zeta)],
+            sp.Matrix([sp.factor(model.target.h.det())]),
+            "det h(zeta) in closed form (Remark 2, sign corrected); exact where h h^T is not.",
+        ),
+        (
             "chi",
             [("zeta", zeta), ("slip", list(S.slip))],
             model.target.chi,

@@ -177,6 +177,13 @@ def build() -> dict[str, ca.Function]:
     h_out = ca.reshape(ca.SX(ca.vertcat(-w0*(b - zeta_2), -w0*(b + zeta_2), -w1, w1)), 2, 2).T
     functions['h'] = ca.Function('h', [h_zeta], [h_out], ['zeta'], ['h'])
 
+    # det h(zeta) in closed form (Remark 2, sign corrected); exact where h h^T is not.
+    det_h_zeta = ca.SX.sym('zeta', 2)
+    zeta_1 = det_h_zeta[0]
+    zeta_2 = det_h_zeta[1]
+    det_h_out = ca.reshape(ca.SX(ca.vertcat(-1/2*r**2*zeta_1/b)), 1, 1).T
+    functions['det_h'] = ca.Function('det_h', [det_h_zeta], [det_h_out], ['zeta'], ['det_h'])
+
     # Slip term chi(zeta, slip) of (12).
     chi_zeta = ca.SX.sym('zeta', 2)
     zeta_1 = chi_zeta[0]

@@ -10,6 +10,7 @@ from derive.model import TAU_DIST, X
 from wmr_codegen import Model
 from wmr_codegen.cli import main
 from wmr_codegen.generate import render_all, stale_report
+from wmr_codegen.controller.config import load_config
 from wmr_codegen.params import default_params_path, load_params
 
 
@@ -56,7 +57,7 @@ def test_changed_mass_regenerates_and_M_changes_as_the_closed_form_predicts(tmp_
 
 def test_render_is_pure_and_check_of_fresh_dir_is_empty(tmp_path):
     params = load_params()
-    one, two = render_all(params), render_all(params)
+    one, two = render_all(params, load_config()), render_all(params, load_config())
     assert one.files == two.files
     main(["generate", "--out", str(tmp_path / "g"), "--quiet"])
     assert stale_report(one, tmp_path / "g") == []

@@ -47,6 +47,7 @@ def _add_generate(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--params", metavar="FILE", type=Path, help="parameter TOML (default: packaged Table 1)")
+    p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML for the C export (default: packaged, the paper's Section 4 values)")
     p.add_argument("--out", metavar="DIR", type=Path, default=Path("generated"), help="output directory (default: ./generated)")
     p.add_argument("--check", action="store_true", help="do not write; exit 1 with a diff if DIR is stale")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
@@ -56,15 +57,19 @@ def _add_generate(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 @command("generate")(_add_generate)
 def run_generate(args: argparse.Namespace) -> int:
     from wmr_codegen.generate import render_all, stale_report, write_rendered
+    from wmr_codegen.controller.config import load_config
     from wmr_codegen.params import load_params
 
     params = load_params(args.params)
-    rendered = render_all(params)
+    config = load_config(args.config)
+    rendered = render_all(params, config)
     if args.check:
         diff = stale_report(rendered, args.out)
         if diff:
             print("\n".join(diff))
             cmd = "wmr-codegen generate" + (f" --params {args.params}" if args.params else "") + (
+                f" --config {args.config}" if args.config else ""
+            ) + (
                 f" --out {args.out}" if args.out != Path("generated") else ""
             )
             print(f"\n{args.out} is stale. Update it with:\n  {cmd}", file=sys.stderr)
@@ -77,6 +82,32 @@ def run_generate(args: argparse.Namespace) -> int:
         print(f"wrote {len(rendered.files)} files to {args.out}")
         for stage, sec in rendered.seconds.items():
             print(f"  {stage:<40s} {sec:7.2f} s")
+    return 0
+
+
+def _add_bench(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "bench",
+        help="measure the C step, the CasADi step, code size and the runner, against baselines",
+        description=(
+            "Benchmark the exported controller and the simulator. Each figure comes with a "
+            "baseline measured in the same run: the C step against one CasADi call from Python, "
+            "the CasADi sampled runner against a plain solve_ivp loop."
+        ),
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    p.add_argument("--quick", action="store_true", help="4 s horizons for the runner figures (default 40 s)")
+    return p
+
+
+@command("bench")(_add_bench)
+def run_bench_cmd(args: argparse.Namespace) -> int:
+    import json
+
+    from wmr_codegen.bench import format_table, run_bench
+
+    result = run_bench(quick=args.quick, progress=lambda msg: print(f"bench: {msg} ...", file=sys.stderr))
+    print(json.dumps(result, indent=2) if args.json else format_table(result))
     return 0
 
 

@@ -18,6 +18,7 @@ import casadi
 import sympy
 
 from wmr_codegen import __version__
+from wmr_codegen.controller.config import ControllerConfig
 from wmr_codegen.fsutil import MANIFEST, write_directory_atomically
 
 MODEL_MODULE = "model_functions.py"
@@ -81,21 +82,30 @@ def render_model(params: Mapping[str, float]) -> Rendered:
     return Rendered(files, seconds)
 
 
-# Later stages (the controller C export) register themselves here.
-Renderer = Callable[[Mapping[str, float], Rendered], None]
-EXTRA_RENDERERS: list[Renderer] = []
+def render_controller_c(params: Mapping[str, float], config: ControllerConfig, model_source: bytes, out: Rendered) -> None:
+    """Build the controller on the model just emitted and add its C export to `out`."""
+    from wmr_codegen.cexport import c_banner_lines, render_c
+    from wmr_codegen.controller.core import build_controller
+    from wmr_codegen.model import Model
+
+    t0 = time.perf_counter()
+    model = Model.from_source(model_source.decode(), Path("<generated>"))
+    controller = build_controller(model, config)
+    digest = inputs_hash(params, {"config": config.to_dict()})
+    out.files.update(render_c(controller, c_banner_lines(tool_versions(), digest, config.law), digest))
+    out.seconds["controller C export"] = time.perf_counter() - t0
 
 
-def render_all(params: Mapping[str, float]) -> Rendered:
+def render_all(params: Mapping[str, float], config: ControllerConfig) -> Rendered:
     """Every file of generated/, manifest last (it lists the others' hashes)."""
     out = render_model(params)
-    for renderer in EXTRA_RENDERERS:
-        renderer(params, out)
+    render_controller_c(params, config, out.files[MODEL_MODULE], out)
     manifest = {
         "generator": "wmr-codegen",
         "tools": tool_versions(),
         "params": dict(params),
-        "inputs_sha256": inputs_hash(params),
+        "config": config.to_dict(),
+        "inputs_sha256": inputs_hash(params, {"config": config.to_dict()}),
         "files": {name: hashlib.sha256(data).hexdigest() for name, data in sorted(out.files.items())},
     }
     out.files[MANIFEST] = canonical_json(manifest).encode()

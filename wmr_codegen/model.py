@@ -5,9 +5,9 @@ Loading needs CasADi only: the functions are built by the module that
 """
 from __future__ import annotations
 
-import importlib.util
 import itertools
 import json
+import types
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
@@ -66,14 +66,19 @@ class Model:
             manifest = json.loads((directory / MANIFEST).read_text())
         except (OSError, ValueError) as exc:
             raise InputError(str(directory / MANIFEST), None, f"unreadable manifest ({exc})") from None
-        spec = importlib.util.spec_from_file_location(f"_wmr_model_{next(_counter)}", module_file)
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        functions = module.build()
-        if manifest.get("params") != module.PARAMS:
+        model = cls.from_source(module_file.read_text(), directory)
+        if manifest.get("params") != model.params:
             raise InputError(str(directory), None, "manifest and model_functions.py disagree on the parameters; regenerate")
-        return cls(functions, module.PARAMS, directory)
+        return model
+
+    @classmethod
+    def from_source(cls, source: str, origin: Path) -> "Model":
+        """Build from the text of a generated model_functions.py (see derive/emit.py)."""
+        module = types.ModuleType(f"_wmr_model_{next(_counter)}")
+        module.__file__ = str(origin / "model_functions.py")
+        exec(compile(source, module.__file__, "exec"), module.__dict__)
+        functions = module.build()
+        return cls(functions, module.PARAMS, origin)
 
     def _call(self, name: str, *args: Any) -> np.ndarray:
         out = self.functions[name].call([ca.DM(a) for a in args])[0]
@@ -111,6 +116,10 @@ class Model:
     def h(self, zeta: ArrayLike) -> np.ndarray:
         """h(zeta) of (12), 2x2."""
         return self._call("h", _vec(zeta, 2, "zeta"))
+
+    def det_h(self, zeta: ArrayLike) -> float:
+        """det h(zeta) = -zeta_1 r^2 / (2b) (Remark 2 with the sign corrected)."""
+        return float(self._call("det_h", _vec(zeta, 2, "zeta")))
 
     def chi(self, zeta: ArrayLike, slip: ArrayLike) -> np.ndarray:
         """chi(zeta, slip) of (12), 2-vector."""

@@ -1,0 +1,192 @@
+"""`wmr-codegen bench`: speed and size of the controller and the runner, with baselines.
+
+Every figure is measured in the same run as its baseline: the C step against
+one CasADi call from Python, and the CasADi sampled runner against a plain
+scipy.integrate.solve_ivp loop of the same closed loop.
+"""
+from __future__ import annotations
+
+import re
+import shutil
+import statistics
+import subprocess
+import tempfile
+import time
+import timeit
+from pathlib import Path
+
+import numpy as np
+
+from wmr_codegen.cbuild import FLOAT_FLAGS, STRICT_FLAGS, compiler
+from wmr_codegen.cexport import arithmetic_operation_count
+
+HARNESS = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <time.h>
+#include "wmr_controller.h"
+static double now_ns(void) { struct timespec ts; clock_gettime(CLOCK_MONOTONIC, &ts); return 1e9 * (double)ts.tv_sec + (double)ts.tv_nsec; }
+int main(void) {
+    wmr_controller_state s; wmr_meas m = {0}; wmr_ref r = {0}; wmr_real tau[2]; double best[15]; int rep, k;
+    volatile wmr_real sink = 0;
+    wmr_controller_init(&s);
+    r.x_D = (wmr_real)4.0; r.y_D = (wmr_real)-0.5; r.xdot_D = (wmr_real)0.4; r.ydot_D = (wmr_real)0.3;
+    for (rep = 0; rep < 15; ++rep) {
+        double t0 = now_ns();
+        for (k = 0; k < 20000; ++k) {
+            m.phidot_R = (wmr_real)(k % 7); m.x_M = (wmr_real)(0.0001 * (double)k);
+            wmr_controller_step(&s, &m, &r, (wmr_real)0.001, tau);
+            sink += tau[0];
+        }
+        best[rep] = (now_ns() - t0) / 20000.0;
+        wmr_controller_init(&s);
+    }
+    for (rep = 0; rep < 15; ++rep) printf("%.3f\n", best[rep]);
+    return sink != sink;
+}
+"""
+
+
+def _text_bytes(size_tool: str, objects: list[Path]) -> int | None:
+    if not shutil.which(size_tool):
+        return None
+    out = subprocess.run([size_tool, "-t", *map(str, objects)], capture_output=True, text=True, check=True).stdout
+    m = re.search(r"^\s*(\d+)\s+\d+\s+\d+\s+\d+\s+\w+\s+\(TOTALS\)", out, re.M)
+    return int(m.group(1)) if m else None
+
+
+def c_step_ns(c_dir: Path, work: Path, precision: str = "double") -> float:
+    """Median time of one wmr_controller_step in C (-O2), over 15 batches of 20 000."""
+    harness = work / "bench_main.c"
+    harness.write_text(HARNESS)
+    exe = work / f"bench_{precision}"
+    kernel = "wmr_step_double.c" if precision == "double" else "wmr_step_float.c"
+    flags = STRICT_FLAGS + (FLOAT_FLAGS if precision == "float" else [])
+    subprocess.run(
+        [compiler(), *flags, f"-I{c_dir}", "-o", str(exe), str(harness), str(c_dir / "wmr_controller.c"), str(c_dir / kernel), "-lm"],
+        check=True, capture_output=True,
+    )
+    runs = [float(x) for x in subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()]
+    return statistics.median(runs)
+
+
+def object_sizes(c_dir: Path, work: Path) -> dict[str, int | None]:
+    host = []
+    for src in ("wmr_controller.c", "wmr_step_double.c"):
+        obj = work / (src[:-2] + ".o")
+        subprocess.run([compiler(), *STRICT_FLAGS, "-c", str(c_dir / src), "-o", str(obj)], check=True)
+        host.append(obj)
+    sizes: dict[str, int | None] = {"text_bytes_host": _text_bytes("size", host), "text_bytes_cortex_m4": None}
+    if shutil.which("arm-none-eabi-gcc"):
+        arm = []
+        flags = [*STRICT_FLAGS, *FLOAT_FLAGS, "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
+        for src in ("wmr_controller.c", "wmr_step_float.c"):
+            obj = work / ("arm_" + src[:-2] + ".o")
+            subprocess.run(["arm-none-eabi-gcc", *flags, "-c", str(c_dir / src), "-o", str(obj)], check=True)
+            arm.append(obj)
+        sizes["text_bytes_cortex_m4"] = _text_bytes("arm-none-eabi-size", arm)
+    return sizes
+
+
+def python_step_us(controller) -> float:
+    """One call of the CasADi step function from Python (median of 7 x 200 calls)."""
+    meas, ref, mem = np.zeros(5), np.array([4.0, -0.5, 0.4, 0.3]), controller.mem0
+    f = controller.step
+    runs = timeit.repeat(lambda: f(meas, ref, mem, 1e-3), number=200, repeat=7)
+    return statistics.median(runs) / 200 * 1e6
+
+
+def solve_ivp_baseline_s(model, controller, scenario, rate: float) -> float:
+    """The same sampled closed loop, written plainly: a Python loop, solve_ivp per sample."""
+    from scipy.integrate import solve_ivp
+
+    dt = 1.0 / rate
+    n = int(round(scenario.duration * rate))
+    import casadi as ca
+
+    t_sym = ca.SX.sym("t")
+    ref_f = ca.Function("ref", [t_sym], [scenario.ref(t_sym)])
+    slip_f = ca.Function("slip", [t_sym], [scenario.slip_values(t_sym), scenario.slip_values(t_sym, 1)])
+    xdot = model.functions["xdot"]
+    x, mem = np.array(scenario.initial_state(), float), controller.mem0.copy()
+    t0 = time.perf_counter()
+    for k in range(n):
+        tk = k * dt
+        tau, mem_next, _ = controller.step(x, ref_f(tk), mem, dt)
+        tau = np.array(tau).ravel()
+        if scenario.tau_max > 0:
+            tau = np.clip(tau, -scenario.tau_max, scenario.tau_max)
+
+        def rhs(t, y, tau=tau):
+            s, sr = slip_f(t)
+            return np.array(xdot(y, tau, s, sr, scenario.tau_dist)).ravel()
+
+        x = solve_ivp(rhs, (tk, tk + dt), x, method="RK45", rtol=1e-6, atol=1e-8).y[:, -1]
+        mem = np.array(mem_next).ravel()
+    return time.perf_counter() - t0
+
+
+def run_bench(quick: bool = False, progress=None) -> dict:
+    """Measure everything; `quick` shortens the runner figures to a 4 s horizon."""
+    from wmr_codegen import Model
+    from wmr_codegen.controller.config import load_config
+    from wmr_codegen.controller.core import build_controller
+    from wmr_codegen.model import packaged_generated_dir
+    from wmr_codegen.sim.runner import INTEGRATORS, simulate_continuous, simulate_sampled
+    from wmr_codegen.sim.scenario import load_scenario
+
+    say = progress or (lambda msg: None)
+    model = Model.load()
+    controller = build_controller(model, load_config())
+    c_dir = packaged_generated_dir() / "c"
+    out: dict = {"ops": arithmetic_operation_count(controller.step)}
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        say("C step (double, float)")
+        out["c_step_ns"] = c_step_ns(c_dir, work, "double")
+        out["c_step_float_ns"] = c_step_ns(c_dir, work, "float")
+        out.update(object_sizes(c_dir, work))
+    say("CasADi step from Python")
+    out["python_step_us"] = python_step_us(controller)
+    out["python_over_c_ratio"] = out["python_step_us"] * 1e3 / out["c_step_ns"]
+
+    scenario = load_scenario("example1")
+    horizon = 4.0 if quick else scenario.duration
+    scenario = scenario.replace(duration=horizon)
+    say(f"sampled run, {horizon:g} s at 1 kHz")
+    res = simulate_sampled(model, controller, scenario)
+    out["sampled_run_horizon_s"] = horizon
+    out["sampled_run_wall_s"] = res.wall_s
+    out["sampled_realtime_factor"] = horizon / res.wall_s
+    base_horizon = min(horizon, 2.0)
+    say(f"solve_ivp baseline, {base_horizon:g} s")
+    base = solve_ivp_baseline_s(model, controller, scenario.replace(duration=base_horizon), 1000.0)
+    out["solve_ivp_baseline_wall_s"] = base * horizon / base_horizon
+    out["solve_ivp_baseline_measured_horizon_s"] = base_horizon
+    out["solve_ivp_over_sampled_ratio"] = out["solve_ivp_baseline_wall_s"] / res.wall_s
+    cont = {}
+    for name in INTEGRATORS:
+        say(f"continuous, {name}")
+        r = simulate_continuous(model, controller, scenario, integrator=name, max_wall_s=60.0)
+        cont[name] = {"wall_s": r.wall_s, "t_reached": r.t_reached, "status": r.status, "message": r.message}
+    out["continuous"] = cont
+    return out
+
+
+def format_table(b: dict) -> str:
+    rows = [
+        ("operations per step", f"{b['ops']}"),
+        ("C step, double (host, -O2)", f"{b['c_step_ns']:.0f} ns"),
+        ("C step, float (host, -O2)", f"{b['c_step_float_ns']:.0f} ns"),
+        ("CasADi step from Python", f"{b['python_step_us']:.1f} us  ({b['python_over_c_ratio']:.0f}x the C step)"),
+        ("text bytes, host (double)", f"{b['text_bytes_host']}"),
+        ("text bytes, Cortex-M4F (float)", f"{b['text_bytes_cortex_m4'] if b['text_bytes_cortex_m4'] is not None else 'n/a (no arm-none-eabi-gcc)'}"),
+        (f"sampled run, {b['sampled_run_horizon_s']:g} s at 1 kHz", f"{b['sampled_run_wall_s']:.2f} s  ({b['sampled_realtime_factor']:.0f}x real time)"),
+        ("solve_ivp baseline, same loop", f"{b['solve_ivp_baseline_wall_s']:.2f} s  ({b['solve_ivp_over_sampled_ratio']:.0f}x the sampled runner; "
+         f"timed over {b['solve_ivp_baseline_measured_horizon_s']:g} s, scaled)"),
+    ]
+    for name, r in b["continuous"].items():
+        state = "" if r["status"] == "ok" else f"  stopped at t = {r['t_reached']:.2f} s: {r['message']}"
+        rows.append((f"continuous, {name}", f"{r['wall_s']:.2f} s{state}"))
+    w = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)

@@ -1,0 +1,177 @@
+"""Controller configuration (gains, RBF design, guards) read from TOML."""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wmr_codegen.errors import InputError
+from wmr_codegen.tomlio import check_keys, number, read_toml
+
+LAWS = ("proposed", "linear", "world")
+GUARDS = ("damped", "none")
+N_INPUTS = 6  # x = [v, v_d, v_d'] of (17)
+N_OUTPUTS = 2
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """All the numbers of the controller. Field names follow the paper's symbols."""
+
+    law: str = "proposed"
+    # kinematic loop (14), (15), (36)
+    Lambda: tuple[float, float] = (5.0, 5.0)
+    H: float = 0.1
+    Gamma_hat_0: float = 0.5
+    psi: float = 0.05
+    # dynamic loop (19), (20), (37)
+    K: tuple[float, float] = (3.0, 3.0)
+    alpha: float = 1.0 / 3.0
+    P: float = 1.0
+    gamma_hat_0: float = 2.0
+    kappa: float = 0.05
+    # RBF network (6)-(10), (23)
+    hidden: int = 20
+    input_scale: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 20.0, 20.0)
+    centre_span: float = 1.0
+    width: float = 1.0
+    Q: float = 2.0
+    weight_law_sign: int = 1
+    W0_low: float = 0.0
+    W0_high: float = 1.0
+    seed: int = 2024
+    # guard of the zeta_1 = 0 singularity
+    singularity: str = "damped"
+    mu: float = 0.02
+    v_max: float = 0.0
+
+    # Derived quantities --------------------------------------------------
+    @property
+    def n_sigma(self) -> int:
+        """Length of sigma = [1, sigma_1..sigma_N] of (8)."""
+        return self.hidden + 1
+
+    def centres(self) -> np.ndarray:
+        """xi_i of (6) in scaled input units: evenly spaced on the diagonal, hidden x 6."""
+        t = np.linspace(-self.centre_span, self.centre_span, self.hidden)
+        return np.repeat(t[:, None], N_INPUTS, axis=1)
+
+    def W0(self) -> np.ndarray:
+        """W_hat(0), (hidden+1) x 2, uniform in [W0_low, W0_high) from `seed`."""
+        rng = np.random.default_rng(self.seed)
+        return rng.uniform(self.W0_low, self.W0_high, size=(self.n_sigma, N_OUTPUTS))
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+    def replace(self, **changes: Any) -> "ControllerConfig":
+        """A copy with some fields changed; unknown names are rejected."""
+        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        if unknown:
+            raise TypeError(f"unknown controller option(s): {', '.join(sorted(unknown))}")
+        return validate(dataclasses.replace(self, **changes), "<replace>")
+
+
+_SECTIONS: dict[str, tuple[str, ...]] = {
+    "kinematic": ("Lambda", "H", "Gamma_hat_0", "psi"),
+    "dynamic": ("K", "alpha", "P", "gamma_hat_0", "kappa"),
+    "rbf": ("hidden", "input_scale", "centre_span", "width", "Q", "weight_law_sign", "W0_low", "W0_high", "seed"),
+    "guard": ("singularity", "mu", "v_max"),
+}
+
+
+def data_path(name: str) -> Path:
+    return Path(str(resources.files("wmr_codegen") / "data" / name))
+
+
+def default_config_path() -> Path:
+    return data_path("controller.toml")
+
+
+def as_printed_config_path() -> Path:
+    return data_path("controller_as_printed.toml")
+
+
+def _vector(value: Any, n: int, file: str, key: str, positive: bool) -> tuple[float, ...]:
+    if not isinstance(value, list) or len(value) != n:
+        raise InputError(file, key, f"must be a list of {n} numbers (got {value!r})")
+    return tuple(number(x, file, key, positive=positive) for x in value)
+
+
+def _integer(value: Any, file: str, key: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InputError(file, key, f"not an integer (got {value!r})")
+    if value < minimum:
+        raise InputError(file, key, f"must be at least {minimum} (got {value!r})")
+    return value
+
+
+def load_config(path: str | Path | None = None) -> ControllerConfig:
+    """Read a controller TOML; None is the packaged default. Missing keys keep the defaults."""
+    p = default_config_path() if path is None else Path(path)
+    f = str(p)
+    table = read_toml(p)
+    check_keys(table, ("law", *_SECTIONS), f)
+    values: dict[str, Any] = {}
+    if "law" in table:
+        values["law"] = table["law"]
+    for section, keys in _SECTIONS.items():
+        sub = table.get(section, {})
+        if not isinstance(sub, dict):
+            raise InputError(f, section, "must be a table")
+        check_keys(sub, keys, f, prefix=f"{section}.")
+        for key in keys:
+            if key in sub:
+                values[key] = (section, sub[key])
+    cfg_kwargs: dict[str, Any] = {}
+    for name, entry in values.items():
+        if name == "law":
+            cfg_kwargs[name] = entry
+            continue
+        section, raw = entry
+        key = f"{section}.{name}"
+        if name in ("Lambda", "K"):
+            cfg_kwargs[name] = _vector(raw, 2, f, key, positive=True)
+        elif name == "input_scale":
+            cfg_kwargs[name] = _vector(raw, N_INPUTS, f, key, positive=True)
+        elif name in ("hidden", "seed"):
+            cfg_kwargs[name] = _integer(raw, f, key, minimum=1 if name == "hidden" else 0)
+        elif name == "weight_law_sign":
+            if raw not in (1, -1) or isinstance(raw, bool):
+                raise InputError(f, key, f"must be 1 or -1 (got {raw!r})")
+            cfg_kwargs[name] = int(raw)
+        elif name == "singularity":
+            cfg_kwargs[name] = raw
+        else:
+            cfg_kwargs[name] = number(raw, f, key)
+    return validate(ControllerConfig(**cfg_kwargs), f)
+
+
+def validate(cfg: ControllerConfig, file: str) -> ControllerConfig:
+    """Range checks that need more than one number's type."""
+    if cfg.law not in LAWS:
+        raise InputError(file, "law", f"must be one of {', '.join(LAWS)} (got {cfg.law!r})")
+    if cfg.singularity not in GUARDS:
+        raise InputError(file, "guard.singularity", f"must be one of {', '.join(GUARDS)} (got {cfg.singularity!r})")
+    if not 0 < cfg.alpha < 1:
+        raise InputError(file, "dynamic.alpha", f"must satisfy 0 < alpha < 1 (got {cfg.alpha!r})")
+    for key, val, strict in (
+        ("kinematic.H", cfg.H, False), ("kinematic.Gamma_hat_0", cfg.Gamma_hat_0, False),
+        ("kinematic.psi", cfg.psi, False), ("dynamic.P", cfg.P, False),
+        ("dynamic.gamma_hat_0", cfg.gamma_hat_0, False), ("dynamic.kappa", cfg.kappa, False),
+        ("rbf.width", cfg.width, True), ("rbf.Q", cfg.Q, False), ("rbf.centre_span", cfg.centre_span, False),
+        ("guard.mu", cfg.mu, cfg.singularity == "damped"), ("guard.v_max", cfg.v_max, False),
+    ):
+        if val < 0 or (strict and val == 0):
+            raise InputError(file, key, f"must be {'positive' if strict else 'non-negative'} (got {val!r})")
+    if not cfg.W0_low <= cfg.W0_high:
+        raise InputError(file, "rbf.W0_high", "must not be below rbf.W0_low")
+    for key, vec in (("kinematic.Lambda", cfg.Lambda), ("dynamic.K", cfg.K)):
+        if len(vec) != 2 or min(vec) <= 0:
+            raise InputError(file, key, "must be two positive numbers")
+    return cfg

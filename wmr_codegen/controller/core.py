@@ -1,0 +1,119 @@
+"""The whole controller of Fig. 6 as CasADi functions: continuous law and sampled step.
+
+Signals (all column vectors):
+  meas = [x_M, y_M, theta, phi_R', phi_L']     measured pose and wheel speeds
+  ref  = [x_D, y_D, x_D', y_D']                target position and velocity
+  adapt = [Gamma_hat, gamma_hat, vec(W_hat)]   adaptive states of (15), (20), (23)
+  mem  = [adapt, previous [x_D', y_D'], started]  what the sampled step carries
+  diag = [e (2), s (2), v_d (2), v_d' (2), zeta_1]
+
+v_d' (the paper calls it measured) is the exact time derivative of the
+kinematic law along what the controller knows: the measured pose moving by the
+no-slip kinematics (1)-(3), the reference velocity, the reference acceleration
+(differenced from consecutive reference velocities in the sampled step) and
+the adaptation (15). CasADi's forward AD (jtimes) computes it, so it costs a
+few dozen operations and needs no filter state. The unknown slip term chi is
+left out: it is what the robust terms are for.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from wmr_codegen.controller import laws
+from wmr_codegen.controller.config import N_OUTPUTS, ControllerConfig
+from wmr_codegen.model import Model
+
+N_MEAS, N_REF, N_DIAG = 5, 4, 9
+DIAG_NAMES = ("e1", "e2", "s_R", "s_L", "vd_R", "vd_L", "vddot_R", "vddot_L", "zeta1")
+
+
+@dataclass(frozen=True)
+class Controller:
+    """CasADi functions of one controller configuration on one model."""
+
+    config: ControllerConfig
+    law: ca.Function  # (meas, ref, ref_acc, adapt) -> (tau, adapt_dot, diag)
+    step: ca.Function  # (meas, ref, mem, dt) -> (tau, mem_next, diag)
+    adapt0: np.ndarray
+    mem0: np.ndarray
+
+    @property
+    def n_adapt(self) -> int:
+        return self.adapt0.size
+
+    @property
+    def n_mem(self) -> int:
+        return self.mem0.size
+
+
+def _desired_velocity(model: Model, cfg: ControllerConfig, pose, p_D, pdot_D, Gamma_hat):
+    """v_d of (14)/(36) for the body-frame laws, or of the world-frame baseline."""
+    p = model.params
+    Lambda = ca.diag(ca.DM(cfg.Lambda))
+    zeta = laws.body_frame_target(pose, p_D)
+    e = laws.tracking_error(zeta, p["c"])
+    if cfg.law == "world":
+        v_d = laws.world_frame_law(pose, p_D, pdot_D, Lambda, p["c"], p["r"], p["b"])
+    else:
+        h = model.functions["h"](zeta)  # the derived h of (12)
+        h_inv = laws.invert_h(h, model.functions["det_h"](zeta), cfg.singularity, cfg.mu)
+        v_d = laws.kinematic_law(e, h_inv, laws.rotation(pose[2]), pdot_D, Lambda, Gamma_hat, cfg.psi)
+    return laws.bound_wheel_speeds(v_d, cfg.v_max), e, zeta
+
+
+def build_controller(model: Model, cfg: ControllerConfig) -> Controller:
+    """Assemble Fig. 6 from the laws: kinematic loop, v_d', RBF, dynamic loop, adaptation."""
+    n_sigma = cfg.n_sigma
+    n_adapt = 2 + n_sigma * N_OUTPUTS
+    meas, ref = ca.SX.sym("meas", N_MEAS), ca.SX.sym("ref", N_REF)
+    ref_acc, adapt = ca.SX.sym("ref_acc", 2), ca.SX.sym("adapt", n_adapt)
+    pose, v = meas[:3], meas[3:]
+    p_D, pdot_D = ref[:2], ref[2:]
+    Gamma_hat, gamma_hat = adapt[0], adapt[1]
+    W_hat = ca.reshape(adapt[2:], n_sigma, N_OUTPUTS)
+
+    v_d, e, zeta = _desired_velocity(model, cfg, pose, p_D, pdot_D, Gamma_hat)
+    uses_gamma = cfg.law != "world"
+    Gamma_rate = laws.kinematic_gain_rate(e, cfg.H) if uses_gamma else ca.SX(0)
+
+    # v_d' along the known motion: no-slip kinematics of the measured wheel speeds.
+    zero3, zero2 = ca.SX.zeros(3), ca.SX.zeros(2)
+    pose_rate = model.functions["xdot"](meas, zero2, zero3, zero3, zero2)[:3]
+    args = ca.vertcat(pose, p_D, pdot_D, Gamma_hat)
+    rates = ca.vertcat(pose_rate, pdot_D, ref_acc, Gamma_rate)
+    vd_dot = ca.jtimes(v_d, args, rates)
+
+    s = v - v_d
+    sigma = laws.rbf_activations(
+        ca.vertcat(v, v_d, vd_dot), ca.DM(cfg.centres()), cfg.width, ca.DM(cfg.input_scale)
+    )
+    f_hat = laws.rbf_output(W_hat, sigma)
+    K = ca.diag(ca.DM(cfg.K))
+    tau = laws.dynamic_law(s, f_hat, gamma_hat, K, cfg.alpha, cfg.kappa, linear=cfg.law == "linear")
+    W_rate = laws.weight_rate(sigma, s, cfg.Q, cfg.weight_law_sign)
+    adapt_dot = ca.vertcat(Gamma_rate, laws.dynamic_gain_rate(s, cfg.P), ca.vec(W_rate))
+    diag = ca.vertcat(e, s, v_d, vd_dot, zeta[0])
+    law = ca.Function(
+        "wmr_law", [meas, ref, ref_acc, adapt], [tau, adapt_dot, diag],
+        ["meas", "ref", "ref_acc", "adapt"], ["tau", "adapt_dot", "diag"],
+    )
+
+    # The sampled step: difference the reference velocity, Euler-integrate (15), (20), (23).
+    mem, dt = ca.SX.sym("mem", n_adapt + 3), ca.SX.sym("dt")
+    adapt_m, pdot_prev, started = mem[:n_adapt], mem[n_adapt : n_adapt + 2], mem[n_adapt + 2]
+    ok = ca.logic_and(started > 0.5, dt > 0)
+    acc = ca.if_else(ok, (pdot_D - pdot_prev) / dt, ca.SX.zeros(2))
+    tau_k, adapt_dot_k, diag_k = law(meas, ref, acc, adapt_m)
+    mem_next = ca.vertcat(adapt_m + dt * adapt_dot_k, pdot_D, 1)
+    step = ca.Function(
+        "wmr_step", [meas, ref, mem, dt], [tau_k, mem_next, diag_k],
+        ["meas", "ref", "mem", "dt"], ["tau", "mem_next", "diag"],
+    )
+    step = step.expand() if isinstance(step, ca.Function) and not step.is_a("SXFunction") else step
+
+    adapt0 = np.concatenate([[cfg.Gamma_hat_0, cfg.gamma_hat_0], cfg.W0().ravel(order="F")])
+    mem0 = np.concatenate([adapt0, [0.0, 0.0, 0.0]])
+    return Controller(cfg, law, step, adapt0, mem0)

@@ -1,0 +1,152 @@
+"""The control laws of Section 3, one equation per function, on CasADi SX.
+
+Every function takes and returns CasADi expressions, so the same code builds
+the continuous-time controller, the sampled step and the C export. Signs are
+taken from the Lyapunov proof (24)-(27); docs/DECISIONS.md gives the argument.
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+# A floor under squared norms: keeps sqrt differentiable at 0 (no 0 * inf) and
+# is representable in float32.
+_NORM_FLOOR_SQ = 1e-30
+# Only guards an exact zero determinant in the unguarded inverse.
+_DET_FLOOR = 1e-12
+
+
+def rotation(theta: ca.SX) -> ca.SX:
+    """R(theta) of (11): world-frame vectors to the body frame M-XY."""
+    c, s = ca.cos(theta), ca.sin(theta)
+    return ca.vertcat(ca.horzcat(c, s), ca.horzcat(-s, c))
+
+
+def safe_norm(x: ca.SX) -> ca.SX:
+    """Euclidean norm whose derivative is finite everywhere."""
+    return ca.sqrt(ca.fmax(ca.dot(x, x), _NORM_FLOOR_SQ))
+
+
+def body_frame_target(pose: ca.SX, p_D: ca.SX) -> ca.SX:
+    """zeta of (11): the target D in the body frame M-XY."""
+    return ca.mtimes(rotation(pose[2]), p_D - pose[:2])
+
+
+def tracking_error(zeta: ca.SX, c: float) -> ca.SX:
+    """e = zeta - zeta_d of (13), with zeta_d = [c, 0]."""
+    return zeta - ca.vertcat(c, 0)
+
+
+def robust_direction(x: ca.SX, layer: float) -> ca.SX:
+    """x/|x| outside a boundary layer and x/layer inside it: (36) for e, (37) for s.
+
+    With layer = 0 this is the discontinuous x/|x| of (14) and (19).
+    """
+    return x / ca.fmax(safe_norm(x), layer)
+
+
+def invert_h(h: ca.SX, det_h: ca.SX, guard: str, mu: float) -> ca.SX:
+    """h^{-1} of (14), or its damped least-squares form near zeta_1 = 0 (Remark 2).
+
+    det_h is the closed form -zeta_1 r^2/(2b) from the derivation: computing it
+    as h11 h22 - h12 h21 cancels catastrophically in float32 when |zeta| is large.
+
+    guard = "none": the exact inverse adj(h)/det(h); only an exactly zero
+    determinant is floored. guard = "damped": h^T (h h^T + mu^2 I)^{-1}, which
+    equals h^{-1} for mu = 0 and stays bounded as det(h) -> 0. For 2x2,
+    det(h h^T + mu^2 I) = det(h)^2 + mu^2 |h|_F^2 + mu^4, a sum of positive terms.
+    """
+    if guard == "damped":
+        A = ca.mtimes(h, h.T) + mu**2 * ca.SX.eye(2)
+        det_A = det_h**2 + mu**2 * ca.sumsqr(h) + mu**4
+        return ca.mtimes(h.T, _adjugate(A)) / det_A
+    floored = ca.if_else(det_h >= 0, 1, -1) * ca.fmax(ca.fabs(det_h), _DET_FLOOR)
+    return _adjugate(h) / floored
+
+
+def _adjugate(m: ca.SX) -> ca.SX:
+    return ca.vertcat(ca.horzcat(m[1, 1], -m[0, 1]), ca.horzcat(-m[1, 0], m[0, 0]))
+
+
+def bound_wheel_speeds(v_d: ca.SX, v_max: float) -> ca.SX:
+    """Scale v_d so that no wheel exceeds v_max, keeping the ratio (the path curvature)."""
+    if v_max <= 0:
+        return v_d
+    peak = ca.fmax(ca.fabs(v_d[0]), ca.fabs(v_d[1]))
+    return v_d / ca.fmax(1, peak / v_max)
+
+
+def kinematic_law(
+    e: ca.SX, h_inv: ca.SX, R: ca.SX, pdot_D: ca.SX, Lambda: ca.SX, Gamma_hat: ca.SX, psi: float
+) -> ca.SX:
+    """v_d of (14), with the boundary layer of (36) when psi > 0."""
+    return ca.mtimes(h_inv, -ca.mtimes(Lambda, e) - ca.mtimes(R, pdot_D) - Gamma_hat * robust_direction(e, psi))
+
+
+def kinematic_gain_rate(e: ca.SX, H: float) -> ca.SX:
+    """d/dt Gamma_hat = H |e| of (15)."""
+    return H * safe_norm(e)
+
+
+def world_frame_law(pose: ca.SX, p_D: ca.SX, pdot_D: ca.SX, Lambda: ca.SX, c: float, r: float, b: float) -> ca.SX:
+    """World-frame tracking of P (the [32] baseline; its paper is unavailable).
+
+    P = M + c [cos, sin] moves as p_P' = J [vartheta, omega] with
+    J = [[cos, -c sin], [sin, c cos]], det J = c != 0. The law
+    [vartheta, omega] = J^{-1}(p_D' - Lambda (p_P - p_D)) makes the no-slip error
+    decay as e' = -Lambda e; the wheel map of (1)-(2) turns it into v_d. It knows
+    nothing of slip and has no robust term.
+    """
+    th = pose[2]
+    c_, s_ = ca.cos(th), ca.sin(th)
+    p_P = pose[:2] + c * ca.vertcat(c_, s_)
+    J_inv = ca.vertcat(ca.horzcat(c_, s_), ca.horzcat(-s_ / c, c_ / c))
+    speeds = ca.mtimes(J_inv, pdot_D - ca.mtimes(Lambda, p_P - p_D))
+    return ca.vertcat(speeds[0] + b * speeds[1], speeds[0] - b * speeds[1]) / r
+
+
+def fractional_sign(s: ca.SX, alpha: float) -> ca.SX:
+    """sgn^alpha(s) = [|s_1|^alpha sign(s_1), |s_2|^alpha sign(s_2)] of (19)."""
+    return ca.fabs(s) ** alpha * ca.sign(s)
+
+
+def rbf_activations(x: ca.SX, centres: ca.DM, width: float, input_scale: ca.DM) -> ca.SX:
+    """sigma = [1, sigma_1..sigma_N] of (6) and (8), on the scaled input x / input_scale.
+
+    (6) as printed has lost its minus sign: sigma_i = exp(-|x - xi_i|^2 / (2 psi_i^2)).
+    """
+    xs = x / input_scale
+    n = centres.shape[0]
+    acts = [ca.exp(-ca.sumsqr(xs - centres[i, :].T) / (2 * width**2)) for i in range(n)]
+    return ca.vertcat(1, *acts)
+
+
+def rbf_output(W_hat: ca.SX, sigma: ca.SX) -> ca.SX:
+    """f_hat = W_hat^T sigma of (10)."""
+    return ca.mtimes(W_hat.T, sigma)
+
+
+def dynamic_law(
+    s: ca.SX, f_hat: ca.SX, gamma_hat: ca.SX, K: ca.SX, alpha: float, kappa: float, linear: bool
+) -> ca.SX:
+    """tau of (19), with the boundary layer of (37) when kappa > 0.
+
+    linear=True is the [11] variant of Remark 3: -K s in place of -K sgn^alpha(s).
+    """
+    feedback = s if linear else fractional_sign(s, alpha)
+    return -ca.mtimes(K, feedback) - f_hat - gamma_hat * robust_direction(s, kappa)
+
+
+def dynamic_gain_rate(s: ca.SX, P: float) -> ca.SX:
+    """d/dt gamma_hat = P |s| of (20)."""
+    return P * safe_norm(s)
+
+
+def weight_rate(sigma: ca.SX, s: ca.SX, Q: float, sign: int) -> ca.SX:
+    """d/dt W_hat = sign * Q sigma s^T: (23) with Q = Q I of size (N+1) x (N+1).
+
+    sign = +1 is what the proof needs: with tau = -W_hat^T sigma + ..., (21) reads
+    M s' = ... + W_tilde^T sigma, and d/dt 1/2 tr(W_tilde^T Q^-1 W_tilde) =
+    -tr(W_tilde^T Q^-1 W_hat') cancels s^T W_tilde^T sigma = tr(W_tilde^T sigma s^T)
+    only for W_hat' = +Q sigma s^T. The printed (23) has -Q.
+    """
+    return sign * Q * ca.mtimes(sigma, s.T)

@@ -1,0 +1,231 @@
+"""Closed-loop simulation of the plant (5) with a controller, on CasADi.
+
+Three modes:
+- sampled (default): the controller step runs at `rate` with a zero-order hold
+  and the plant is integrated between samples by fixed-step RK4. The whole
+  horizon is one CasADi call (`mapaccum`), no Python loop per step.
+- sil: the same sampled loop, but the controller is the compiled C from an
+  export directory (double or float32), called through ctypes every sample.
+- continuous: the continuous-time law and adaptation under a CasADi
+  integrator (cvodes, idas, rk, collocation), chunk by chunk, so that a
+  stalling solver is stopped, reported, and what it computed is kept.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from wmr_codegen.controller.core import N_DIAG, Controller
+from wmr_codegen.model import Model
+from wmr_codegen.sim.scenario import Scenario
+
+INTEGRATORS = ("cvodes", "idas", "rk", "collocation")
+Progress = Callable[[float], None]
+
+
+@dataclass
+class SimResult:
+    """Time series of one run; column k is the sample at t[k]."""
+
+    t: np.ndarray
+    x: np.ndarray  # 5 x n plant state
+    tau: np.ndarray  # 2 x n commanded torque
+    tau_applied: np.ndarray  # 2 x n after the plant's actuator limit
+    diag: np.ndarray  # 9 x n, see controller.core.DIAG_NAMES
+    gains: np.ndarray  # 3 x n: Gamma_hat, gamma_hat, |W_hat|_F
+    mode: str
+    wall_s: float
+    t_reached: float
+    status: str = "ok"  # ok | stopped
+    message: str = ""
+    meta: dict = field(default_factory=dict)
+
+
+def _clip(tau, tau_max: float):
+    return tau if tau_max <= 0 else ca.fmin(ca.fmax(tau, -tau_max), tau_max)
+
+
+def plant_step_function(model: Model, scenario: Scenario, dt: float, substeps: int) -> ca.Function:
+    """x(t) -> x(t + dt) under a held torque: RK4 on xdot of (5) with the scenario's slip."""
+    x, tau, t = ca.SX.sym("x", 5), ca.SX.sym("tau", 2), ca.SX.sym("t")
+    dist = ca.DM(scenario.tau_dist)
+    h = dt / substeps
+
+    def f(xx, tt):
+        return model.functions["xdot"](xx, tau, scenario.slip_values(tt), scenario.slip_values(tt, 1), dist)
+
+    xx = x
+    for i in range(substeps):
+        ti = t + i * h
+        k1 = f(xx, ti)
+        k2 = f(xx + h / 2 * k1, ti + h / 2)
+        k3 = f(xx + h / 2 * k2, ti + h / 2)
+        k4 = f(xx + h * k3, ti + h)
+        xx = xx + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("plant_step", [x, tau, t], [xx], ["x", "tau", "t"], ["x_next"])
+
+
+def _gains(mem_or_adapt: np.ndarray, n_sigma: int) -> np.ndarray:
+    W = mem_or_adapt[2 : 2 + 2 * n_sigma]
+    return np.vstack([mem_or_adapt[0], mem_or_adapt[1], np.sqrt(np.sum(W**2, axis=0))])
+
+
+def simulate_sampled(
+    model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0, substeps: int = 1
+) -> SimResult:
+    """Sampled-data closed loop, the whole horizon in one mapaccum call."""
+    dt = 1.0 / rate
+    n = int(round(scenario.duration * rate))
+    plant = plant_step_function(model, scenario, dt, substeps)
+    x, mem, t = ca.SX.sym("x", 5), ca.SX.sym("mem", controller.n_mem), ca.SX.sym("t")
+    tau, mem_next, diag = controller.step(x, scenario.ref(t), mem, dt)
+    applied = _clip(tau, scenario.tau_max)
+    z_next = ca.vertcat(plant(x, applied, t), mem_next)
+    out = ca.vertcat(x, tau, applied, diag, mem[:2 + 2 * controller.config.n_sigma])
+    F = ca.Function("closed_loop_sample", [ca.vertcat(x, mem), t], [z_next, out])
+    times = np.arange(n) * dt
+    t0 = time.perf_counter()
+    Z, Y = F.mapaccum(n)(np.r_[scenario.initial_state(), controller.mem0], ca.DM(times).T)
+    wall = time.perf_counter() - t0
+    return _sampled_result(np.array(Y), times, controller, wall, "sampled", {"rate": rate, "substeps": substeps})
+
+
+def _sampled_result(Y: np.ndarray, times, controller: Controller, wall: float, mode: str, meta: dict) -> SimResult:
+    x, tau, applied = Y[0:5], Y[5:7], Y[7:9]
+    diag = Y[9 : 9 + N_DIAG]
+    gains = _gains(Y[9 + N_DIAG :], controller.config.n_sigma)
+    finite = np.all(np.isfinite(Y), axis=0)
+    status, msg, reached = "ok", "", float(times[-1])
+    if not finite.all():
+        k = int(np.argmin(finite))
+        status, msg, reached = "stopped", f"non-finite state at t = {times[k]:.4f} s", float(times[max(k - 1, 0)])
+        keep = slice(0, k)
+        x, tau, applied, diag, gains, times = x[:, keep], tau[:, keep], applied[:, keep], diag[:, keep], gains[:, keep], times[keep]
+    return SimResult(times, x, tau, applied, diag, gains, mode, wall, reached, status, msg, meta)
+
+
+def simulate_sil(
+    model: Model,
+    controller: Controller,
+    scenario: Scenario,
+    c_dir: Path,
+    precision: str = "double",
+    rate: float = 1000.0,
+    substeps: int = 1,
+    progress: Progress | None = None,
+) -> SimResult:
+    """Software in the loop: the compiled C controller drives the CasADi plant."""
+    from wmr_codegen.cbuild import load_controller
+
+    lib = load_controller(c_dir, precision, controller.n_mem, N_DIAG)
+    dt = 1.0 / rate
+    n = int(round(scenario.duration * rate))
+    plant = plant_step_function(model, scenario, dt, substeps)
+    ref_f = ca.Function("ref", [t := ca.SX.sym("t")], [scenario.ref(t)])
+    times = np.arange(n) * dt
+    refs = np.array(ref_f.map(n)(ca.DM(times).T))
+    x = np.array(scenario.initial_state(), dtype=float)
+    n_w = 2 + 2 * controller.config.n_sigma
+    Y = np.empty((9 + N_DIAG + n_w, n))
+    t0 = time.perf_counter()
+    for k in range(n):
+        mem = lib.mem()
+        tau, diag = lib.step(x, refs[:, k], dt)
+        applied = tau if scenario.tau_max <= 0 else np.clip(tau, -scenario.tau_max, scenario.tau_max)
+        Y[:, k] = np.r_[x, tau, applied, diag, mem[:n_w]]
+        x = np.array(plant(x, applied, times[k])).ravel()
+        if progress and k % 1000 == 0:
+            progress(k / n)
+        if not np.all(np.isfinite(x)):
+            Y = Y[:, : k + 1]
+            break
+    wall = time.perf_counter() - t0
+    return _sampled_result(Y, times[: Y.shape[1]], controller, wall, f"sil-{precision}", {"rate": rate, "substeps": substeps})
+
+
+def integrator_options(name: str, chunk: float, max_steps: int) -> dict:
+    if name == "cvodes":
+        return {"max_num_steps": max_steps, "abstol": 1e-8, "reltol": 1e-6}
+    if name == "idas":
+        return {"max_num_steps": max_steps, "abstol": 1e-8, "reltol": 1e-6}
+    if name == "rk":
+        return {"number_of_finite_elements": max(1, int(round(chunk * 1000)))}
+    if name == "collocation":
+        return {"number_of_finite_elements": max(1, int(round(chunk * 200))), "interpolation_order": 3}
+    raise ValueError(f"unknown integrator {name!r} (choose from {', '.join(INTEGRATORS)})")
+
+
+def simulate_continuous(
+    model: Model,
+    controller: Controller,
+    scenario: Scenario,
+    integrator: str = "cvodes",
+    output_dt: float = 0.01,
+    chunk: float = 0.5,
+    max_steps: int = 20000,
+    max_wall_s: float = 120.0,
+    progress: Progress | None = None,
+) -> SimResult:
+    """The continuous-time law under a CasADi integrator; never hangs.
+
+    The horizon is integrated in chunks with an output grid; each chunk is
+    capped at `max_steps` solver steps and the whole run at `max_wall_s`. On a
+    failure the run stops, says when and why, and keeps every chunk done.
+    """
+    n_adapt = controller.n_adapt
+    x, adapt = ca.SX.sym("x", 5), ca.SX.sym("adapt", n_adapt)
+    tau_s, t_off = ca.SX.sym("t"), ca.SX.sym("t_offset")
+    t = tau_s + t_off
+    tau, adapt_dot, diag = controller.law(x, scenario.ref(t), scenario.ref_acc(t), adapt)
+    applied = _clip(tau, scenario.tau_max)
+    xdot = model.functions["xdot"](x, applied, scenario.slip_values(t), scenario.slip_values(t, 1), ca.DM(scenario.tau_dist))
+    z = ca.vertcat(x, adapt)
+    n_out = int(round(chunk / output_dt))
+    grid = list(np.arange(1, n_out + 1) * output_dt)
+    opts = integrator_options(integrator, chunk, max_steps)
+    F = ca.integrator("closed_loop", integrator, {"x": z, "t": tau_s, "p": t_off, "ode": ca.vertcat(xdot, adapt_dot)}, 0.0, grid, opts)
+    t_abs = ca.SX.sym("t_abs")
+    tau_o, _, diag_o = controller.law(x, scenario.ref(t_abs), scenario.ref_acc(t_abs), adapt)
+    outputs = ca.Function(
+        "outputs", [z, t_abs],
+        [ca.vertcat(x, tau_o, _clip(tau_o, scenario.tau_max), diag_o, adapt[: 2 + 2 * controller.config.n_sigma])],
+    )
+    n_chunks = int(np.ceil(scenario.duration / chunk - 1e-9))
+    z0 = np.r_[scenario.initial_state(), controller.adapt0]
+    cols, times = [np.array(outputs(z0, 0.0)).ravel()], [0.0]
+    status, msg = "ok", ""
+    t0 = time.perf_counter()
+    for i in range(n_chunks):
+        start = i * chunk
+        try:
+            res = F(x0=z0, p=start)
+        except RuntimeError as exc:
+            status, msg = "stopped", f"{integrator} failed in [{start:.2f}, {start + chunk:.2f}] s: {str(exc).splitlines()[-1][:200]}"
+            break
+        zf = np.array(res["xf"])
+        if not np.all(np.isfinite(zf)):
+            status, msg = "stopped", f"{integrator} returned non-finite values in [{start:.2f}, {start + chunk:.2f}] s"
+            break
+        for j in range(n_out):
+            tj = start + grid[j]
+            if tj > scenario.duration + 1e-9:
+                break
+            cols.append(np.array(outputs(zf[:, j], tj)).ravel())
+            times.append(tj)
+        z0 = zf[:, -1]
+        if progress:
+            progress(min(1.0, (i + 1) / n_chunks))
+        if time.perf_counter() - t0 > max_wall_s:
+            status, msg = "stopped", f"wall-time cap of {max_wall_s:.0f} s reached at t = {times[-1]:.2f} s"
+            break
+    wall = time.perf_counter() - t0
+    Y = np.array(cols).T
+    res = _sampled_result(Y, np.array(times), controller, wall, f"continuous-{integrator}", {"integrator": integrator, "output_dt": output_dt})
+    if status != "ok":
+        res.status, res.message, res.t_reached = status, msg, float(times[-1])
+    return res

@@ -1,0 +1,125 @@
+"""Scenarios (Section 4): target trajectory, slips (31), initial posture, plant options.
+
+Every time signal is a harmonic form offset + rate t + cos cos(omega t) + sin sin(omega t):
+it covers the line (32), the curve (34) and the slips (31), and its derivatives are
+exact, so nothing is parsed or evaluated from the file.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+
+from wmr_codegen.controller.config import data_path
+from wmr_codegen.errors import InputError
+from wmr_codegen.tomlio import check_keys, number, read_toml
+
+BUILTIN = ("example1", "example2")
+_SIGNAL_KEYS = ("offset", "rate", "cos", "sin", "omega")
+
+
+@dataclass(frozen=True)
+class Signal:
+    """offset + rate t + cos cos(omega t) + sin sin(omega t)."""
+
+    offset: float = 0.0
+    rate: float = 0.0
+    cos: float = 0.0
+    sin: float = 0.0
+    omega: float = 0.0
+
+    def value(self, t, order: int = 0):
+        """The signal (order 0) or its first or second time derivative, CasADi or float."""
+        w = self.omega
+        ct, st = ca.cos(w * t), ca.sin(w * t)
+        if order == 0:
+            return self.offset + self.rate * t + self.cos * ct + self.sin * st
+        if order == 1:
+            return self.rate - self.cos * w * st + self.sin * w * ct
+        return -(w**2) * (self.cos * ct + self.sin * st)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    duration: float
+    steady_state_from: float
+    initial_pose: tuple[float, float, float]
+    initial_wheel_speeds: tuple[float, float]
+    target: tuple[Signal, Signal]
+    slip: tuple[Signal, Signal, Signal]  # gamma_R', gamma_L', eta'
+    tau_max: float = 0.0
+    tau_dist: tuple[float, float] = (0.0, 0.0)
+    source: str = field(default="", compare=False)
+
+    def replace(self, **changes) -> "Scenario":
+        return dataclasses.replace(self, **changes)
+
+    # CasADi expressions of time -----------------------------------------
+    def ref(self, t) -> ca.SX:
+        """[x_D, y_D, x_D', y_D'] at t."""
+        x, y = self.target
+        return ca.vertcat(x.value(t), y.value(t), x.value(t, 1), y.value(t, 1))
+
+    def ref_acc(self, t) -> ca.SX:
+        x, y = self.target
+        return ca.vertcat(x.value(t, 2), y.value(t, 2))
+
+    def slip_values(self, t, order: int = 0) -> ca.SX:
+        return ca.vertcat(*(s.value(t, order) for s in self.slip))
+
+    def initial_state(self) -> list[float]:
+        return [*self.initial_pose, *self.initial_wheel_speeds]
+
+
+def _signal(table, file: str, key: str) -> Signal:
+    if not isinstance(table, dict):
+        raise InputError(file, key, "must be a table of offset, rate, cos, sin, omega")
+    check_keys(table, _SIGNAL_KEYS, file, prefix=f"{key}.")
+    return Signal(**{k: number(v, file, f"{key}.{k}") for k, v in table.items()})
+
+
+def _pair(value, n: int, file: str, key: str) -> tuple[float, ...]:
+    if not isinstance(value, list) or len(value) != n:
+        raise InputError(file, key, f"must be a list of {n} numbers (got {value!r})")
+    return tuple(number(v, file, key) for v in value)
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A built-in scenario by name (example1, example2) or a TOML file."""
+    text = str(name_or_path)
+    path = data_path(f"scenarios/{text}.toml") if text in BUILTIN else Path(text)
+    f = str(path)
+    t = read_toml(path)
+    check_keys(
+        t, ("duration", "steady_state_from", "initial_pose", "initial_wheel_speeds", "target", "slip", "plant"),
+        f, required=("duration", "initial_pose", "target", "slip"),
+    )
+    duration = number(t["duration"], f, "duration", positive=True)
+    ss = number(t.get("steady_state_from", duration / 2), f, "steady_state_from", nonnegative=True)
+    if ss >= duration:
+        raise InputError(f, "steady_state_from", f"must be before the end of the run ({duration} s)")
+    target = t["target"]
+    if not isinstance(target, dict):
+        raise InputError(f, "target", "must be a table with x and y")
+    check_keys(target, ("x", "y"), f, prefix="target.", required=("x", "y"))
+    slip = t["slip"]
+    if not isinstance(slip, dict):
+        raise InputError(f, "slip", "must be a table with gamma_R, gamma_L, eta")
+    check_keys(slip, ("gamma_R", "gamma_L", "eta"), f, prefix="slip.")
+    plant = t.get("plant", {})
+    check_keys(plant, ("tau_max", "tau_dist"), f, prefix="plant.")
+    return Scenario(
+        name=path.stem,
+        duration=duration,
+        steady_state_from=ss,
+        initial_pose=_pair(t["initial_pose"], 3, f, "initial_pose"),
+        initial_wheel_speeds=_pair(t.get("initial_wheel_speeds", [0.0, 0.0]), 2, f, "initial_wheel_speeds"),
+        target=(_signal(target["x"], f, "target.x"), _signal(target["y"], f, "target.y")),
+        slip=tuple(_signal(slip.get(k, {}), f, f"slip.{k}") for k in ("gamma_R", "gamma_L", "eta")),
+        tau_max=number(plant.get("tau_max", 0.0), f, "plant.tau_max", nonnegative=True),
+        tau_dist=_pair(plant.get("tau_dist", [0.0, 0.0]), 2, f, "plant.tau_dist"),
+        source=f,
+    )
