@@ -111,6 +111,134 @@ def run_bench_cmd(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_simulate(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "simulate",
+        help="run one closed loop and write summary.json, timeseries.csv and figures",
+        description=(
+            "Simulate the WMR of (5) under wheel slip with one controller. The sampled mode runs "
+            "the controller step at --rate with a zero-order hold (the whole horizon is one CasADi "
+            "call); --controller-impl c or c-float runs the compiled C export in the loop instead; "
+            "the continuous mode uses a CasADi integrator and stops, with a reason, if it stalls."
+        ),
+        epilog=(
+            "examples:\n"
+            "  wmr-codegen simulate --scenario example1 --out runs/ex1\n"
+            "  wmr-codegen simulate --scenario example2 --controller linear --tau-max 30 --out runs/ex2-lin\n"
+            "  wmr-codegen simulate --scenario example1 --controller-impl c-float --out runs/sil\n"
+            "  wmr-codegen simulate --mode continuous --integrator cvodes --out runs/cont"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--scenario", default="example1", metavar="NAME|FILE", help="example1, example2 or a scenario TOML (default: example1)")
+    p.add_argument("--controller", choices=("proposed", "linear", "world"), help="control law (default: the config's, proposed)")
+    p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML (default: packaged, the paper's values with the guard on)")
+    p.add_argument("--mode", choices=("sampled", "continuous"), default="sampled")
+    p.add_argument("--integrator", choices=("cvodes", "idas", "rk", "collocation"), default="cvodes", help="for --mode continuous")
+    p.add_argument("--controller-impl", choices=("casadi", "c", "c-float"), default="casadi", help="sampled mode: who computes the step")
+    p.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="controller rate (default 1000)")
+    p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
+    p.add_argument("--tau-max", type=float, metavar="NM", help="actuator limit in the plant, per wheel (0 = none)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    return p
+
+
+@command("simulate")(_add_simulate)
+def run_simulate(args: argparse.Namespace) -> int:
+    import json
+
+    from wmr_codegen import Model
+    from wmr_codegen.controller.config import load_config
+    from wmr_codegen.controller.core import build_controller
+    from wmr_codegen.fsutil import write_directory_atomically
+    from wmr_codegen.sim.results import write_run
+    from wmr_codegen.sim.runner import simulate_continuous, simulate_sampled, simulate_sil
+    from wmr_codegen.sim.scenario import load_scenario
+
+    for name in ("rate", "duration"):
+        val = getattr(args, name)
+        if val is not None and not val > 0:
+            raise InputError("command line", f"--{name}", f"must be positive (got {val})")
+    if args.tau_max is not None and args.tau_max < 0:
+        raise InputError("command line", "--tau-max", f"must not be negative (got {args.tau_max})")
+    scenario = load_scenario(args.scenario)
+    if args.duration:
+        scenario = scenario.replace(duration=args.duration, steady_state_from=min(scenario.steady_state_from, args.duration / 2))
+    if args.tau_max is not None:
+        scenario = scenario.replace(tau_max=args.tau_max)
+    config = load_config(args.config)
+    if args.controller:
+        config = config.replace(law=args.controller)
+    model = Model.load()
+    controller = build_controller(model, config)
+    progress = lambda f: print(f"\rsimulating ... {100 * f:5.1f} %", end="", file=sys.stderr)  # noqa: E731
+    if args.mode == "continuous":
+        res = simulate_continuous(model, controller, scenario, integrator=args.integrator, progress=progress)
+    elif args.controller_impl == "casadi":
+        res = simulate_sampled(model, controller, scenario, rate=args.rate)
+    else:
+        import tempfile
+
+        from wmr_codegen.generate import render_all
+
+        # The C must be the export of this very configuration: export it into a scratch folder.
+        tmp = Path(tempfile.mkdtemp(prefix="wmr-sil-"))
+        rendered = render_all(model.params, config)
+        for rel, data in rendered.files.items():
+            if rel.startswith("c/"):
+                (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+                (tmp / rel).write_bytes(data)
+        precision = "float" if args.controller_impl == "c-float" else "double"
+        res = simulate_sil(model, controller, scenario, tmp / "c", precision, rate=args.rate, progress=progress)
+        ref = simulate_sampled(model, controller, scenario, rate=args.rate)
+        n = min(ref.x.shape[1], res.x.shape[1])
+        res.meta["max_abs_state_diff_vs_casadi"] = float(abs(ref.x[:, :n] - res.x[:, :n]).max())
+    print("", file=sys.stderr)
+    res.meta["c"] = model.params["c"]
+    title = f"{scenario.name}, {config.law}, {res.mode}"
+
+    def fill(tmp_dir: Path) -> None:
+        summary = write_run(res, scenario, tmp_dir, title, plots=not args.no_plots)
+        (tmp_dir / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "simulate"}) + "\n")
+        print(json.dumps({k: summary[k] for k in ("status", "message", "steady_state_max_abs_e", "max_abs_tau", "zeta1_min", "wall_s")}, indent=2))
+
+    write_directory_atomically(args.out, fill)
+    return 0 if res.status == "ok" else 1
+
+
+def _add_reproduce(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "reproduce",
+        help="the paper's Section 4: both examples, both comparisons, Fig. 14, a report",
+        description=(
+            "Run Example 1 (with the world-frame baseline) and Example 2 (with the linear [11] "
+            "baseline), as printed and in the documented tuned configuration, plus Fig. 14 without "
+            "boundary layers; write runs.json, report.md (paper vs measured) and the figures."
+        ),
+    )
+    p.add_argument("--out", type=Path, default=Path("reproduce"), metavar="DIR", help="output directory (default: ./reproduce)")
+    return p
+
+
+@command("reproduce")(_add_reproduce)
+def run_reproduce(args: argparse.Namespace) -> int:
+    import json
+
+    from wmr_codegen.fsutil import write_directory_atomically
+    from wmr_codegen.sim.reproduce import reproduce
+
+    done = {}
+
+    def fill(tmp: Path) -> None:
+        done.update(reproduce(tmp))
+        (tmp / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "reproduce"}) + "\n")
+
+    write_directory_atomically(args.out, fill)
+    print(f"wrote {args.out / 'report.md'} ({done['runs']} runs in {done['wall_s']:.1f} s)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from wmr_codegen import __version__
 

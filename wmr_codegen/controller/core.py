@@ -117,3 +117,10 @@ def build_controller(model: Model, cfg: ControllerConfig) -> Controller:
     adapt0 = np.concatenate([[cfg.Gamma_hat_0, cfg.gamma_hat_0], cfg.W0().ravel(order="F")])
     mem0 = np.concatenate([adapt0, [0.0, 0.0, 0.0]])
     return Controller(cfg, law, step, adapt0, mem0)
+
+
+def desired_velocity_function(model: Model, cfg: ControllerConfig) -> ca.Function:
+    """(pose, p_D, p_D', Gamma_hat) -> (v_d, e): the kinematic loop alone, (11)-(15), (36)."""
+    pose, p_D, pdot_D, G = ca.SX.sym("pose", 3), ca.SX.sym("p_D", 2), ca.SX.sym("pdot_D", 2), ca.SX.sym("Gamma_hat")
+    v_d, e, _ = _desired_velocity(model, cfg, pose, p_D, pdot_D, G)
+    return ca.Function("kinematic_loop", [pose, p_D, pdot_D, G], [v_d, e], ["pose", "p_D", "pdot_D", "Gamma_hat"], ["v_d", "e"])

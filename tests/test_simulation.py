@@ -1,0 +1,118 @@
+"""The closed-loop runner: convergence, agreement between modes, failure handling, SIL, CLI."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from wmr_codegen import Model
+from wmr_codegen.cli import main
+from wmr_codegen.controller.config import data_path, load_config
+from wmr_codegen.controller.core import build_controller
+from wmr_codegen.sim.results import summarize
+from wmr_codegen.sim.runner import simulate_continuous, simulate_sampled, simulate_sil
+from wmr_codegen.sim.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def model():
+    return Model.load()
+
+
+@pytest.fixture(scope="module")
+def controller(model):
+    return build_controller(model, load_config())
+
+
+def test_tuned_configuration_converges_and_meets_the_papers_example_1(model):
+    """Under a 30 N m limit, the tuned controller's error converges below the paper's numbers."""
+    sc = load_scenario("example1").replace(tau_max=30.0)
+    res = simulate_sampled(model, build_controller(model, load_config(data_path("controller_tuned.toml"))), sc)
+    s = summarize(res, sc)
+    assert s["status"] == "ok"
+    e = np.linalg.norm(res.diag[0:2], axis=0)
+    assert e[0] > 3.0  # it starts far away ...
+    assert np.max(e[res.t >= 30]) < 0.01 * e[0]  # ... and converges
+    assert np.max(e[res.t >= 30]) <= np.max(e[(res.t >= 20) & (res.t < 30)]) + 1e-3  # and stays there
+    assert s["steady_state_max_abs_e"][0] <= 0.025 and s["steady_state_max_abs_e"][1] <= 0.013
+    assert s["max_abs_tau"] <= 30.0 + 1e-9
+
+
+def test_sampled_mode_converges_to_the_continuous_mode_as_dt_shrinks(model, controller):
+    sc = load_scenario("example2").replace(duration=2.0)
+    cont = simulate_continuous(model, controller, sc, integrator="cvodes")
+    assert cont.status == "ok"
+    errs = []
+    for rate in (250.0, 1000.0, 4000.0):
+        s = simulate_sampled(model, controller, sc, rate=rate)
+        idx = [int(np.argmin(np.abs(s.t - t))) for t in cont.t[:-1]]
+        errs.append(float(np.abs(s.x[:3, idx] - cont.x[:3, :-1]).max()))
+    assert errs[2] < 0.02
+    assert errs[0] > 3 * errs[1] > 9 * errs[2] / 1.5  # first order in dt (zero-order hold)
+
+
+def test_a_failing_integrator_stops_says_why_and_keeps_what_it_computed(model, controller):
+    sc = load_scenario("example1").replace(duration=3.0)
+    res = simulate_continuous(model, controller, sc, integrator="cvodes", chunk=0.5, max_steps=40)
+    assert res.status == "stopped"
+    assert "cvodes" in res.message and "CV_TOO_MUCH_WORK" in res.message
+    assert res.t_reached < sc.duration
+    assert res.t.size >= 1 and np.all(np.isfinite(res.x))
+    assert res.t[-1] == res.t_reached
+
+
+def test_wall_time_cap_stops_a_slow_run(model, controller):
+    sc = load_scenario("example1").replace(duration=4.0)
+    res = simulate_continuous(model, controller, sc, integrator="rk", chunk=0.5, max_wall_s=0.0)
+    assert res.status == "stopped" and "wall-time cap" in res.message
+    assert 0 < res.t_reached < sc.duration and res.t.size > 1
+
+
+def test_software_in_the_loop_c_double_equals_casadi_and_float_stays_close(model, controller, repo):
+    sc = load_scenario("example1").replace(duration=3.0)
+    ref = simulate_sampled(model, controller, sc)
+    c_double = simulate_sil(model, controller, sc, repo / "generated" / "c", "double")
+    assert np.abs(c_double.x - ref.x).max() <= 1e-9
+    c_float = simulate_sil(model, controller, sc, repo / "generated" / "c", "float")
+    assert c_float.status == "ok"
+    # Stated bound for float32 in the loop: 0.25 m over the violent first 3 s (measured 0.09).
+    assert np.abs(c_float.x[:2] - ref.x[:2]).max() <= 0.25
+
+
+def test_simulate_cli_writes_summary_timeseries_and_figures(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["simulate", "--scenario", "example1", "--duration", "2", "--tau-max", "30", "--out", str(out)])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("steady_state_max_abs_e", "rms_e", "peak_tau", "max_abs_tau", "saturated_fraction", "zeta1_min",
+                "zeta1_crossed_zero", "final_Gamma_hat", "final_gamma_hat", "final_W_hat_fro", "wall_s", "realtime_factor"):
+        assert key in summary
+    assert summary["max_abs_tau"] <= 30.0 and 0 <= summary["saturated_fraction"] <= 1
+    lines = (out / "timeseries.csv").read_text().splitlines()
+    assert lines[0].startswith("t,x_M,y_M") and len(lines) > 1000
+    assert {"trajectory.png", "errors.png", "torques.png"} <= {p.name for p in out.iterdir()}
+
+
+def test_simulate_rejects_a_bad_scenario_with_one_line_and_exit_2(tmp_path, capsys):
+    bad = tmp_path / "s.toml"
+    bad.write_text((data_path("scenarios/example1.toml")).read_text().replace("duration = 40.0", "duration = -1"))
+    assert main(["simulate", "--scenario", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "s.toml" in err and "'duration'" in err and "positive" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_reproduce_writes_runs_and_a_report(tmp_path, capsys):
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--out", str(out)]) == 0
+    runs = json.loads((out / "runs.json").read_text())
+    assert {(r["example"], r["controller"]) for r in runs} >= {("example1", "proposed"), ("example1", "world"), ("example2", "linear")}
+    assert any(r["variant"] == "as-printed" for r in runs) and any(r["variant"] == "no-boundary-layers" for r in runs)
+    for r in runs:
+        assert (out / r["dir"] / "summary.json").is_file()
+    report = (out / "report.md").read_text()
+    assert "Paper vs measured" in report and "[0.025, 0.013]" in report
+    for line in report.splitlines():
+        if line.startswith("![") :
+            assert (out / line.split("(")[1].rstrip(")")).is_file()

@@ -1,0 +1,116 @@
+"""What a run writes: summary.json, timeseries.csv and figures."""
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from wmr_codegen.controller.core import DIAG_NAMES
+from wmr_codegen.sim.runner import SimResult
+from wmr_codegen.sim.scenario import Scenario
+
+
+def summarize(res: SimResult, scenario: Scenario) -> dict:
+    """The figures of a run; the steady-state window is t >= scenario.steady_state_from."""
+    e, ss = res.diag[0:2], res.t >= scenario.steady_state_from
+    zeta1 = res.diag[8]
+    peak_idx = np.argmax(np.abs(res.tau_applied), axis=1) if res.t.size else [0, 0]
+    sat = None
+    if scenario.tau_max > 0 and res.t.size:
+        sat = float(np.mean(np.any(np.abs(res.tau) > scenario.tau_max, axis=0)))
+    wall = res.wall_s
+    reached = res.t_reached
+    return {
+        "status": res.status,
+        "message": res.message,
+        "mode": res.mode,
+        "t_reached": reached,
+        "duration": scenario.duration,
+        "steady_state_from": scenario.steady_state_from,
+        "steady_state_max_abs_e": np.abs(e[:, ss]).max(axis=1).tolist() if ss.any() else None,
+        "rms_e": np.sqrt(np.mean(e[:, ss] ** 2, axis=1)).tolist() if ss.any() else None,
+        "peak_tau": [float(res.tau_applied[i, peak_idx[i]]) for i in range(2)] if res.t.size else None,
+        "max_abs_tau": float(np.abs(res.tau_applied).max()) if res.t.size else None,
+        "peak_tau_commanded": float(np.abs(res.tau).max()) if res.t.size else None,
+        "saturated_fraction": sat,
+        "zeta1_min": float(zeta1.min()) if res.t.size else None,
+        "zeta1_crossed_zero": bool(np.any(zeta1 <= 0)) if res.t.size else None,
+        "v_d_max_abs": float(np.abs(res.diag[4:6]).max()) if res.t.size else None,
+        "final_Gamma_hat": float(res.gains[0, -1]) if res.t.size else None,
+        "final_gamma_hat": float(res.gains[1, -1]) if res.t.size else None,
+        "final_W_hat_fro": float(res.gains[2, -1]) if res.t.size else None,
+        "wall_s": wall,
+        "realtime_factor": reached / wall if wall > 0 else None,
+        **{k: v for k, v in res.meta.items() if isinstance(v, (int, float, str))},
+    }
+
+
+def timeseries_csv(res: SimResult, every: int = 1) -> str:
+    """One row per sample (or per `every` samples): time, state, torques, diagnostics, gains."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["t", "x_M", "y_M", "theta", "phidot_R", "phidot_L", "tau_R", "tau_L", "tau_applied_R", "tau_applied_L",
+                *DIAG_NAMES, "Gamma_hat", "gamma_hat", "W_hat_fro"])
+    data = np.vstack([res.t, res.x, res.tau, res.tau_applied, res.diag, res.gains])[:, ::every]
+    for col in data.T:
+        w.writerow([f"{v:.9g}" for v in col])
+    return buf.getvalue()
+
+
+def target_path(scenario: Scenario, t: np.ndarray) -> np.ndarray:
+    return np.array([[float(s.value(tt)) for tt in t] for s in scenario.target])
+
+
+def plot_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str) -> list[str]:
+    """trajectory.png, errors.png, torques.png, velocity_errors.png; returns the names."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = []
+    every = max(1, res.t.size // 4000)
+    t = res.t[::every]
+    c = res.meta.get("c", 0.5)
+    th = res.x[2, ::every]
+    P = res.x[0:2, ::every] + c * np.vstack([np.cos(th), np.sin(th)])
+    D = target_path(scenario, t)
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    ax.plot(D[0], D[1], "k--", label="target D")
+    ax.plot(P[0], P[1], label="point P")
+    ax.set(xlabel="x (m)", ylabel="y (m)", title=f"{title}: trajectory", aspect="equal")
+    ax.legend()
+    fig.savefig(out_dir / "trajectory.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    names.append("trajectory.png")
+
+    for fname, rows, labels, ylabel in (
+        ("errors.png", res.diag[0:2, ::every], ["e1", "e2"], "position error e (m)"),
+        ("torques.png", res.tau_applied[:, ::every], ["tau_R", "tau_L"], "torque (N m)"),
+        ("velocity_errors.png", res.diag[2:4, ::every], ["s_R", "s_L"], "velocity error s (rad/s)"),
+    ):
+        fig, ax = plt.subplots(figsize=(7, 3.2))
+        for row, lab in zip(rows, labels):
+            ax.plot(t, row, label=lab, lw=0.9)
+        ax.set(xlabel="t (s)", ylabel=ylabel, title=f"{title}: {ylabel}")
+        ax.axvline(scenario.steady_state_from, color="grey", lw=0.5, ls=":")
+        ax.legend()
+        fig.savefig(out_dir / fname, dpi=110, bbox_inches="tight")
+        plt.close(fig)
+        names.append(fname)
+    return names
+
+
+def write_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str, plots: bool = True) -> dict:
+    """Write summary.json, timeseries.csv and the figures of one run into out_dir."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary = summarize(res, scenario)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out_dir / "timeseries.csv").write_text(timeseries_csv(res, every=max(1, res.t.size // 8000)))
+    if plots:
+        summary["figures"] = plot_run(res, scenario, out_dir, title)
+    return summary
