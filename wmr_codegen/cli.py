@@ -180,15 +180,16 @@ def run_simulate(args: argparse.Namespace) -> int:
     else:
         import tempfile
 
-        from wmr_codegen.generate import render_all
+        from wmr_codegen.cexport import c_banner_lines, render_c
+        from wmr_codegen.generate import inputs_hash, tool_versions
 
-        # The C must be the export of this very configuration: export it into a scratch folder.
+        # The C must be the export of this very configuration: export the controller
+        # already built above into a scratch folder (no second SymPy derivation).
         tmp = Path(tempfile.mkdtemp(prefix="wmr-sil-"))
-        rendered = render_all(model.params, config)
-        for rel, data in rendered.files.items():
-            if rel.startswith("c/"):
-                (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
-                (tmp / rel).write_bytes(data)
+        digest = inputs_hash(model.params, {"config": config.to_dict()})
+        for rel, data in render_c(controller, c_banner_lines(tool_versions(), digest, config.law), digest).items():
+            (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+            (tmp / rel).write_bytes(data)
         precision = "float" if args.controller_impl == "c-float" else "double"
         res = simulate_sil(model, controller, scenario, tmp / "c", precision, rate=args.rate, progress=progress)
         ref = simulate_sampled(model, controller, scenario, rate=args.rate)

@@ -112,7 +112,6 @@ def build_controller(model: Model, cfg: ControllerConfig) -> Controller:
         "wmr_step", [meas, ref, mem, dt], [tau_k, mem_next, diag_k],
         ["meas", "ref", "mem", "dt"], ["tau", "mem_next", "diag"],
     )
-    step = step.expand() if isinstance(step, ca.Function) and not step.is_a("SXFunction") else step
 
     adapt0 = np.concatenate([[cfg.Gamma_hat_0, cfg.gamma_hat_0], cfg.W0().ravel(order="F")])
     mem0 = np.concatenate([adapt0, [0.0, 0.0, 0.0]])
