@@ -86,11 +86,14 @@ def test_simulate_cli_writes_summary_timeseries_and_figures(tmp_path, capsys):
     assert code == 0
     summary = json.loads((out / "summary.json").read_text())
     for key in ("steady_state_max_abs_e", "rms_e", "peak_tau", "max_abs_tau", "saturated_fraction", "zeta1_min",
-                "zeta1_crossed_zero", "final_Gamma_hat", "final_gamma_hat", "final_W_hat_fro", "wall_s", "realtime_factor"):
+                "zeta1_crossed_zero", "final_Gamma_hat", "final_gamma_hat", "final_W_hat_fro", "wall_s", "realtime_factor",
+                "steady_state_peak_abs_tau", "steady_state_saturated_fraction", "tau_variation", "gain_drift",
+                "clipped_fraction", "clipped_sign_changes_per_s"):
         assert key in summary
+    assert summary["controller_impl"] == "casadi"
     assert summary["max_abs_tau"] <= 30.0 and 0 <= summary["saturated_fraction"] <= 1
     lines = (out / "timeseries.csv").read_text().splitlines()
-    assert lines[0].startswith("t,x_M,y_M") and len(lines) > 1000
+    assert lines[0].startswith("t,x_M,y_M") and len(lines) == 1 + 2000  # every sample by default
     assert {"trajectory.png", "errors.png", "torques.png"} <= {p.name for p in out.iterdir()}
 
 

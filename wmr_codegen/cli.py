@@ -10,6 +10,12 @@ from wmr_codegen.errors import InputError
 
 EXIT_BAD_INPUT = 2
 EXIT_STALE = 1
+# What `simulate` prints of summary.json: the error, and the torque judged as a motor would.
+SUMMARY_KEYS_SHOWN = (
+    "status", "message", "controller_impl", "steady_state_max_abs_e", "steady_state_peak_abs_tau",
+    "steady_state_saturated_fraction", "tau_variation", "gain_drift", "clipped_fraction",
+    "clipped_sign_changes_per_s", "peak_tau_commanded", "zeta1_min", "wall_s",
+)
 
 Command = Callable[[argparse.Namespace], int]
 _COMMANDS: dict[str, tuple[Callable[[argparse._SubParsersAction], argparse.ArgumentParser], Command]] = {}
@@ -140,6 +146,8 @@ def _add_simulate(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
     p.add_argument("--tau-max", type=float, metavar="NM", help="actuator limit in the plant, per wheel (0 = none)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--every", type=int, default=1, metavar="N",
+                   help="write every Nth sample to timeseries.csv (default 1: every sample; summary.json and the figures always use every sample)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     return p
 
@@ -160,6 +168,8 @@ def run_simulate(args: argparse.Namespace) -> int:
         val = getattr(args, name)
         if val is not None and not val > 0:
             raise InputError("command line", f"--{name}", f"must be positive (got {val})")
+    if args.every < 1:
+        raise InputError("command line", "--every", f"must be a whole number of at least 1 (got {args.every})")
     if args.tau_max is not None and args.tau_max < 0:
         raise InputError("command line", "--tau-max", f"must not be negative (got {args.tau_max})")
     scenario = load_scenario(args.scenario)
@@ -200,9 +210,9 @@ def run_simulate(args: argparse.Namespace) -> int:
     title = f"{scenario.name}, {config.law}, {res.mode}"
 
     def fill(tmp_dir: Path) -> None:
-        summary = write_run(res, scenario, tmp_dir, title, plots=not args.no_plots)
+        summary = write_run(res, scenario, tmp_dir, title, plots=not args.no_plots, every=args.every)
         (tmp_dir / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "simulate"}) + "\n")
-        print(json.dumps({k: summary[k] for k in ("status", "message", "steady_state_max_abs_e", "max_abs_tau", "zeta1_min", "wall_s")}, indent=2))
+        print(json.dumps({k: summary[k] for k in SUMMARY_KEYS_SHOWN}, indent=2))
 
     write_directory_atomically(args.out, fill)
     return 0 if res.status == "ok" else 1

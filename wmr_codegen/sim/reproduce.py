@@ -12,12 +12,15 @@ import numpy as np
 from wmr_codegen.controller.config import ControllerConfig, as_printed_config_path, data_path, load_config
 from wmr_codegen.controller.core import build_controller
 from wmr_codegen.model import Model
+from wmr_codegen.sim.envelope import plot_signal
 from wmr_codegen.sim.kinematic_floor import perfect_velocity_tracking
 from wmr_codegen.sim.results import target_path, write_run
 from wmr_codegen.sim.runner import SimResult, simulate_sampled
 from wmr_codegen.sim.scenario import Scenario, load_scenario
 
 TUNED_TAU_MAX = 30.0  # N m, the actuator limit the working configuration must live with
+# timeseries.csv of each run keeps every 10th sample (4000 rows): summary.json and the figures use every sample.
+CSV_EVERY = 10
 
 # Numbers the paper reports in Section 4: (example, controller) -> {figure: value}.
 PAPER = {
@@ -83,9 +86,8 @@ def _figure(out: Path, name: str, runs: list[Run], kind: str, title: str) -> str
         ax.plot(D[0], D[1], "k--", label="target D")
         for r in runs:
             res = r.result
-            k = max(1, res.t.size // 4000)
             c = r.result.meta.get("c", 0.5)
-            P = res.x[0:2, ::k] + c * np.vstack([np.cos(res.x[2, ::k]), np.sin(res.x[2, ::k])])
+            P = res.x[0:2] + c * np.vstack([np.cos(res.x[2]), np.sin(res.x[2])])
             ax.plot(P[0], P[1], label=f"P, {LABEL[r.controller]}", lw=1)
         ax.set(xlabel="x (m)", ylabel="y (m)", title=title)
         ax.axis("equal")
@@ -95,11 +97,10 @@ def _figure(out: Path, name: str, runs: list[Run], kind: str, title: str) -> str
         fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
         for r in runs:
             res = r.result
-            k = max(1, res.t.size // 4000)
-            data = getattr(res, rows[2])[rows[0], ::k]
+            data = getattr(res, rows[2])[rows[0]]
             lab = LABEL[r.controller] + ("" if r.variant in ("as-printed", "tuned") else f" ({r.variant})")
             for i, ax in enumerate(axes):
-                ax.plot(res.t[::k], data[i], lw=0.8, label=lab)
+                plot_signal(ax, res.t, data[i], label=lab)
         for i, ax in enumerate(axes):
             sub = ["_1", "_2"] if rows[1] != "tau" else ["_R", "_L"]
             ax.set_ylabel(f"{rows[1]}{sub[i]}")
@@ -121,7 +122,7 @@ def reproduce(out: Path, say=lambda msg: print(msg, file=sys.stderr)) -> dict:
         t0 = time.perf_counter()
         r.result = simulate_sampled(model, build_controller(model, r.config), r.scenario)
         r.result.meta["c"] = model.params["c"]
-        r.summary = write_run(r.result, r.scenario, out / r.dir, f"{r.example}, {LABEL[r.controller]}, {r.variant}")
+        r.summary = write_run(r.result, r.scenario, out / r.dir, f"{r.example}, {LABEL[r.controller]}, {r.variant}", every=CSV_EVERY)
         say(f"[{i}/{len(runs)}] {r.dir:<40s} {time.perf_counter() - t0:5.1f} s  {r.result.status}")
     say("kinematic slip floor (v = v_d)")
     floors = {}

@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from wmr_codegen.controller.core import DIAG_NAMES
+from wmr_codegen.sim.envelope import plot_signal
+from wmr_codegen.sim.metrics import torque_metrics
 from wmr_codegen.sim.runner import SimResult
 from wmr_codegen.sim.scenario import Scenario
 
@@ -42,6 +44,8 @@ def summarize(res: SimResult, scenario: Scenario) -> dict:
         "final_Gamma_hat": float(res.gains[0, -1]) if res.t.size else None,
         "final_gamma_hat": float(res.gains[1, -1]) if res.t.size else None,
         "final_W_hat_fro": float(res.gains[2, -1]) if res.t.size else None,
+        "controller_impl": res.meta.get("controller_impl", "casadi"),
+        **torque_metrics(res.t, res.tau, res.tau_applied, res.gains[1], res.gains[0], scenario.tau_max, scenario.steady_state_from),
         "wall_s": wall,
         "realtime_factor": reached / wall if wall > 0 else None,
         **{k: v for k, v in res.meta.items() if isinstance(v, (int, float, str))},
@@ -72,16 +76,15 @@ def plot_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str) -> l
     import matplotlib.pyplot as plt
 
     names = []
-    every = max(1, res.t.size // 4000)
-    t = res.t[::every]
+    t = res.t
     c = res.meta.get("c", 0.5)
-    th = res.x[2, ::every]
-    P = res.x[0:2, ::every] + c * np.vstack([np.cos(th), np.sin(th)])
-    D = target_path(scenario, t)
+    th = res.x[2]
+    P = res.x[0:2] + c * np.vstack([np.cos(th), np.sin(th)])
+    D = target_path(scenario, t[:: max(1, t.size // 2000)])
 
     fig, ax = plt.subplots(figsize=(6, 5))
     ax.plot(D[0], D[1], "k--", label="target D")
-    ax.plot(P[0], P[1], label="point P")
+    ax.plot(P[0], P[1], label="point P", lw=0.9)
     ax.set(xlabel="x (m)", ylabel="y (m)", title=f"{title}: trajectory", aspect="equal")
     ax.legend()
     fig.savefig(out_dir / "trajectory.png", dpi=110, bbox_inches="tight")
@@ -89,14 +92,14 @@ def plot_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str) -> l
     names.append("trajectory.png")
 
     for fname, rows, labels, ylabel in (
-        ("errors.png", res.diag[0:2, ::every], ["e1", "e2"], "position error e (m)"),
-        ("torques.png", res.tau_applied[:, ::every], ["tau_R", "tau_L"], "torque (N m)"),
-        ("velocity_errors.png", res.diag[2:4, ::every], ["s_R", "s_L"], "velocity error s (rad/s)"),
+        ("errors.png", res.diag[0:2], ["e1", "e2"], "position error e (m)"),
+        ("torques.png", res.tau_applied, ["tau_R", "tau_L"], "applied torque (N m)"),
+        ("velocity_errors.png", res.diag[2:4], ["s_R", "s_L"], "velocity error s (rad/s)"),
     ):
         fig, ax = plt.subplots(figsize=(7, 3.2))
         for row, lab in zip(rows, labels):
-            ax.plot(t, row, label=lab, lw=0.9)
-        ax.set(xlabel="t (s)", ylabel=ylabel, title=f"{title}: {ylabel}")
+            plot_signal(ax, t, row, label=lab)
+        ax.set(xlabel="t (s)", ylabel=ylabel, title=f"{title}: {ylabel} (min/max per column)")
         ax.axvline(scenario.steady_state_from, color="grey", lw=0.5, ls=":")
         ax.legend()
         fig.savefig(out_dir / fname, dpi=110, bbox_inches="tight")
@@ -105,12 +108,12 @@ def plot_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str) -> l
     return names
 
 
-def write_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str, plots: bool = True) -> dict:
-    """Write summary.json, timeseries.csv and the figures of one run into out_dir."""
+def write_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str, plots: bool = True, every: int = 1) -> dict:
+    """Write summary.json, timeseries.csv (every `every`-th sample; 1 = all) and the figures into out_dir."""
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = summarize(res, scenario)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    (out_dir / "timeseries.csv").write_text(timeseries_csv(res, every=max(1, res.t.size // 8000)))
+    (out_dir / "timeseries.csv").write_text(timeseries_csv(res, every=every))
     if plots:
         summary["figures"] = plot_run(res, scenario, out_dir, title)
     return summary

@@ -92,7 +92,7 @@ def simulate_sampled(
     t0 = time.perf_counter()
     Z, Y = F.mapaccum(n)(np.r_[scenario.initial_state(), controller.mem0], ca.DM(times).T)
     wall = time.perf_counter() - t0
-    return _sampled_result(np.array(Y), times, controller, wall, "sampled", {"rate": rate, "substeps": substeps})
+    return _sampled_result(np.array(Y), times, controller, wall, "sampled", {"rate": rate, "substeps": substeps, "controller_impl": "casadi"})
 
 
 def _sampled_result(Y: np.ndarray, times, controller: Controller, wall: float, mode: str, meta: dict) -> SimResult:
@@ -145,7 +145,8 @@ def simulate_sil(
             Y = Y[:, : k + 1]
             break
     wall = time.perf_counter() - t0
-    return _sampled_result(Y, times[: Y.shape[1]], controller, wall, f"sil-{precision}", {"rate": rate, "substeps": substeps})
+    return _sampled_result(Y, times[: Y.shape[1]], controller, wall, f"sil-{precision}",
+                          {"rate": rate, "substeps": substeps, "controller_impl": "c" if precision == "double" else "c-float"})
 
 
 def integrator_options(name: str, chunk: float, max_steps: int) -> dict:
@@ -225,7 +226,7 @@ def simulate_continuous(
             break
     wall = time.perf_counter() - t0
     Y = np.array(cols).T
-    res = _sampled_result(Y, np.array(times), controller, wall, f"continuous-{integrator}", {"integrator": integrator, "output_dt": output_dt})
+    res = _sampled_result(Y, np.array(times), controller, wall, f"continuous-{integrator}", {"integrator": integrator, "output_dt": output_dt, "controller_impl": "casadi"})
     if status != "ok":
         res.status, res.message, res.t_reached = status, msg, float(times[-1])
     return res
