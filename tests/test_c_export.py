@@ -11,15 +11,16 @@ import pytest
 from wmr_codegen import Model
 from wmr_codegen.cbuild import FLOAT_FLAGS, STRICT_FLAGS, CompileError, compiler, load_controller
 from wmr_codegen.cexport import c_banner_lines, render_c
-from wmr_codegen.controller.config import as_printed_config_path, load_config
+from wmr_codegen.controller.config import as_printed_config_path, load_config, paper_config_path
 from wmr_codegen.controller.core import N_DIAG, build_controller
 from wmr_codegen.generate import tool_versions
 
 CONFIGS = {
     "default": lambda: load_config(),
+    "paper": lambda: load_config(paper_config_path()),
     "as-printed": lambda: load_config(as_printed_config_path()),
-    "linear": lambda: load_config().replace(law="linear"),
-    "world": lambda: load_config().replace(law="world", v_max=30.0),
+    "linear": lambda: load_config(paper_config_path()).replace(law="linear"),
+    "world": lambda: load_config(paper_config_path()).replace(law="world", v_max=30.0),
 }
 
 

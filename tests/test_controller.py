@@ -7,7 +7,7 @@ import pytest
 
 from wmr_codegen import Model
 from wmr_codegen.controller import laws
-from wmr_codegen.controller.config import ControllerConfig, as_printed_config_path, load_config
+from wmr_codegen.controller.config import ControllerConfig, as_printed_config_path, load_config, paper_config_path
 from wmr_codegen.controller.core import build_controller
 from wmr_codegen.errors import InputError
 from wmr_codegen.sim.runner import simulate_sampled
@@ -56,7 +56,7 @@ def test_kinematic_law_gives_error_dynamics_16_without_slip(model):
 
 
 def test_world_frame_law_makes_P_converge_exponentially_without_slip(model):
-    cfg = load_config().replace(law="world")
+    cfg = load_config(paper_config_path()).replace(law="world")
     ctl = build_controller(model, cfg)
     c, r, b = (model.params[k] for k in ("c", "r", "b"))
     rng = np.random.default_rng(6)
@@ -72,7 +72,7 @@ def test_world_frame_law_makes_P_converge_exponentially_without_slip(model):
 
 def test_vd_dot_equals_the_derivative_of_vd_along_a_no_slip_motion(model):
     """v_d' by AD equals a central difference of v_d along the known kinematics."""
-    ctl = build_controller(model, load_config())
+    ctl = build_controller(model, load_config(paper_config_path()))
     sc = load_scenario("example2")
     meas = np.array([0.3, -0.2, 0.4, 2.0, 3.0])
     adapt = ctl.adapt0.copy()
@@ -92,7 +92,7 @@ def test_vd_dot_equals_the_derivative_of_vd_along_a_no_slip_motion(model):
 
 
 def test_linear_variant_replaces_sgn_alpha_by_s(model):
-    base = load_config()
+    base = load_config(paper_config_path())
     prop, lin = build_controller(model, base), build_controller(model, base.replace(law="linear"))
     meas, ref = np.array([0, 0, 0.1, 3.0, 1.0]), np.array([2.0, 0.5, 0.4, 0.3])
     tp, _, dp = (np.array(o).ravel() for o in prop.law(meas, ref, [0, 0], prop.adapt0))
@@ -103,7 +103,7 @@ def test_linear_variant_replaces_sgn_alpha_by_s(model):
 
 
 def test_sampled_step_is_explicit_euler_of_the_continuous_law(model):
-    ctl = build_controller(model, load_config())
+    ctl = build_controller(model, load_config(paper_config_path()))
     meas, ref, dt = np.array([0.1, 0.2, 0.3, 1.0, 2.0]), np.array([3.0, 1.0, 0.4, 0.3]), 1e-3
     mem = ctl.mem0.copy()
     mem[-3:] = [0.39, 0.31, 1.0]
@@ -120,7 +120,7 @@ def test_weight_law_sign_from_the_proof_keeps_weights_bounded_and_the_printed_si
     sc = load_scenario("example1").replace(duration=10.0)
     runs = {}
     for sign in (1, -1):
-        ctl = build_controller(model, load_config().replace(weight_law_sign=sign, v_max=20.0))
+        ctl = build_controller(model, load_config(paper_config_path()).replace(weight_law_sign=sign, v_max=20.0))
         runs[sign] = simulate_sampled(model, ctl, sc)
     good, bad = runs[1], runs[-1]
     late = good.t >= 5.0
@@ -133,7 +133,7 @@ def test_weight_law_sign_from_the_proof_keeps_weights_bounded_and_the_printed_si
 
 def test_config_rejects_unknown_options(tmp_path):
     with pytest.raises(TypeError, match="unknown controller option"):
-        load_config().replace(gain=3)
+        load_config(paper_config_path()).replace(gain=3)
     f = tmp_path / "c.toml"
     f.write_text("[dynamic]\nK = [3.0, 3.0]\nkapa = 0.1\n")
     with pytest.raises(InputError, match=r"key 'dynamic.kapa': unknown key"):
@@ -144,7 +144,7 @@ def test_config_rejects_unknown_options(tmp_path):
 
 
 def test_defaults_are_the_papers_section_4_values():
-    cfg = load_config()
+    cfg = load_config(paper_config_path())
     assert cfg.K == (3.0, 3.0) and cfg.Lambda == (5.0, 5.0) and cfg.alpha == pytest.approx(1 / 3)
     assert (cfg.H, cfg.P, cfg.Gamma_hat_0, cfg.gamma_hat_0, cfg.psi, cfg.kappa, cfg.Q) == (0.1, 1.0, 0.5, 2.0, 0.05, 0.05, 2.0)
     assert cfg.hidden == 20 and cfg.n_sigma == 21

@@ -8,7 +8,7 @@ import pytest
 
 from wmr_codegen import Model
 from wmr_codegen.cli import main
-from wmr_codegen.controller.config import data_path, load_config
+from wmr_codegen.controller.config import data_path, load_config, paper_config_path
 from wmr_codegen.controller.core import build_controller
 from wmr_codegen.sim.results import summarize
 from wmr_codegen.sim.runner import simulate_continuous, simulate_sampled, simulate_sil
@@ -22,7 +22,7 @@ def model():
 
 @pytest.fixture(scope="module")
 def controller(model):
-    return build_controller(model, load_config())
+    return build_controller(model, load_config(paper_config_path()))
 
 
 def test_tuned_configuration_converges_and_meets_the_papers_example_1(model):
@@ -69,15 +69,16 @@ def test_wall_time_cap_stops_a_slow_run(model, controller):
     assert 0 < res.t_reached < sc.duration and res.t.size > 1
 
 
-def test_software_in_the_loop_c_double_equals_casadi_and_float_stays_close(model, controller, repo):
+def test_software_in_the_loop_c_double_equals_casadi_and_float_stays_close(model, repo):
+    controller = build_controller(model, load_config())  # what generated/c was exported from
     sc = load_scenario("example1").replace(duration=3.0)
     ref = simulate_sampled(model, controller, sc)
     c_double = simulate_sil(model, controller, sc, repo / "generated" / "c", "double")
     assert np.abs(c_double.x - ref.x).max() <= 1e-9
     c_float = simulate_sil(model, controller, sc, repo / "generated" / "c", "float")
     assert c_float.status == "ok"
-    # Stated bound for float32 in the loop: 0.25 m over the violent first 3 s (measured 0.09).
-    assert np.abs(c_float.x[:2] - ref.x[:2]).max() <= 0.25
+    # Stated bound for float32 in the loop: 1 mm (the smooth default; measured 0.33 mm over 40 s).
+    assert np.abs(c_float.x[:2] - ref.x[:2]).max() <= 1e-3
 
 
 def test_simulate_cli_writes_summary_timeseries_and_figures(tmp_path, capsys):

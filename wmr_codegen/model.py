@@ -119,7 +119,7 @@ class Model:
 
     def det_h(self, zeta: ArrayLike) -> float:
         """det h(zeta) = -zeta_1 r^2 / (2b) (Remark 2 with the sign corrected)."""
-        return float(self._call("det_h", _vec(zeta, 2, "zeta")))
+        return float(np.asarray(self._call("det_h", _vec(zeta, 2, "zeta"))).item())
 
     def chi(self, zeta: ArrayLike, slip: ArrayLike) -> np.ndarray:
         """chi(zeta, slip) of (12), 2-vector."""

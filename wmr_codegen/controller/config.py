@@ -14,6 +14,7 @@ from wmr_codegen.tomlio import check_keys, number, read_toml
 
 LAWS = ("proposed", "linear", "world")
 GUARDS = ("damped", "none")
+H_AT = ("measured", "target")
 N_INPUTS = 6  # x = [v, v_d, v_d'] of (17)
 N_OUTPUTS = 2
 
@@ -28,12 +29,16 @@ class ControllerConfig:
     H: float = 0.1
     Gamma_hat_0: float = 0.5
     psi: float = 0.05
+    h_at: str = "measured"  # h of (12) at the measured zeta (as printed) or at zeta_d = (c, 0)
+    slip_gain: float = 0.0  # 1/s^2, rate of the slip estimate chi_hat' = slip_gain e; 0 = no estimate
+    slip_max: float = 0.0  # m/s, projection radius of chi_hat (the bound Gamma of Assumption 4); 0 = none
     # dynamic loop (19), (20), (37)
     K: tuple[float, float] = (3.0, 3.0)
     alpha: float = 1.0 / 3.0
     P: float = 1.0
     gamma_hat_0: float = 2.0
     kappa: float = 0.05
+    sample_gain: float = 0.0  # rho: chord gains inside the layers <= rho lambda_min(M)/dt; 0 = off
     # RBF network (6)-(10), (23)
     hidden: int = 20
     input_scale: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 20.0, 20.0)
@@ -48,8 +53,23 @@ class ControllerConfig:
     singularity: str = "damped"
     mu: float = 0.02
     v_max: float = 0.0
+    # robust adaptation: dead zone in the boundary layers, projection onto bounds
+    dead_zone: bool = False
+    Gamma_hat_max: float = 0.0
+    gamma_hat_max: float = 0.0
+    W_max: float = 0.0
 
     # Derived quantities --------------------------------------------------
+    @property
+    def n_adapt(self) -> int:
+        """Length of adapt = [Gamma_hat, gamma_hat, vec(W_hat), (chi_hat)]."""
+        return 2 + self.n_sigma * N_OUTPUTS + (2 if self.estimates_slip else 0)
+
+    @property
+    def estimates_slip(self) -> bool:
+        """Whether the kinematic loop carries the slip estimate chi_hat (two more states)."""
+        return self.slip_gain > 0 and self.law != "world"
+
     @property
     def n_sigma(self) -> int:
         """Length of sigma = [1, sigma_1..sigma_N] of (8)."""
@@ -78,10 +98,11 @@ class ControllerConfig:
 
 
 _SECTIONS: dict[str, tuple[str, ...]] = {
-    "kinematic": ("Lambda", "H", "Gamma_hat_0", "psi"),
-    "dynamic": ("K", "alpha", "P", "gamma_hat_0", "kappa"),
+    "kinematic": ("Lambda", "H", "Gamma_hat_0", "psi", "h_at", "slip_gain", "slip_max"),
+    "dynamic": ("K", "alpha", "P", "gamma_hat_0", "kappa", "sample_gain"),
     "rbf": ("hidden", "input_scale", "centre_span", "width", "Q", "weight_law_sign", "W0_low", "W0_high", "seed"),
     "guard": ("singularity", "mu", "v_max"),
+    "adaptation": ("dead_zone", "Gamma_hat_max", "gamma_hat_max", "W_max"),
 }
 
 
@@ -90,7 +111,13 @@ def data_path(name: str) -> Path:
 
 
 def default_config_path() -> Path:
-    return data_path("controller.toml")
+    """The default controller: smooth, chatter-free and unclipped under 30 N m (docs/DECISIONS.md, S)."""
+    return data_path("controller_smooth.toml")
+
+
+def paper_config_path() -> Path:
+    """The paper's Section 4 values with the proof's signs and the damped zeta_1 = 0 guard."""
+    return data_path("controller_paper.toml")
 
 
 def as_printed_config_path() -> Path:
@@ -145,7 +172,13 @@ def load_config(path: str | Path | None = None) -> ControllerConfig:
             if raw not in (1, -1) or isinstance(raw, bool):
                 raise InputError(f, key, f"must be 1 or -1 (got {raw!r})")
             cfg_kwargs[name] = int(raw)
-        elif name == "singularity":
+        elif name in ("singularity", "h_at"):
+            if not isinstance(raw, str):
+                raise InputError(f, key, f"not a string (got {raw!r})")
+            cfg_kwargs[name] = raw
+        elif name == "dead_zone":
+            if not isinstance(raw, bool):
+                raise InputError(f, key, f"must be true or false (got {raw!r})")
             cfg_kwargs[name] = raw
         else:
             cfg_kwargs[name] = number(raw, f, key)
@@ -158,6 +191,10 @@ def validate(cfg: ControllerConfig, file: str) -> ControllerConfig:
         raise InputError(file, "law", f"must be one of {', '.join(LAWS)} (got {cfg.law!r})")
     if cfg.singularity not in GUARDS:
         raise InputError(file, "guard.singularity", f"must be one of {', '.join(GUARDS)} (got {cfg.singularity!r})")
+    if cfg.h_at not in H_AT:
+        raise InputError(file, "kinematic.h_at", f"must be one of {', '.join(H_AT)} (got {cfg.h_at!r})")
+    if not 0 <= cfg.sample_gain < 1:
+        raise InputError(file, "dynamic.sample_gain", f"must satisfy 0 <= sample_gain < 1 (got {cfg.sample_gain!r})")
     if not 0 < cfg.alpha < 1:
         raise InputError(file, "dynamic.alpha", f"must satisfy 0 < alpha < 1 (got {cfg.alpha!r})")
     for key, val, strict in (
@@ -166,11 +203,22 @@ def validate(cfg: ControllerConfig, file: str) -> ControllerConfig:
         ("dynamic.gamma_hat_0", cfg.gamma_hat_0, False), ("dynamic.kappa", cfg.kappa, False),
         ("rbf.width", cfg.width, True), ("rbf.Q", cfg.Q, False), ("rbf.centre_span", cfg.centre_span, False),
         ("guard.mu", cfg.mu, cfg.singularity == "damped"), ("guard.v_max", cfg.v_max, False),
+        ("adaptation.Gamma_hat_max", cfg.Gamma_hat_max, False), ("adaptation.gamma_hat_max", cfg.gamma_hat_max, False),
+        ("adaptation.W_max", cfg.W_max, False),
+        ("kinematic.slip_gain", cfg.slip_gain, False), ("kinematic.slip_max", cfg.slip_max, False),
     ):
         if val < 0 or (strict and val == 0):
             raise InputError(file, key, f"must be {'positive' if strict else 'non-negative'} (got {val!r})")
     if not cfg.W0_low <= cfg.W0_high:
         raise InputError(file, "rbf.W0_high", "must not be below rbf.W0_low")
+    for key, cap, start in (
+        ("adaptation.Gamma_hat_max", cfg.Gamma_hat_max, cfg.Gamma_hat_0),
+        ("adaptation.gamma_hat_max", cfg.gamma_hat_max, cfg.gamma_hat_0),
+    ):
+        if 0 < cap < start:
+            raise InputError(file, key, f"must not be below the initial value {start!r} (got {cap!r})")
+    if 0 < cfg.W_max < float(np.linalg.norm(cfg.W0())):
+        raise InputError(file, "adaptation.W_max", f"must not be below |W_hat(0)|_F = {np.linalg.norm(cfg.W0()):.4g} (got {cfg.W_max!r})")
     for key, vec in (("kinematic.Lambda", cfg.Lambda), ("dynamic.K", cfg.K)):
         if len(vec) != 2 or min(vec) <= 0:
             raise InputError(file, key, "must be two positive numbers")

@@ -49,8 +49,14 @@ class Controller:
         return self.mem0.size
 
 
-def _desired_velocity(model: Model, cfg: ControllerConfig, pose, p_D, pdot_D, Gamma_hat):
-    """v_d of (14)/(36) for the body-frame laws, or of the world-frame baseline."""
+def _desired_velocity(model: Model, cfg: ControllerConfig, pose, p_D, pdot_D, Gamma_hat, chi_hat=None):
+    """v_d of (14)/(36) for the body-frame laws, or of the world-frame baseline.
+
+    With h_at = "target", h of (12) is evaluated at zeta_d = (c, 0) instead of
+    at the measured zeta: h(zeta) v = h(zeta_d) v + omega J e with J = [[0, 1], [-1, 0]],
+    and e^T J e = 0, so V' of (24) keeps its form while h(zeta_d) is never
+    singular (docs/DECISIONS.md, S3).
+    """
     p = model.params
     Lambda = ca.diag(ca.DM(cfg.Lambda))
     zeta = laws.body_frame_target(pose, p_D)
@@ -58,62 +64,123 @@ def _desired_velocity(model: Model, cfg: ControllerConfig, pose, p_D, pdot_D, Ga
     if cfg.law == "world":
         v_d = laws.world_frame_law(pose, p_D, pdot_D, Lambda, p["c"], p["r"], p["b"])
     else:
-        h = model.functions["h"](zeta)  # the derived h of (12)
-        h_inv = laws.invert_h(h, model.functions["det_h"](zeta), cfg.singularity, cfg.mu)
-        v_d = laws.kinematic_law(e, h_inv, laws.rotation(pose[2]), pdot_D, Lambda, Gamma_hat, cfg.psi)
-    return laws.bound_wheel_speeds(v_d, cfg.v_max), e, zeta
+        zeta_h = ca.vertcat(p["c"], 0) if cfg.h_at == "target" else zeta
+        h = model.functions["h"](zeta_h)  # the derived h of (12)
+        guard = "none" if cfg.h_at == "target" else cfg.singularity  # h(zeta_d) is regular
+        h_inv = laws.invert_h(h, model.functions["det_h"](zeta_h), guard, cfg.mu)
+        v_d = laws.kinematic_law(e, h_inv, laws.rotation(pose[2]), pdot_D, Lambda, Gamma_hat, cfg.psi, chi_hat)
+    excess = laws.wheel_speed_excess(v_d, cfg.v_max)
+    return v_d / excess, e, zeta, excess
 
 
-def build_controller(model: Model, cfg: ControllerConfig) -> Controller:
-    """Assemble Fig. 6 from the laws: kinematic loop, v_d', RBF, dynamic loop, adaptation."""
+def lambda_min_M(model: Model) -> float:
+    """M1 of Property 1, the smallest eigenvalue of the (nominal) inertia matrix M of (5)."""
+    return float(np.linalg.eigvalsh(model.M()).min())
+
+
+def _law_expressions(model: Model, cfg: ControllerConfig, meas, ref, ref_acc, adapt, dt):
+    """tau, the adaptive rates and diag of Fig. 6; dt (symbolic) sizes the layers, None = continuous.
+
+    Returns (tau, adapt_dot, diag, layers) with layers = (psi, kappa_eff) for the dead zone.
+    """
     n_sigma = cfg.n_sigma
-    n_adapt = 2 + n_sigma * N_OUTPUTS
-    meas, ref = ca.SX.sym("meas", N_MEAS), ca.SX.sym("ref", N_REF)
-    ref_acc, adapt = ca.SX.sym("ref_acc", 2), ca.SX.sym("adapt", n_adapt)
     pose, v = meas[:3], meas[3:]
     p_D, pdot_D = ref[:2], ref[2:]
     Gamma_hat, gamma_hat = adapt[0], adapt[1]
-    W_hat = ca.reshape(adapt[2:], n_sigma, N_OUTPUTS)
+    n_w = n_sigma * N_OUTPUTS
+    W_hat = ca.reshape(adapt[2 : 2 + n_w], n_sigma, N_OUTPUTS)
+    k = 2 + n_w
+    chi_hat = None
+    if cfg.estimates_slip:
+        chi_hat, k = adapt[k : k + 2], k + 2
 
-    v_d, e, zeta = _desired_velocity(model, cfg, pose, p_D, pdot_D, Gamma_hat)
+    v_d, e, zeta, excess = _desired_velocity(model, cfg, pose, p_D, pdot_D, Gamma_hat, chi_hat)
     uses_gamma = cfg.law != "world"
-    Gamma_rate = laws.kinematic_gain_rate(e, cfg.H) if uses_gamma else ca.SX(0)
+    e_excess = laws.dead_zone_norm(e, cfg.psi) if cfg.dead_zone else laws.safe_norm(e)
+    Gamma_rate = cfg.H * e_excess if uses_gamma else ca.SX(0)
+    extra_rates = []
+    if chi_hat is not None:
+        # chi_hat' = slip_gain e inside the boundary layer of (36), fading out to 2 psi, and
+        # fading out while v_max scales v_d: conditional integration, the anti-windup of
+        # the estimate. The fades are continuous, so a rounding never flips a switch.
+        extra_rates.append(laws.conditional_integration_weight(e, cfg.psi, excess) * cfg.slip_gain * e)
 
     # v_d' along the known motion: no-slip kinematics of the measured wheel speeds.
     zero3, zero2 = ca.SX.zeros(3), ca.SX.zeros(2)
     pose_rate = model.functions["xdot"](meas, zero2, zero3, zero3, zero2)[:3]
-    args = ca.vertcat(pose, p_D, pdot_D, Gamma_hat)
-    rates = ca.vertcat(pose_rate, pdot_D, ref_acc, Gamma_rate)
+    if chi_hat is not None:
+        # ... plus the estimated slip: e = R(theta)(p_D - p_M) - zeta_d moves by chi_hat
+        # when p_M moves by -R(theta)^T chi_hat (docs/DECISIONS.md, S5).
+        pose_rate = pose_rate + ca.vertcat(-ca.mtimes(laws.rotation(pose[2]).T, chi_hat), 0)
+    args = ca.vertcat(pose, p_D, pdot_D, Gamma_hat, *([chi_hat] if chi_hat is not None else []))
+    rates = ca.vertcat(pose_rate, pdot_D, ref_acc, Gamma_rate, *extra_rates)
     vd_dot = ca.jtimes(v_d, args, rates)
-
     s = v - v_d
     sigma = laws.rbf_activations(
         ca.vertcat(v, v_d, vd_dot), ca.DM(cfg.centres()), cfg.width, ca.DM(cfg.input_scale)
     )
     f_hat = laws.rbf_output(W_hat, sigma)
     K = ca.diag(ca.DM(cfg.K))
-    tau = laws.dynamic_law(s, f_hat, gamma_hat, K, cfg.alpha, cfg.kappa, linear=cfg.law == "linear")
-    W_rate = laws.weight_rate(sigma, s, cfg.Q, cfg.weight_law_sign)
-    adapt_dot = ca.vertcat(Gamma_rate, laws.dynamic_gain_rate(s, cfg.P), ca.vec(W_rate))
+    gain_cap = None
+    if dt is not None and cfg.sample_gain > 0:
+        # chord-gain cap of each nonlinear term: rho M1 / dt (dt floored: dt = 0 means no cap)
+        gain_cap = cfg.sample_gain * lambda_min_M(model) / ca.fmax(dt, 1e-9)
+    kappa = laws.sampled_layer(cfg.kappa, gamma_hat, gain_cap)
+    tau = laws.dynamic_law(s, f_hat, gamma_hat, K, cfg.alpha, kappa, linear=cfg.law == "linear", gain_cap=gain_cap)
+    s_excess = laws.dead_zone_norm(s, kappa) if cfg.dead_zone else laws.safe_norm(s)
+    s_adapt = s * (s_excess / laws.safe_norm(s)) if cfg.dead_zone else s  # Slotine's s_Delta
+    W_rate = laws.weight_rate(sigma, s_adapt, cfg.Q, cfg.weight_law_sign)
+    adapt_dot = ca.vertcat(Gamma_rate, cfg.P * s_excess, ca.vec(W_rate), *extra_rates)
     diag = ca.vertcat(e, s, v_d, vd_dot, zeta[0])
+    return tau, adapt_dot, diag
+
+
+def projected_increment(cfg: ControllerConfig, adapt, increment):
+    """The Euler increment of (15), (20), (23) projected onto the bounds of the configuration."""
+    n_sigma = cfg.n_sigma
+    d_Gamma = laws.projected_gain_increment(adapt[0], increment[0], cfg.Gamma_hat_max)
+    d_gamma = laws.projected_gain_increment(adapt[1], increment[1], cfg.gamma_hat_max)
+    n_w = n_sigma * N_OUTPUTS
+    W = ca.reshape(adapt[2 : 2 + n_w], n_sigma, N_OUTPUTS)
+    dW = ca.reshape(increment[2 : 2 + n_w], n_sigma, N_OUTPUTS)
+    parts = [d_Gamma, d_gamma, ca.vec(laws.projected_ball_increment(W, dW, cfg.W_max))]
+    k = 2 + n_w
+    if cfg.estimates_slip:
+        parts.append(laws.projected_ball_increment(adapt[k : k + 2], increment[k : k + 2], cfg.slip_max))
+        k += 2
+    return ca.vertcat(*parts, increment[k:])
+
+
+def build_controller(model: Model, cfg: ControllerConfig) -> Controller:
+    """Assemble Fig. 6 from the laws: kinematic loop, v_d', RBF, dynamic loop, adaptation."""
+    n_adapt = cfg.n_adapt
+    meas, ref = ca.SX.sym("meas", N_MEAS), ca.SX.sym("ref", N_REF)
+    ref_acc, adapt = ca.SX.sym("ref_acc", 2), ca.SX.sym("adapt", n_adapt)
+    tau, adapt_dot, diag = _law_expressions(model, cfg, meas, ref, ref_acc, adapt, None)
     law = ca.Function(
         "wmr_law", [meas, ref, ref_acc, adapt], [tau, adapt_dot, diag],
         ["meas", "ref", "ref_acc", "adapt"], ["tau", "adapt_dot", "diag"],
     )
 
-    # The sampled step: difference the reference velocity, Euler-integrate (15), (20), (23).
+    # The sampled step: difference the reference velocity, Euler-integrate (15), (20), (23)
+    # (and chi_hat), project onto the bounds; the layers are sized to dt when sample_gain > 0.
     mem, dt = ca.SX.sym("mem", n_adapt + 3), ca.SX.sym("dt")
     adapt_m, pdot_prev, started = mem[:n_adapt], mem[n_adapt : n_adapt + 2], mem[n_adapt + 2]
+    pdot_D = ref[2:]
     ok = ca.logic_and(started > 0.5, dt > 0)
     acc = ca.if_else(ok, (pdot_D - pdot_prev) / dt, ca.SX.zeros(2))
-    tau_k, adapt_dot_k, diag_k = law(meas, ref, acc, adapt_m)
-    mem_next = ca.vertcat(adapt_m + dt * adapt_dot_k, pdot_D, 1)
+    tau_k, adapt_dot_k, diag_k = _law_expressions(model, cfg, meas, ref, acc, adapt_m, dt)
+    increment = projected_increment(cfg, adapt_m, dt * adapt_dot_k)
+    mem_next = ca.vertcat(adapt_m + increment, pdot_D, 1)
     step = ca.Function(
         "wmr_step", [meas, ref, mem, dt], [tau_k, mem_next, diag_k],
         ["meas", "ref", "mem", "dt"], ["tau", "mem_next", "diag"],
     )
 
-    adapt0 = np.concatenate([[cfg.Gamma_hat_0, cfg.gamma_hat_0], cfg.W0().ravel(order="F")])
+    adapt0 = np.concatenate([
+        [cfg.Gamma_hat_0, cfg.gamma_hat_0], cfg.W0().ravel(order="F"),
+        [0.0, 0.0] if cfg.estimates_slip else [],
+    ])
     mem0 = np.concatenate([adapt0, [0.0, 0.0, 0.0]])
     return Controller(cfg, law, step, adapt0, mem0)
 
@@ -121,5 +188,5 @@ def build_controller(model: Model, cfg: ControllerConfig) -> Controller:
 def desired_velocity_function(model: Model, cfg: ControllerConfig) -> ca.Function:
     """(pose, p_D, p_D', Gamma_hat) -> (v_d, e): the kinematic loop alone, (11)-(15), (36)."""
     pose, p_D, pdot_D, G = ca.SX.sym("pose", 3), ca.SX.sym("p_D", 2), ca.SX.sym("pdot_D", 2), ca.SX.sym("Gamma_hat")
-    v_d, e, _ = _desired_velocity(model, cfg, pose, p_D, pdot_D, G)
+    v_d, e, _, _ = _desired_velocity(model, cfg, pose, p_D, pdot_D, G)
     return ca.Function("kinematic_loop", [pose, p_D, pdot_D, G], [v_d, e], ["pose", "p_D", "pdot_D", "Gamma_hat"], ["v_d", "e"])

@@ -36,12 +36,29 @@ def tracking_error(zeta: ca.SX, c: float) -> ca.SX:
     return zeta - ca.vertcat(c, 0)
 
 
-def robust_direction(x: ca.SX, layer: float) -> ca.SX:
+def robust_direction(x: ca.SX, layer) -> ca.SX:
     """x/|x| outside a boundary layer and x/layer inside it: (36) for e, (37) for s.
 
     With layer = 0 this is the discontinuous x/|x| of (14) and (19).
     """
     return x / ca.fmax(safe_norm(x), layer)
+
+
+def sampled_layer(layer: float, gain: ca.SX, gain_cap: ca.SX | None) -> ca.SX:
+    """The boundary layer of (37) widened so that gain/layer never exceeds gain_cap.
+
+    Inside the layer the robust term gamma_hat s/layer is linear with slope
+    gamma_hat/layer; a zero-order-hold loop with that slope is stable only while
+    dt * slope / lambda_min(M) < 2 (docs/DECISIONS.md, S1). gain_cap = None keeps (37).
+    """
+    if gain_cap is None:
+        return layer
+    return ca.fmax(layer, gain / gain_cap)
+
+
+def dead_zone_norm(x: ca.SX, layer) -> ca.SX:
+    """max(|x| - layer, 0): the distance of x to its boundary layer (Slotine's s_Delta)."""
+    return ca.fmax(safe_norm(x) - layer, 0)
 
 
 def invert_h(h: ca.SX, det_h: ca.SX, guard: str, mu: float) -> ca.SX:
@@ -69,17 +86,43 @@ def _adjugate(m: ca.SX) -> ca.SX:
 
 def bound_wheel_speeds(v_d: ca.SX, v_max: float) -> ca.SX:
     """Scale v_d so that no wheel exceeds v_max, keeping the ratio (the path curvature)."""
+    return v_d / wheel_speed_excess(v_d, v_max)
+
+
+def wheel_speed_excess(v_d: ca.SX, v_max: float) -> ca.SX:
+    """max(1, max_i |v_d,i| / v_max): above 1 exactly when the bound v_max is active."""
     if v_max <= 0:
-        return v_d
+        return ca.SX(1)
     peak = ca.fmax(ca.fabs(v_d[0]), ca.fabs(v_d[1]))
-    return v_d / ca.fmax(1, peak / v_max)
+    return ca.fmax(1, peak / v_max)
+
+
+def conditional_integration_weight(e: ca.SX, psi: float, excess: ca.SX) -> ca.SX:
+    """1 for |e| <= psi/2 with v_d unbounded; 0 for |e| >= psi, or once v_d is 10 % over v_max.
+
+    The weight of the slip estimate's integration (docs/DECISIONS.md, S5):
+    outside the layer the robust term of (36) drives e into it and an integral
+    would only wind up; so would it while v_max saturates v_d. Linear fades
+    keep chi_hat' continuous in e and v_d.
+    """
+    in_layer = ca.fmin(1, ca.fmax(0, 2 - 2 * safe_norm(e) / max(psi, 1e-9)))
+    unsaturated = ca.fmin(1, ca.fmax(0, 1 - 10 * (excess - 1)))
+    return in_layer * unsaturated
 
 
 def kinematic_law(
-    e: ca.SX, h_inv: ca.SX, R: ca.SX, pdot_D: ca.SX, Lambda: ca.SX, Gamma_hat: ca.SX, psi: float
+    e: ca.SX, h_inv: ca.SX, R: ca.SX, pdot_D: ca.SX, Lambda: ca.SX, Gamma_hat: ca.SX, psi: float,
+    chi_hat: ca.SX | None = None,
 ) -> ca.SX:
-    """v_d of (14), with the boundary layer of (36) when psi > 0."""
-    return ca.mtimes(h_inv, -ca.mtimes(Lambda, e) - ca.mtimes(R, pdot_D) - Gamma_hat * robust_direction(e, psi))
+    """v_d of (14), with the boundary layer of (36) when psi > 0.
+
+    chi_hat, when given, is an estimate of the slip term chi of (12) and is
+    cancelled like the reference velocity (docs/DECISIONS.md, S5).
+    """
+    u = -ca.mtimes(Lambda, e) - ca.mtimes(R, pdot_D) - Gamma_hat * robust_direction(e, psi)
+    if chi_hat is not None:
+        u = u - chi_hat
+    return ca.mtimes(h_inv, u)
 
 
 def kinematic_gain_rate(e: ca.SX, H: float) -> ca.SX:
@@ -109,6 +152,22 @@ def fractional_sign(s: ca.SX, alpha: float) -> ca.SX:
     return ca.fabs(s) ** alpha * ca.sign(s)
 
 
+def fractional_feedback(s: ca.SX, K: ca.DM, alpha: float, gain_cap: ca.SX | None) -> ca.SX:
+    """K sgn^alpha(s) of (19), with its chord gain K|s_i|^(alpha-1) capped at gain_cap.
+
+    The chord gain of |s|^alpha sign(s) grows without bound as s -> 0, so a
+    zero-order-hold loop cannot settle: it falls into a period-2 cycle of
+    amplitude (K dt / (2 lambda_min(M)))^(1/(1-alpha)). Capping the chord gain
+    makes the term linear, gain_cap * s_i, inside |s_i| < (K_i/gain_cap)^(1/(1-alpha)),
+    a boundary layer sized to the sample rate (docs/DECISIONS.md, S1).
+    gain_cap = None keeps (19).
+    """
+    power = K * fractional_sign(s, alpha)
+    if gain_cap is None:
+        return power
+    return ca.sign(s) * ca.fmin(ca.fabs(power), gain_cap * ca.fabs(s))
+
+
 def rbf_activations(x: ca.SX, centres: ca.DM, width: float, input_scale: ca.DM) -> ca.SX:
     """sigma = [1, sigma_1..sigma_N] of (6) and (8), on the scaled input x / input_scale.
 
@@ -126,14 +185,17 @@ def rbf_output(W_hat: ca.SX, sigma: ca.SX) -> ca.SX:
 
 
 def dynamic_law(
-    s: ca.SX, f_hat: ca.SX, gamma_hat: ca.SX, K: ca.SX, alpha: float, kappa: float, linear: bool
+    s: ca.SX, f_hat: ca.SX, gamma_hat: ca.SX, K: ca.SX, alpha: float, kappa, linear: bool,
+    gain_cap: ca.SX | None = None,
 ) -> ca.SX:
     """tau of (19), with the boundary layer of (37) when kappa > 0.
 
     linear=True is the [11] variant of Remark 3: -K s in place of -K sgn^alpha(s).
+    gain_cap bounds the chord gain of the fractional term (see fractional_feedback);
+    kappa may then be the sampled layer of sampled_layer().
     """
-    feedback = s if linear else fractional_sign(s, alpha)
-    return -ca.mtimes(K, feedback) - f_hat - gamma_hat * robust_direction(s, kappa)
+    feedback = ca.mtimes(K, s) if linear else fractional_feedback(s, ca.diag(K), alpha, gain_cap)
+    return -feedback - f_hat - gamma_hat * robust_direction(s, kappa)
 
 
 def dynamic_gain_rate(s: ca.SX, P: float) -> ca.SX:
@@ -150,3 +212,32 @@ def weight_rate(sigma: ca.SX, s: ca.SX, Q: float, sign: int) -> ca.SX:
     only for W_hat' = +Q sigma s^T. The printed (23) has -Q.
     """
     return sign * Q * ca.mtimes(sigma, s.T)
+
+
+def projected_gain_increment(gain: ca.SX, increment: ca.SX, gain_max: float) -> ca.SX:
+    """The Euler increment of a robust gain, (15) or (20), projected onto gain <= gain_max.
+
+    Written as an increment, min(increment, gain_max - gain), so that the sum
+    gain + increment can be carried out with a compensated sum in float32 C.
+    gain_max = 0 leaves the increment alone. Projection keeps the proof: with the
+    true bound (Gamma of Assumption 4, Upsilon of (22)) below gain_max, stopping
+    the growth at gain_max only removes a term of sign -gain_tilde * rate <= 0 from V'.
+    """
+    if gain_max <= 0:
+        return increment
+    return ca.fmin(increment, gain_max - gain)
+
+
+def projected_ball_increment(W: ca.SX, increment: ca.SX, W_max: float) -> ca.SX:
+    """The Euler increment of W_hat of (23) (or of chi_hat), projected onto the ball |W|_F <= W_max.
+
+    For W_hat, W_max is the known bound W_M of Assumption 1; for chi_hat, the
+    bound Gamma of Assumption 4. The result is W' - W with
+    W' = (W + dW) min(1, W_max/|W + dW|_F), written so that it is exactly dW
+    whenever the ball is not left.
+    """
+    if W_max <= 0:
+        return increment
+    nxt = W + increment
+    scale = ca.fmin(1, W_max / safe_norm(ca.vec(nxt)))
+    return increment * scale + W * (scale - 1)
