@@ -115,8 +115,11 @@ def test_reproduce_writes_runs_and_a_report(tmp_path, capsys):
     assert any(r["variant"] == "as-printed" for r in runs) and any(r["variant"] == "no-boundary-layers" for r in runs)
     for r in runs:
         assert (out / r["dir"] / "summary.json").is_file()
+    assert any(r["variant"] == "smooth" and r["impl"] == "c-float" for r in runs)
     report = (out / "report.md").read_text()
     assert "Paper vs measured" in report and "[0.025, 0.013]" in report
+    assert "## Chattering and saturation" in report and "chattering-zoom.png" in report
+    assert "| **no** |" not in report  # the smooth configuration meets every bound, in both examples
     for line in report.splitlines():
         if line.startswith("![") :
             assert (out / line.split("(")[1].rstrip(")")).is_file()

@@ -126,6 +126,29 @@ def solve_ivp_baseline_s(model, controller, scenario, rate: float) -> float:
     return time.perf_counter() - t0
 
 
+SATURATION_KEYS = ("steady_state_max_abs_e", "steady_state_peak_abs_tau", "steady_state_saturated_fraction",
+                   "tau_variation", "gain_drift", "clipped_fraction", "clipped_sign_changes_per_s", "peak_tau_commanded")
+
+
+def saturation_figures(model) -> dict:
+    """The full-rate torque metrics of the smooth default against the tuned configuration, 30 N m limit.
+
+    Always the whole 40 s of Example 1, --quick or not: the steady state starts at 20 s.
+    """
+    from wmr_codegen.controller.config import data_path, load_config
+    from wmr_codegen.controller.core import build_controller
+    from wmr_codegen.sim.results import summarize
+    from wmr_codegen.sim.runner import simulate_sampled
+    from wmr_codegen.sim.scenario import load_scenario
+
+    sc = load_scenario("example1").replace(tau_max=30.0)
+    out = {}
+    for name, cfg in (("smooth", load_config()), ("tuned", load_config(data_path("controller_tuned.toml")))):
+        s = summarize(simulate_sampled(model, build_controller(model, cfg), sc), sc)
+        out[name] = {k: s[k] for k in SATURATION_KEYS}
+    return out
+
+
 def run_bench(quick: bool = False, progress=None) -> dict:
     """Measure everything; `quick` shortens the runner figures to a 4 s horizon."""
     from wmr_codegen import Model
@@ -170,6 +193,8 @@ def run_bench(quick: bool = False, progress=None) -> dict:
         r = simulate_continuous(model, controller, scenario, integrator=name, max_wall_s=60.0)
         cont[name] = {"wall_s": r.wall_s, "t_reached": r.t_reached, "status": r.status, "message": r.message}
     out["continuous"] = cont
+    say("torque metrics under a 30 N m limit (smooth vs tuned)")
+    out["saturation"] = saturation_figures(model)
     return out
 
 
@@ -188,5 +213,8 @@ def format_table(b: dict) -> str:
     for name, r in b["continuous"].items():
         state = "" if r["status"] == "ok" else f"  stopped at t = {r['t_reached']:.2f} s: {r['message']}"
         rows.append((f"continuous, {name}", f"{r['wall_s']:.2f} s{state}"))
+    for name, m in b.get("saturation", {}).items():
+        rows.append((f"{name}, 30 N m: tau variation", f"{max(m['tau_variation']):.3g} N m/sample, clipped {100 * m['clipped_fraction']:.1f} %, "
+                     f"ss peak {max(m['steady_state_peak_abs_tau']):.3g} N m, peak commanded {m['peak_tau_commanded']:.3g} N m"))
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)

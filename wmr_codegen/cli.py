@@ -161,7 +161,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     from wmr_codegen.controller.core import build_controller
     from wmr_codegen.fsutil import write_directory_atomically
     from wmr_codegen.sim.results import write_run
-    from wmr_codegen.sim.runner import simulate_continuous, simulate_sampled, simulate_sil
+    from wmr_codegen.sim.runner import simulate_continuous, simulate_sampled
     from wmr_codegen.sim.scenario import load_scenario
 
     for name in ("rate", "duration"):
@@ -188,23 +188,9 @@ def run_simulate(args: argparse.Namespace) -> int:
     elif args.controller_impl == "casadi":
         res = simulate_sampled(model, controller, scenario, rate=args.rate)
     else:
-        import tempfile
+        from wmr_codegen.sim.sil import simulate_c
 
-        from wmr_codegen.cexport import c_banner_lines, render_c
-        from wmr_codegen.generate import inputs_hash, tool_versions
-
-        # The C must be the export of this very configuration: export the controller
-        # already built above into a scratch folder (no second SymPy derivation).
-        tmp = Path(tempfile.mkdtemp(prefix="wmr-sil-"))
-        digest = inputs_hash(model.params, {"config": config.to_dict()})
-        for rel, data in render_c(controller, c_banner_lines(tool_versions(), digest, config.law), digest).items():
-            (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
-            (tmp / rel).write_bytes(data)
-        precision = "float" if args.controller_impl == "c-float" else "double"
-        res = simulate_sil(model, controller, scenario, tmp / "c", precision, rate=args.rate, progress=progress)
-        ref = simulate_sampled(model, controller, scenario, rate=args.rate)
-        n = min(ref.x.shape[1], res.x.shape[1])
-        res.meta["max_abs_state_diff_vs_casadi"] = float(abs(ref.x[:, :n] - res.x[:, :n]).max())
+        res = simulate_c(model, controller, scenario, args.controller_impl, rate=args.rate, progress=progress)
     print("", file=sys.stderr)
     res.meta["c"] = model.params["c"]
     title = f"{scenario.name}, {config.law}, {res.mode}"

@@ -1,0 +1,64 @@
+"""Software in the loop for any configuration: export its C to a scratch folder, run, clean up.
+
+The C must be the export of the very controller being simulated, so it is
+rendered from the CasADi functions already built (no SymPy derivation at run
+time) into a temporary directory that is removed afterwards, failed runs included.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import tempfile
+from importlib import metadata
+from pathlib import Path
+
+from wmr_codegen import __version__
+from wmr_codegen.cexport import c_banner_lines, render_c
+from wmr_codegen.controller.core import Controller
+from wmr_codegen.model import Model
+from wmr_codegen.sim.runner import Progress, SimResult, simulate_sampled, simulate_sil
+from wmr_codegen.sim.scenario import Scenario
+
+PRECISION = {"c": "double", "c-float": "float"}
+
+
+def _versions() -> dict[str, str]:
+    # The versions that go into a C banner, read without importing SymPy.
+    return {"wmr-codegen": __version__, "casadi": metadata.version("casadi"), "sympy": metadata.version("sympy")}
+
+
+def export_c(controller: Controller, model: Model, out_dir: Path) -> Path:
+    """Write the C export of `controller` under out_dir/c and return that folder."""
+    digest = hashlib.sha256(
+        json.dumps({"params": model.params, "config": controller.config.to_dict()}, sort_keys=True).encode()
+    ).hexdigest()
+    for rel, data in render_c(controller, c_banner_lines(_versions(), digest, controller.config.law), digest).items():
+        (out_dir / rel).parent.mkdir(parents=True, exist_ok=True)
+        (out_dir / rel).write_bytes(data)
+    return out_dir / "c"
+
+
+def simulate_c(
+    model: Model,
+    controller: Controller,
+    scenario: Scenario,
+    impl: str = "c-float",
+    rate: float = 1000.0,
+    progress: Progress | None = None,
+    compare: bool = True,
+) -> SimResult:
+    """The sampled closed loop with the exported C of `controller` (impl "c" or "c-float").
+
+    With compare, meta gains max_abs_state_diff_vs_casadi, the largest state
+    difference from the CasADi double run of the same loop.
+    """
+    with tempfile.TemporaryDirectory(prefix="wmr-sil-") as tmp:
+        c_dir = export_c(controller, model, Path(tmp))
+        res = simulate_sil(model, controller, scenario, c_dir, PRECISION[impl], rate=rate, progress=progress)
+    if compare:
+        ref = simulate_sampled(model, controller, scenario, rate=rate)
+        n = min(ref.x.shape[1], res.x.shape[1])
+        res.meta["max_abs_state_diff_vs_casadi"] = float(abs(ref.x[:, :n] - res.x[:, :n]).max())
+        pos = abs(ref.x[:2, :n] - res.x[:2, :n]).max() if n else 0.0
+        res.meta["max_abs_position_diff_vs_casadi"] = float(pos)
+    return res
