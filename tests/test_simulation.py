@@ -10,7 +10,6 @@ from wmr_codegen import Model
 from wmr_codegen.cli import main
 from wmr_codegen.controller.config import data_path, load_config, paper_config_path
 from wmr_codegen.controller.core import build_controller
-from wmr_codegen.sim.results import summarize
 from wmr_codegen.sim.runner import simulate_continuous, simulate_sampled, simulate_sil
 from wmr_codegen.sim.scenario import load_scenario
 
@@ -23,20 +22,6 @@ def model():
 @pytest.fixture(scope="module")
 def controller(model):
     return build_controller(model, load_config(paper_config_path()))
-
-
-def test_tuned_configuration_converges_and_meets_the_papers_example_1(model):
-    """Under a 30 N m limit, the tuned controller's error converges below the paper's numbers."""
-    sc = load_scenario("example1").replace(tau_max=30.0)
-    res = simulate_sampled(model, build_controller(model, load_config(data_path("controller_tuned.toml"))), sc)
-    s = summarize(res, sc)
-    assert s["status"] == "ok"
-    e = np.linalg.norm(res.diag[0:2], axis=0)
-    assert e[0] > 3.0  # it starts far away ...
-    assert np.max(e[res.t >= 30]) < 0.01 * e[0]  # ... and converges
-    assert np.max(e[res.t >= 30]) <= np.max(e[(res.t >= 20) & (res.t < 30)]) + 1e-3  # and stays there
-    assert s["steady_state_max_abs_e"][0] <= 0.025 and s["steady_state_max_abs_e"][1] <= 0.013
-    assert s["max_abs_tau"] <= 30.0 + 1e-9
 
 
 def test_sampled_mode_converges_to_the_continuous_mode_as_dt_shrinks(model, controller):

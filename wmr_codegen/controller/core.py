@@ -96,8 +96,7 @@ def _law_expressions(model: Model, cfg: ControllerConfig, meas, ref, ref_acc, ad
 
     v_d, e, zeta, excess = _desired_velocity(model, cfg, pose, p_D, pdot_D, Gamma_hat, chi_hat)
     uses_gamma = cfg.law != "world"
-    e_excess = laws.dead_zone_norm(e, cfg.psi) if cfg.dead_zone else laws.safe_norm(e)
-    Gamma_rate = cfg.H * e_excess if uses_gamma else ca.SX(0)
+    Gamma_rate = laws.kinematic_gain_rate(e, cfg.H, cfg.psi, cfg.dead_zone) if uses_gamma else ca.SX(0)
     extra_rates = []
     if chi_hat is not None:
         # chi_hat' = slip_gain e inside the boundary layer of (36), fading out to 2 psi, and
@@ -127,7 +126,7 @@ def _law_expressions(model: Model, cfg: ControllerConfig, meas, ref, ref_acc, ad
         gain_cap = cfg.sample_gain * lambda_min_M(model) / ca.fmax(dt, 1e-9)
     kappa = laws.sampled_layer(cfg.kappa, gamma_hat, gain_cap)
     tau = laws.dynamic_law(s, f_hat, gamma_hat, K, cfg.alpha, kappa, linear=cfg.law == "linear", gain_cap=gain_cap)
-    s_excess = laws.dead_zone_norm(s, kappa) if cfg.dead_zone else laws.safe_norm(s)
+    s_excess = laws.adaptation_norm(s, kappa, cfg.dead_zone)
     s_adapt = s * (s_excess / laws.safe_norm(s)) if cfg.dead_zone else s  # Slotine's s_Delta
     W_rate = laws.weight_rate(sigma, s_adapt, cfg.Q, cfg.weight_law_sign)
     adapt_dot = ca.vertcat(Gamma_rate, cfg.P * s_excess, ca.vec(W_rate), *extra_rates)

@@ -125,9 +125,14 @@ def kinematic_law(
     return ca.mtimes(h_inv, u)
 
 
-def kinematic_gain_rate(e: ca.SX, H: float) -> ca.SX:
-    """d/dt Gamma_hat = H |e| of (15)."""
-    return H * safe_norm(e)
+def adaptation_norm(x: ca.SX, layer, dead_zone: bool) -> ca.SX:
+    """What (15) and (20) integrate: |x|, or with a dead zone its distance to the layer (S2)."""
+    return dead_zone_norm(x, layer) if dead_zone else safe_norm(x)
+
+
+def kinematic_gain_rate(e: ca.SX, H: float, psi: float = 0.0, dead_zone: bool = False) -> ca.SX:
+    """d/dt Gamma_hat = H |e| of (15); with the dead zone, H max(|e| - psi, 0)."""
+    return H * adaptation_norm(e, psi, dead_zone)
 
 
 def world_frame_law(pose: ca.SX, p_D: ca.SX, pdot_D: ca.SX, Lambda: ca.SX, c: float, r: float, b: float) -> ca.SX:
@@ -196,11 +201,6 @@ def dynamic_law(
     """
     feedback = ca.mtimes(K, s) if linear else fractional_feedback(s, ca.diag(K), alpha, gain_cap)
     return -feedback - f_hat - gamma_hat * robust_direction(s, kappa)
-
-
-def dynamic_gain_rate(s: ca.SX, P: float) -> ca.SX:
-    """d/dt gamma_hat = P |s| of (20)."""
-    return P * safe_norm(s)
 
 
 def weight_rate(sigma: ca.SX, s: ca.SX, Q: float, sign: int) -> ca.SX:

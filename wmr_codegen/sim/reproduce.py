@@ -285,8 +285,8 @@ def report_markdown(runs: list[Run], floors: dict, figures: dict, chatter: dict,
         s = cols[2]
         diff = s.get("max_abs_position_diff_vs_casadi")
         L += [
-            f"| zeta_1 min | Example 1: > 0 | " + " | ".join(_fmt(c["zeta1_min"]) for c in cols) + f" | {'yes' if ex == 'example2' or s['zeta1_min'] > 0 else '**no**'} |",
-            f"| final gamma_hat | | " + " | ".join(_fmt(c["final_gamma_hat"]) for c in cols) + " | |",
+            "| zeta_1 min | Example 1: > 0 | " + " | ".join(_fmt(c["zeta1_min"]) for c in cols) + f" | {'yes' if ex == 'example2' or s['zeta1_min'] > 0 else '**no**'} |",
+            "| final gamma_hat | | " + " | ".join(_fmt(c["final_gamma_hat"]) for c in cols) + " | |",
             "",
             f"Smooth run computed by `{s['controller_impl']}`"
             + (f"; its position differs from the CasADi double run by at most {diff * 1e3:.3g} mm over 40 s (bound 1 mm)." if diff is not None else "."),
