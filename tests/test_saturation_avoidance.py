@@ -75,6 +75,28 @@ def test_smooth_example_2_meets_every_bound_and_never_clips(model, smooth):
     assert_motor_friendly(s, "example2")
 
 
+def _scaled_slip(sc, k: float):
+    import dataclasses
+
+    return sc.replace(slip=tuple(dataclasses.replace(g, offset=k * g.offset, cos=k * g.cos, sin=k * g.sin) for g in sc.slip))
+
+
+def test_without_slip_the_smooth_configuration_settles_instead_of_cycling(model, smooth):
+    """The slip estimate integrates only while the wheels track v_d; without that, no slip at all
+    ended in a 1 Hz limit cycle at the torque authority (DECISIONS.md, S5)."""
+    sc = _scaled_slip(load_scenario("example1").replace(tau_max=TAU_MAX), 0.0)
+    res = simulate_sampled(model, build_controller(model, smooth), sc)
+    assert_motor_friendly(summarize(res, sc), "example1")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("example,k", [("example2", 0.0), ("example1", 0.5), ("example2", 0.5)])
+def test_the_smooth_configuration_meets_every_bound_under_weaker_slip(model, smooth, example, k):
+    sc = _scaled_slip(load_scenario(example).replace(tau_max=TAU_MAX), k)
+    res = simulate_sampled(model, build_controller(model, smooth), sc)
+    assert_motor_friendly(summarize(res, sc), example)
+
+
 def test_todays_tuned_configuration_is_caught_chattering(model):
     """The configuration that met Example 1 by living at the limit: its bound holds, the motor's don't."""
     _, s = _run(model, load_config(data_path("controller_tuned.toml")), "example1")

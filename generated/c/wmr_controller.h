@@ -3,7 +3,7 @@
  * Robust adaptive tracking controller, law 'proposed': (11)-(23) with (36)-(37).
  * Parameters and configuration SHA-256: 3eba474f62e256281a70073fb831050878ea8fd9cc6bb9818650a01feda16f4e
  * Do not edit: regenerate with `wmr-codegen generate`.
- * Operation count of one step: 1219 arithmetic operations (1380 CasADi instructions).
+ * Operation count of one step: 1231 arithmetic operations (1393 CasADi instructions).
  *
  * Build with wmr_step_double.c, or with -DWMR_USE_FLOAT and wmr_step_float.c (single
  * precision throughout). Nothing is allocated: all memory is in wmr_controller_state,
@@ -24,7 +24,7 @@ typedef double wmr_real;
 
 #define WMR_MEM_SIZE 49
 #define WMR_DIAG_SIZE 9 /* 0: e1, 1: e2, 2: s_R, 3: s_L, 4: vd_R, 5: vd_L, 6: vddot_R, 7: vddot_L, 8: zeta1 */
-#define WMR_OP_COUNT 1219
+#define WMR_OP_COUNT 1231
 #define WMR_SZ_ARG 4
 #define WMR_SZ_RES 3
 #define WMR_SZ_IW 1

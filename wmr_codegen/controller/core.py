@@ -99,10 +99,11 @@ def _law_expressions(model: Model, cfg: ControllerConfig, meas, ref, ref_acc, ad
     Gamma_rate = laws.kinematic_gain_rate(e, cfg.H, cfg.psi, cfg.dead_zone) if uses_gamma else ca.SX(0)
     extra_rates = []
     if chi_hat is not None:
-        # chi_hat' = slip_gain e inside the boundary layer of (36), fading out to 2 psi, and
-        # fading out while v_max scales v_d: conditional integration, the anti-windup of
-        # the estimate. The fades are continuous, so a rounding never flips a switch.
-        extra_rates.append(laws.conditional_integration_weight(e, cfg.psi, excess) * cfg.slip_gain * e)
+        # chi_hat' = slip_gain e while e is a measurement of slip: inside the boundary layer
+        # of (36), with v_d not saturated by v_max and the wheels tracking it (|s| small).
+        # Conditional integration, the anti-windup of the estimate (docs/DECISIONS.md, S5).
+        w = laws.conditional_integration_weight(e, cfg.psi, excess, v - v_d, 2 * cfg.kappa)
+        extra_rates.append(w * cfg.slip_gain * e)
 
     # v_d' along the known motion: no-slip kinematics of the measured wheel speeds.
     zero3, zero2 = ca.SX.zeros(3), ca.SX.zeros(2)

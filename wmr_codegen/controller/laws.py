@@ -97,17 +97,20 @@ def wheel_speed_excess(v_d: ca.SX, v_max: float) -> ca.SX:
     return ca.fmax(1, peak / v_max)
 
 
-def conditional_integration_weight(e: ca.SX, psi: float, excess: ca.SX) -> ca.SX:
-    """1 for |e| <= psi/2 with v_d unbounded; 0 for |e| >= psi, or once v_d is 10 % over v_max.
+def conditional_integration_weight(e: ca.SX, psi: float, excess: ca.SX, s: ca.SX, s_layer: float) -> ca.SX:
+    """The weight of the slip estimate's integration, in [0, 1] (docs/DECISIONS.md, S5).
 
-    The weight of the slip estimate's integration (docs/DECISIONS.md, S5):
-    outside the layer the robust term of (36) drives e into it and an integral
-    would only wind up; so would it while v_max saturates v_d. Linear fades
-    keep chi_hat' continuous in e and v_d.
+    e measures the slip term chi only where (16) holds: with v_d as (14) asks
+    (v_max not active) and the wheels following it (s small). Elsewhere e is the
+    transient or the dynamic loop's lag, and integrating it would wind chi_hat up.
+    Full weight for |e| <= psi/2, v_d at most v_max and |s| <= s_layer; zero for
+    |e| >= psi, v_d 10 % over v_max or |s| >= 2 s_layer; linear in between, so
+    chi_hat' is continuous and a rounding never flips a switch.
     """
     in_layer = ca.fmin(1, ca.fmax(0, 2 - 2 * safe_norm(e) / max(psi, 1e-9)))
     unsaturated = ca.fmin(1, ca.fmax(0, 1 - 10 * (excess - 1)))
-    return in_layer * unsaturated
+    tracking = ca.fmin(1, ca.fmax(0, 2 - safe_norm(s) / max(s_layer, 1e-9)))
+    return in_layer * unsaturated * tracking
 
 
 def kinematic_law(
