@@ -2,14 +2,28 @@
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from wmr_codegen.errors import InputError
+from wmr_codegen.interrupt import Terminated, terminate_as_interrupt
 
 EXIT_BAD_INPUT = 2
 EXIT_STALE = 1
+DEFAULT_RATE = 1000.0
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the one-line error of every other bad input (exit 2, no usage dump)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        m = re.match(r"argument (\S+?)(?:/\S+)?: (.*)", message, re.S)
+        key, reason = (m.group(1), m.group(2)) if m else (None, message)
+        err = InputError("command line", key, f"{reason} (see '{self.prog} --help')")
+        print(f"wmr-codegen: error: {err}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
 
 Command = Callable[[argparse.Namespace], int]
 _COMMANDS: dict[str, tuple[Callable[[argparse._SubParsersAction], argparse.ArgumentParser], Command]] = {}
@@ -56,15 +70,21 @@ def _add_generate(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 @command("generate")(_add_generate)
 def run_generate(args: argparse.Namespace) -> int:
-    from wmr_codegen.generate import render_all, stale_report, write_rendered
     from wmr_codegen.controller.config import load_config
-    from wmr_codegen.params import load_params
+    from wmr_codegen.fsutil import GENERATE_KIND, check_output_dir
+    from wmr_codegen.generate import render_all, stale_report, write_rendered
+    from wmr_codegen.params import default_params_path, load_params
 
     params = load_params(args.params)
     config = load_config(args.config)
-    rendered = render_all(params, config)
+    if not args.check:
+        check_output_dir(args.out, GENERATE_KIND)  # before the derivation, not after it
+    rendered = render_all(params, config, source=str(args.params or default_params_path()))
     if args.check:
-        diff = stale_report(rendered, args.out)
+        try:
+            diff = stale_report(rendered, args.out)
+        except OSError as exc:
+            raise InputError(str(args.out), None, f"cannot be read ({exc.strerror or exc})") from None
         if diff:
             print("\n".join(diff))
             cmd = "wmr-codegen generate" + (f" --params {args.params}" if args.params else "") + (
@@ -136,7 +156,7 @@ def _add_simulate(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=("sampled", "continuous"), default="sampled")
     p.add_argument("--integrator", choices=("cvodes", "idas", "rk", "collocation"), default="cvodes", help="for --mode continuous")
     p.add_argument("--controller-impl", choices=("casadi", "c", "c-float"), default="casadi", help="sampled mode: who computes the step")
-    p.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="controller rate (default 1000)")
+    p.add_argument("--rate", type=float, metavar="HZ", help=f"controller rate (default {DEFAULT_RATE:g})")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
     p.add_argument("--tau-max", type=float, metavar="NM", help="actuator limit in the plant, per wheel (0 = none)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
@@ -150,51 +170,44 @@ def run_simulate(args: argparse.Namespace) -> int:
 
     from wmr_codegen import Model
     from wmr_codegen.controller.config import load_config
-    from wmr_codegen.controller.core import build_controller
-    from wmr_codegen.fsutil import write_directory_atomically
+    from wmr_codegen.controller.core import N_DIAG, build_controller
+    from wmr_codegen.fsutil import check_output_dir, write_directory_atomically
+    from wmr_codegen.sim import limits
     from wmr_codegen.sim.results import write_run
-    from wmr_codegen.sim.runner import simulate_continuous, simulate_sampled, simulate_sil
+    from wmr_codegen.sim.runner import simulate_continuous, simulate_sampled
     from wmr_codegen.sim.scenario import load_scenario
 
-    for name in ("rate", "duration"):
-        val = getattr(args, name)
-        if val is not None and not val > 0:
-            raise InputError("command line", f"--{name}", f"must be positive (got {val})")
-    if args.tau_max is not None and args.tau_max < 0:
-        raise InputError("command line", "--tau-max", f"must not be negative (got {args.tau_max})")
+    rate = limits.finite_option(args.rate, "--rate", positive=True)
+    duration = limits.finite_option(args.duration, "--duration", positive=True)
+    tau_max = limits.finite_option(args.tau_max, "--tau-max", nonnegative=True)
+    check_output_dir(args.out, "simulate")
     scenario = load_scenario(args.scenario)
-    if args.duration:
-        scenario = scenario.replace(duration=args.duration, steady_state_from=min(scenario.steady_state_from, args.duration / 2))
-    if args.tau_max is not None:
-        scenario = scenario.replace(tau_max=args.tau_max)
+    if duration is not None:
+        scenario = scenario.replace(duration=duration, steady_state_from=min(scenario.steady_state_from, duration / 2))
+    if tau_max is not None:
+        scenario = scenario.replace(tau_max=tau_max)
     config = load_config(args.config)
     if args.controller:
         config = config.replace(law=args.controller)
+    duration_from = limits.Source("command line", "--duration") if duration is not None else limits.Source(scenario.source, "duration")
+    rate_from = limits.Source("command line", "--rate") if rate is not None else limits.Source("default", "--rate")
+    rate = DEFAULT_RATE if rate is None else rate
+    samples = limits.check_sample_count(scenario.duration, rate, args.mode, duration_from, rate_from)
     model = Model.load()
     controller = build_controller(model, config)
+    # The C runs keep a CasADi run beside the C one, to compare them.
+    runs = 2 if args.mode == "sampled" and args.controller_impl != "casadi" else 1
+    limits.check_memory(runs * samples, config.n_sigma, controller.n_mem, N_DIAG, limits.blame(duration_from, rate_from))
     progress = lambda f: print(f"\rsimulating ... {100 * f:5.1f} %", end="", file=sys.stderr)  # noqa: E731
     if args.mode == "continuous":
-        res = simulate_continuous(model, controller, scenario, integrator=args.integrator, progress=progress)
+        res = simulate_continuous(model, controller, scenario, integrator=args.integrator, output_dt=limits.CONTINUOUS_OUTPUT_DT, progress=progress)
     elif args.controller_impl == "casadi":
-        res = simulate_sampled(model, controller, scenario, rate=args.rate)
+        res = simulate_sampled(model, controller, scenario, rate=rate)
     else:
-        import tempfile
+        from wmr_codegen.sim.sil import simulate_exported_c
 
-        from wmr_codegen.cexport import c_banner_lines, render_c
-        from wmr_codegen.generate import inputs_hash, tool_versions
-
-        # The C must be the export of this very configuration: export the controller
-        # already built above into a scratch folder (no second SymPy derivation).
-        tmp = Path(tempfile.mkdtemp(prefix="wmr-sil-"))
-        digest = inputs_hash(model.params, {"config": config.to_dict()})
-        for rel, data in render_c(controller, c_banner_lines(tool_versions(), digest, config.law), digest).items():
-            (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
-            (tmp / rel).write_bytes(data)
         precision = "float" if args.controller_impl == "c-float" else "double"
-        res = simulate_sil(model, controller, scenario, tmp / "c", precision, rate=args.rate, progress=progress)
-        ref = simulate_sampled(model, controller, scenario, rate=args.rate)
-        n = min(ref.x.shape[1], res.x.shape[1])
-        res.meta["max_abs_state_diff_vs_casadi"] = float(abs(ref.x[:, :n] - res.x[:, :n]).max())
+        res = simulate_exported_c(model, controller, scenario, precision, rate=rate, progress=progress)
     print("", file=sys.stderr)
     res.meta["c"] = model.params["c"]
     title = f"{scenario.name}, {config.law}, {res.mode}"
@@ -204,7 +217,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         (tmp_dir / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "simulate"}) + "\n")
         print(json.dumps({k: summary[k] for k in ("status", "message", "steady_state_max_abs_e", "max_abs_tau", "zeta1_min", "wall_s")}, indent=2))
 
-    write_directory_atomically(args.out, fill)
+    write_directory_atomically(args.out, fill, kind="simulate")
     return 0 if res.status == "ok" else 1
 
 
@@ -226,16 +239,17 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run_reproduce(args: argparse.Namespace) -> int:
     import json
 
-    from wmr_codegen.fsutil import write_directory_atomically
+    from wmr_codegen.fsutil import check_output_dir, write_directory_atomically
     from wmr_codegen.sim.reproduce import reproduce
 
+    check_output_dir(args.out, "reproduce")
     done = {}
 
     def fill(tmp: Path) -> None:
         done.update(reproduce(tmp))
         (tmp / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "reproduce"}) + "\n")
 
-    write_directory_atomically(args.out, fill)
+    write_directory_atomically(args.out, fill, kind="reproduce")
     print(f"wrote {args.out / 'report.md'} ({done['runs']} runs in {done['wall_s']:.1f} s)")
     return 0
 
@@ -243,7 +257,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from wmr_codegen import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="wmr-codegen",
         description=(
             "Derive, verify and generate code for a differential-drive robot with wheel slip "
@@ -258,16 +272,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return _COMMANDS[args.command][1](args)
-    except InputError as exc:
-        print(f"wmr-codegen: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("wmr-codegen: interrupted", file=sys.stderr)
-        return 130
+    """Run one command. Bad input: one line on stderr, exit 2. SIGINT and SIGTERM
+    unwind like an exception, so temporary directories go and earlier output stays."""
+    with terminate_as_interrupt():
+        try:
+            parser = build_parser()
+            args = parser.parse_args(argv)
+            return _COMMANDS[args.command][1](args)
+        except InputError as exc:
+            print(f"wmr-codegen: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        except Terminated as exc:
+            print(f"\nwmr-codegen: terminated ({exc})", file=sys.stderr)
+            return 128 + exc.signum
+        except KeyboardInterrupt:
+            print("\nwmr-codegen: interrupted", file=sys.stderr)
+            return 130
+        except MemoryError:
+            print("wmr-codegen: error: out of memory", file=sys.stderr)
+            return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,58 +1,228 @@
-"""Writing output directories whole: build in a temporary sibling, then move."""
+"""Writing output directories whole: build in a temporary sibling, then move.
+
+Every `--out` path is checked before anything is computed into it
+(`check_output_dir`): a bad path is one InputError line, never a traceback,
+and the previous contents of the directory are never lost.
+"""
 from __future__ import annotations
 
+import errno
 import json
 import os
 import shutil
+import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 from wmr_codegen.errors import InputError
+from wmr_codegen.interrupt import signals_blocked
 
 MANIFEST = "manifest.json"
+# The manifest's "kind" says which command wrote a directory; one command never
+# replaces another's output. Manifests of `generate` written before the kind
+# existed have none, and count as "generate".
+GENERATE_KIND = "generate"
+LEGACY_KIND = GENERATE_KIND
+# mkdtemp's sibling is ".<name>.tmp-XXXXXXXX": the name may use what is left of NAME_MAX.
+_TMP_EXTRA = len(".") + len(".tmp-") + 8
+# Kernel pseudo-filesystems: writes there are refused or mean something else.
+_PSEUDO_ROOTS = ("/proc", "/sys", "/dev")
+_PSEUDO_ALLOWED = ("/dev/shm",)
 
 
-def is_ours(directory: Path) -> bool:
-    """A directory wmr-codegen may replace: absent, empty, or holding our manifest."""
+def manifest_kind(directory: Path) -> str | None:
+    """The kind of wmr-codegen output in `directory`, or None if it is not ours."""
+    try:
+        manifest = json.loads((directory / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(manifest, dict) or manifest.get("generator") != "wmr-codegen":
+        return None
+    kind = manifest.get("kind", LEGACY_KIND)
+    return kind if isinstance(kind, str) else None
+
+
+def is_ours(directory: Path, kind: str | None = None) -> bool:
+    """A directory wmr-codegen may replace: absent, empty, or holding our manifest of `kind`.
+
+    kind=None accepts any wmr-codegen output.
+    """
+    directory = Path(directory)
     if not directory.exists():
         return True
     if not directory.is_dir():
         return False
     if not any(directory.iterdir()):
         return True
+    have = manifest_kind(directory)
+    return have is not None and (kind is None or have == kind)
+
+
+def _why(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def _nearest_existing(path: Path) -> Path:
+    for candidate in (path, *path.parents):
+        if os.path.lexists(candidate):
+            return candidate
+    return Path(path.anchor or "/")
+
+
+def _is_pseudo(path: str) -> bool:
+    def under(root: str) -> bool:
+        return path == root or path.startswith(root + "/")
+
+    return any(under(r) for r in _PSEUDO_ROOTS) and not any(under(a) for a in _PSEUDO_ALLOWED)
+
+
+def check_output_dir(target: Path, kind: str | None = None) -> Path:
+    """Check an output directory path and return the directory to replace.
+
+    A symbolic link to a directory is followed: its target is replaced (the
+    link itself is never renamed or removed). Raises InputError, naming the
+    path, for: a dangling or looping link; a link to something that is not a
+    directory; the current directory or one of its parents; a kernel
+    pseudo-filesystem (/proc, /sys, /dev); a name too long for a temporary
+    sibling; a parent that is a file or not writable; an existing directory
+    that cannot be read, or that holds something other than a wmr-codegen
+    output of this `kind`.
+    """
+    shown = str(target)
     try:
-        manifest = json.loads((directory / MANIFEST).read_text())
+        return _check_output_dir(Path(target), kind, shown)
+    except InputError:
+        raise
+    except (OSError, ValueError) as exc:  # ENAMETOOLONG, ELOOP, embedded NUL, ...
+        why = _why(exc) if isinstance(exc, OSError) else str(exc)
+        raise InputError(shown, None, f"unusable as an output directory ({why})") from None
+
+
+def _check_output_dir(target: Path, kind: str | None, shown: str) -> Path:
+    if os.path.islink(target):
+        link = os.readlink(target)
+        try:
+            real = target.resolve(strict=True)
+        except (FileNotFoundError, NotADirectoryError):
+            raise InputError(shown, None, f"is a dangling symbolic link (to {link}); refusing to replace it") from None
+        except (RuntimeError, OSError) as exc:  # a loop: RuntimeError before Python 3.13
+            raise InputError(shown, None, f"is a symbolic link that cannot be followed ({exc})") from None
+        if not real.is_dir():
+            raise InputError(shown, None, f"is a symbolic link to {real}, which is not a directory; refusing to replace it")
+    else:
+        real = Path(os.path.abspath(target))
+    resolved = os.path.realpath(real)
+    if resolved == "/" or resolved == os.path.realpath(os.getcwd()) or os.path.realpath(os.getcwd()).startswith(resolved.rstrip("/") + "/"):
+        raise InputError(shown, None, "is the current directory or one of its parents; name a new subdirectory for the output")
+    if _is_pseudo(resolved):
+        raise InputError(shown, None, f"is on a kernel pseudo-filesystem ({resolved}); choose a directory on a real disk")
+    anchor = _nearest_existing(real.parent)
+    if not anchor.is_dir():
+        raise InputError(shown, None, f"cannot be created: {anchor} is not a directory")
+    try:
+        name_max = os.pathconf(anchor, "PC_NAME_MAX")
     except (OSError, ValueError):
-        return False
-    return isinstance(manifest, dict) and manifest.get("generator") == "wmr-codegen"
+        name_max = 255
+    for part in Path(os.path.relpath(real, anchor)).parts if real != anchor else ():
+        if len(os.fsencode(part)) > name_max:
+            raise InputError(shown, None, f"has a name of {len(os.fsencode(part))} bytes; at most {name_max} fit")
+    if len(os.fsencode(real.name)) + _TMP_EXTRA > name_max:
+        raise InputError(
+            shown, None,
+            f"has a name of {len(os.fsencode(real.name))} bytes; at most {name_max - _TMP_EXTRA} "
+            f"leave room for the temporary sibling it is built in",
+        )
+    if not os.access(anchor, os.W_OK | os.X_OK):
+        raise InputError(shown, None, f"cannot be written: no write permission in {anchor}")
+    if os.path.lexists(real):
+        if not real.is_dir():
+            raise InputError(shown, None, "exists and is not a directory; refusing to replace it")
+        try:
+            empty = not any(real.iterdir())
+        except OSError as exc:
+            raise InputError(shown, None, f"exists and cannot be read ({_why(exc)}); refusing to replace it") from None
+        if not empty:
+            have = manifest_kind(real)
+            if have is None:
+                raise InputError(shown, None, "exists and is not a wmr-codegen output directory; refusing to replace it")
+            if kind is not None and have != kind:
+                raise InputError(
+                    shown, None,
+                    f"holds a wmr-codegen '{have}' output, not a '{kind}' one; refusing to replace it (choose another directory)",
+                )
+    return real
 
 
-def write_directory_atomically(target: Path, fill: Callable[[Path], None]) -> None:
+def write_directory_atomically(target: Path, fill: Callable[[Path], None], kind: str | None = None) -> None:
     """Call fill(tmp) on a fresh temporary directory, then move it onto `target`.
 
-    Until the final renames nothing at `target` is touched, so an error while
-    filling leaves the previous contents exactly as they were.
+    Until the final renames nothing at `target` is touched, so an error or a
+    signal while filling leaves the previous contents exactly as they were.
+    The renames and the removal of the temporary directory run with SIGINT,
+    SIGTERM and SIGHUP held, so no signal can interrupt them halfway.
     """
-    target = Path(target)
-    if not is_ours(target):
-        raise InputError(str(target), None, "exists and is not a wmr-codegen output directory; refusing to replace it")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    real = check_output_dir(Path(target), kind)
+    shown = str(target)
+    created = _missing_parents(real.parent)
+    tmp: Path | None = None
     try:
+        try:
+            real.parent.mkdir(parents=True, exist_ok=True)
+            with signals_blocked():
+                tmp = Path(tempfile.mkdtemp(prefix=f".{real.name}.tmp-", dir=real.parent))
+        except OSError as exc:
+            raise InputError(shown, None, f"cannot be written ({_why(exc)})") from None
         fill(tmp)
         os.chmod(tmp, 0o755)
-        if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
-            old.rmdir()
-            target.rename(old)
-            tmp.rename(target)
-            shutil.rmtree(old)
-        else:
-            tmp.rename(target)
+        with signals_blocked():
+            _swap_into_place(tmp, real, shown)
+        created = []
     finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
+        with signals_blocked():
+            if tmp is not None and os.path.lexists(tmp):
+                shutil.rmtree(tmp, ignore_errors=True)
+            for d in created:  # parents made for an output that never came
+                try:
+                    d.rmdir()
+                except OSError:
+                    break
+
+
+def _missing_parents(parent: Path) -> list[Path]:
+    """The ancestors mkdir(parents=True) would create, deepest first."""
+    missing = []
+    for d in (parent, *parent.parents):
+        if os.path.lexists(d):
+            break
+        missing.append(d)
+    return missing
+
+
+def _swap_into_place(tmp: Path, real: Path, shown: str) -> None:
+    if not os.path.lexists(real):
+        try:
+            tmp.rename(real)
+        except OSError as exc:
+            raise InputError(shown, None, f"cannot be written ({_why(exc)})") from None
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{real.name}.old-", dir=real.parent))
+    old.rmdir()
+    try:
+        real.rename(old)
+    except OSError as exc:
+        raise InputError(shown, None, f"cannot be replaced ({_why(exc)})") from None
+    try:
+        tmp.rename(real)
+    except BaseException as exc:
+        old.rename(real)  # put the previous output back
+        if isinstance(exc, OSError):
+            raise InputError(shown, None, f"cannot be replaced ({_why(exc)})") from None
+        raise
+    try:
+        shutil.rmtree(old)
+    except OSError as exc:
+        print(f"wmr-codegen: warning: could not remove the previous output at {old} ({_why(exc)})", file=sys.stderr)
 
 
 def write_file_atomically(path: Path, data: bytes | str) -> None:

@@ -19,7 +19,7 @@ import sympy
 
 from wmr_codegen import __version__
 from wmr_codegen.controller.config import ControllerConfig
-from wmr_codegen.fsutil import MANIFEST, write_directory_atomically
+from wmr_codegen.fsutil import GENERATE_KIND, MANIFEST, write_directory_atomically
 
 MODEL_MODULE = "model_functions.py"
 REPORT = "model_report.md"
@@ -58,15 +58,37 @@ def header_lines(params: Mapping[str, float], digest: str, what: str) -> list[st
     ]
 
 
-def render_model(params: Mapping[str, float]) -> Rendered:
-    """Derive the model symbolically and emit its CasADi builder and report."""
+def inertia_function(model) -> Callable[[Mapping[str, float]], "np.ndarray"]:
+    """M of (5) from the derivation as a function of the parameters, in double (numpy)."""
+    import numpy as np
+
+    from derive import symbols as S
+
+    f = sympy.lambdify(S.PARAMETERS, model.reduced.M, "numpy")
+
+    def inertia(params: Mapping[str, float]) -> np.ndarray:
+        with np.errstate(all="ignore"):  # overflow gives inf, which the check reports
+            return np.array(f(*(np.float64(params[name]) for name in S.PARAMETER_NAMES)), dtype=float)
+
+    return inertia
+
+
+def render_model(params: Mapping[str, float], source: str = "parameters") -> Rendered:
+    """Derive the model symbolically and emit its CasADi builder and report.
+
+    Before anything is emitted, M evaluated in double must be finite, positive
+    definite and well conditioned (params.check_inertia); `source` names the
+    parameter file in the error.
+    """
     from derive.emit import casadi_module_source, report_markdown
     from derive.model import derive_model
+    from wmr_codegen.params import check_inertia
 
     t0 = time.perf_counter()
     model = derive_model()
     seconds = dict(model.seconds)
     seconds["derivation total"] = time.perf_counter() - t0
+    check_inertia(params, source, inertia_function(model))
     digest = inputs_hash(params)
     t0 = time.perf_counter()
     files = {
@@ -96,12 +118,13 @@ def render_controller_c(params: Mapping[str, float], config: ControllerConfig, m
     out.seconds["controller C export"] = time.perf_counter() - t0
 
 
-def render_all(params: Mapping[str, float], config: ControllerConfig) -> Rendered:
+def render_all(params: Mapping[str, float], config: ControllerConfig, source: str = "parameters") -> Rendered:
     """Every file of generated/, manifest last (it lists the others' hashes)."""
-    out = render_model(params)
+    out = render_model(params, source)
     render_controller_c(params, config, out.files[MODEL_MODULE], out)
     manifest = {
         "generator": "wmr-codegen",
+        "kind": GENERATE_KIND,
         "tools": tool_versions(),
         "params": dict(params),
         "config": config.to_dict(),
@@ -121,7 +144,7 @@ def write_rendered(rendered: Rendered, out_dir: Path) -> None:
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_bytes(data)
 
-    write_directory_atomically(out_dir, fill)
+    write_directory_atomically(out_dir, fill, kind=GENERATE_KIND)
 
 
 def _existing_files(directory: Path) -> dict[str, bytes]:

@@ -1,15 +1,29 @@
 """The WMR parameter table (Table 1) as a validated TOML file."""
 from __future__ import annotations
 
+import functools
+import math
+from collections.abc import Callable, Mapping
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
+
+from wmr_codegen.errors import InputError
 from wmr_codegen.tomlio import check_keys, number, read_toml
 
 # The keys are the paper's symbols, in Table 1's order.
 PARAMETER_KEYS: tuple[str, ...] = ("m_c", "I_c", "a", "c", "m_w", "I_w", "I_D", "b", "r")
 # G may sit behind the axle (a < 0) or on it; everything else is a positive size.
 _SIGNED = {"a"}
+# Magnitudes in SI units (kg, m, kg m^2). From a 1 mg micro-robot to a 10^9 kg
+# machine; inside this box no term of the derived model over- or underflows a
+# double (the emitted expressions are products of at most a dozen parameters).
+MIN_MAGNITUDE = 1e-12
+MAX_MAGNITUDE = 1e12
+# M of (5) is inverted by every step of the plant. Above this condition number
+# its smaller eigenvalue keeps fewer than 4 significant digits in double.
+MAX_CONDITION = 1e12
 
 
 def default_params_path() -> Path:
@@ -21,12 +35,89 @@ def load_params(path: str | Path | None = None) -> dict[str, float]:
     """Read and validate a parameter file; None means the packaged Table 1.
 
     Raises InputError naming the file, the key and the reason for an unknown
-    or missing key, a value that is not a number, not finite, or not positive.
+    or missing key, a value that is not a number, not finite, not positive, or
+    whose magnitude lies outside [MIN_MAGNITUDE, MAX_MAGNITUDE].
     """
     p = default_params_path() if path is None else Path(path)
     table = read_toml(p)
     check_keys(table, PARAMETER_KEYS, str(p), required=PARAMETER_KEYS)
-    return {
-        key: number(table[key], str(p), key, positive=key not in _SIGNED)
-        for key in PARAMETER_KEYS
-    }
+    out = {}
+    for key in PARAMETER_KEYS:
+        x = number(table[key], str(p), key, positive=key not in _SIGNED, bound=MAX_MAGNITUDE)
+        if x != 0 and abs(x) < MIN_MAGNITUDE:
+            raise InputError(str(p), key, f"must be at least {MIN_MAGNITUDE:g} in magnitude (got {table[key]!r})")
+        out[key] = x
+    return out
+
+
+@functools.lru_cache(maxsize=1)
+def _table1() -> tuple[tuple[str, float], ...]:
+    return tuple(load_params().items())
+
+
+def inertia_problem(M: np.ndarray | None) -> str | None:
+    """What is wrong with M of (5) as a matrix to invert in double, or None.
+
+    Property 1 needs M symmetric positive definite; in floating point we also
+    need it finite and its condition number at most MAX_CONDITION.
+    """
+    if M is None or not np.all(np.isfinite(M)):
+        return "overflows a double"
+    with np.errstate(all="ignore"):
+        eig = np.linalg.eigvalsh((M + M.T) / 2)
+    if not np.all(np.isfinite(eig)):
+        return "has eigenvalues that overflow a double"
+    lo, hi = float(eig[0]), float(eig[-1])
+    if not lo > 0:
+        return f"is not positive definite in double (eigenvalues {lo:.3g}, {hi:.3g})"
+    if hi / lo > MAX_CONDITION:
+        return f"has condition number {hi / lo:.3g}, above the limit of {MAX_CONDITION:g}"
+    return None
+
+
+def _evaluate(inertia_of: Callable[[Mapping[str, float]], np.ndarray], params: Mapping[str, float]) -> np.ndarray | None:
+    try:
+        with np.errstate(all="ignore"):
+            return np.asarray(inertia_of(params), dtype=float)
+    except (ArithmeticError, ValueError):
+        return None
+
+
+def _badness(M: np.ndarray | None) -> float:
+    """log10 of the condition number of M, inf when M is unusable: lower is better."""
+    if M is None or not np.all(np.isfinite(M)):
+        return math.inf
+    with np.errstate(all="ignore"):
+        eig = np.linalg.eigvalsh((M + M.T) / 2)
+    if not (np.all(np.isfinite(eig)) and eig[0] > 0):
+        return math.inf
+    return math.log10(eig[-1] / eig[0])
+
+
+def check_inertia(
+    params: Mapping[str, float], file: str, inertia_of: Callable[[Mapping[str, float]], np.ndarray]
+) -> None:
+    """After the derivation: M of (5), evaluated in double, must be finite and well conditioned.
+
+    `inertia_of(params)` evaluates M (generate passes the derived M; the tests
+    may pass the textbook closed form). On failure the error names the key to
+    blame: of the keys whose Table 1 value alone would repair M, the one
+    furthest from Table 1 on a log scale; if none would, the one whose Table 1
+    value brings the condition number down most.
+    """
+    problem = inertia_problem(_evaluate(inertia_of, params))
+    if problem is None:
+        return
+    reference = dict(_table1())
+
+    def distance(key: str) -> float:
+        x, ref = abs(params[key]), abs(reference[key])
+        return abs(math.log10(x / ref)) if x > 0 else 0.0
+
+    def score(key: str) -> tuple[bool, float, float]:
+        repaired = _evaluate(inertia_of, {**params, key: reference[key]})
+        fixed = inertia_problem(repaired) is None
+        return (not fixed, 0.0 if fixed else _badness(repaired), -distance(key))
+
+    key = min(PARAMETER_KEYS, key=score)
+    raise InputError(file, key, f"out of range (got {params[key]!r}): M of (5) {problem}")

@@ -174,4 +174,51 @@ def validate(cfg: ControllerConfig, file: str) -> ControllerConfig:
     for key, vec in (("kinematic.Lambda", cfg.Lambda), ("dynamic.K", cfg.K)):
         if len(vec) != 2 or min(vec) <= 0:
             raise InputError(file, key, "must be two positive numbers")
+    _check_sizes_and_magnitudes(cfg, file)
     return cfg
+
+
+# Input limits (docs/DECISIONS.md, "Input limits") ------------------------------
+# The C step is O(hidden) operations and its state 2 (hidden + 1) reals; at 1000
+# the kernel is about 1 MB of C and a 40 s run at 1 kHz holds about 2 GB.
+# Larger networks ran out of memory (hidden = 10^5: bad_alloc; 10^9: 24 GB).
+MAX_HIDDEN = 1000
+# numpy's default_rng takes any non-negative integer; 64 bits is what a seed needs.
+MAX_SEED = 2**64 - 1
+# Gains, layers and weights are O(1)-O(100) in the paper. 1e6 keeps every
+# product of the laws, and every constant written into the C, finite in float32
+# (largest 3.4e38) with a wide margin.
+MAX_GAIN = 1e6
+# width and input_scale divide: 1/(2 width^2) and x/scale stay below 1e12.
+# Outside [1e-6, 1e6] a scaled Gaussian is a constant or a spike at float resolution.
+MIN_SCALE, MAX_SCALE = 1e-6, 1e6
+# mu of the damped guard enters as mu^2 and mu^4: 1e-6 keeps mu^4 = 1e-24 a
+# normal float32, and above 1e3 the guard would swamp h (whose entries are ~ r).
+MIN_MU, MAX_MU = 1e-6, 1e3
+
+
+def _check_sizes_and_magnitudes(cfg: ControllerConfig, file: str) -> None:
+    """Bounds that keep the controller buildable and finite in double and float32.
+
+    Every comparison is on a finite float or an int, so none can overflow.
+    """
+    if isinstance(cfg.hidden, bool) or not isinstance(cfg.hidden, int) or not 1 <= cfg.hidden <= MAX_HIDDEN:
+        raise InputError(file, "rbf.hidden", f"must be an integer from 1 to {MAX_HIDDEN} (got {cfg.hidden!r})")
+    if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or not 0 <= cfg.seed <= MAX_SEED:
+        raise InputError(file, "rbf.seed", f"must be an integer from 0 to 2**64 - 1 (got {cfg.seed!r})")
+    for key, val in (
+        ("kinematic.H", cfg.H), ("kinematic.Gamma_hat_0", cfg.Gamma_hat_0), ("kinematic.psi", cfg.psi),
+        ("dynamic.P", cfg.P), ("dynamic.gamma_hat_0", cfg.gamma_hat_0), ("dynamic.kappa", cfg.kappa),
+        ("rbf.Q", cfg.Q), ("rbf.centre_span", cfg.centre_span), ("guard.v_max", cfg.v_max),
+        ("rbf.W0_low", cfg.W0_low), ("rbf.W0_high", cfg.W0_high),
+        *((("kinematic.Lambda", x) for x in cfg.Lambda)), *((("dynamic.K", x) for x in cfg.K)),
+    ):
+        if not abs(val) <= MAX_GAIN:
+            raise InputError(file, key, f"must be at most {MAX_GAIN:g} in magnitude (got {val!r})")
+    for key, val in (("rbf.width", cfg.width), *((("rbf.input_scale", x) for x in cfg.input_scale))):
+        if not MIN_SCALE <= val <= MAX_SCALE:
+            raise InputError(file, key, f"must be from {MIN_SCALE:g} to {MAX_SCALE:g} (got {val!r})")
+    if cfg.singularity == "damped" and not MIN_MU <= cfg.mu <= MAX_MU:
+        raise InputError(file, "guard.mu", f"must be from {MIN_MU:g} to {MAX_MU:g} with the damped guard (got {cfg.mu!r})")
+    if not abs(cfg.mu) <= MAX_MU:
+        raise InputError(file, "guard.mu", f"must be at most {MAX_MU:g} (got {cfg.mu!r})")

@@ -203,9 +203,15 @@ def simulate_continuous(
     for i in range(n_chunks):
         start = i * chunk
         try:
-            res = F(x0=z0, p=start)
+            # CasADi prints the whole argument dump of a failing call on stderr; keep
+            # it off the terminal and report one line (the dump goes with the capture).
+            from wmr_codegen.sim.quiet import captured_stderr
+
+            with captured_stderr():
+                res = F(x0=z0, p=start)
         except RuntimeError as exc:
-            status, msg = "stopped", f"{integrator} failed in [{start:.2f}, {start + chunk:.2f}] s: {str(exc).splitlines()[-1][:200]}"
+            reason = next((ln.strip() for ln in reversed(str(exc).splitlines()) if ln.strip()), type(exc).__name__)
+            status, msg = "stopped", f"{integrator} failed in [{start:.2f}, {start + chunk:.2f}] s: {reason[:200]}"
             break
         zf = np.array(res["xf"])
         if not np.all(np.isfinite(zf)):

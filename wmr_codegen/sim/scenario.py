@@ -14,10 +14,14 @@ import casadi as ca
 
 from wmr_codegen.controller.config import data_path
 from wmr_codegen.errors import InputError
-from wmr_codegen.tomlio import check_keys, number, read_toml
+from wmr_codegen.tomlio import check_keys, number, read_toml, table
 
 BUILTIN = ("example1", "example2")
 _SIGNAL_KEYS = ("offset", "rate", "cos", "sin", "omega")
+# Every number of a scenario is a length (m), a speed, an angle, a frequency or a
+# torque; 1e6 in SI units is far beyond any robot, and keeps omega**2 and the
+# products of the harmonic forms finite in double (docs/DECISIONS.md, "Input limits").
+MAX_MAGNITUDE = 1e6
 
 
 @dataclass(frozen=True)
@@ -74,17 +78,16 @@ class Scenario:
         return [*self.initial_pose, *self.initial_wheel_speeds]
 
 
-def _signal(table, file: str, key: str) -> Signal:
-    if not isinstance(table, dict):
-        raise InputError(file, key, "must be a table of offset, rate, cos, sin, omega")
-    check_keys(table, _SIGNAL_KEYS, file, prefix=f"{key}.")
-    return Signal(**{k: number(v, file, f"{key}.{k}") for k, v in table.items()})
+def _signal(value, file: str, key: str) -> Signal:
+    sig = table(value, file, key, _SIGNAL_KEYS)
+    check_keys(sig, _SIGNAL_KEYS, file, prefix=f"{key}.")
+    return Signal(**{k: number(v, file, f"{key}.{k}", bound=MAX_MAGNITUDE) for k, v in sig.items()})
 
 
 def _pair(value, n: int, file: str, key: str) -> tuple[float, ...]:
     if not isinstance(value, list) or len(value) != n:
         raise InputError(file, key, f"must be a list of {n} numbers (got {value!r})")
-    return tuple(number(v, file, key) for v in value)
+    return tuple(number(v, file, key, bound=MAX_MAGNITUDE) for v in value)
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -97,19 +100,17 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         t, ("duration", "steady_state_from", "initial_pose", "initial_wheel_speeds", "target", "slip", "plant"),
         f, required=("duration", "initial_pose", "target", "slip"),
     )
+    # The sample count (duration x rate) is checked against its limit by the command
+    # that runs the scenario (wmr_codegen.sim.limits); here only the number itself.
     duration = number(t["duration"], f, "duration", positive=True)
     ss = number(t.get("steady_state_from", duration / 2), f, "steady_state_from", nonnegative=True)
     if ss >= duration:
         raise InputError(f, "steady_state_from", f"must be before the end of the run ({duration} s)")
-    target = t["target"]
-    if not isinstance(target, dict):
-        raise InputError(f, "target", "must be a table with x and y")
+    target = table(t["target"], f, "target", ("x", "y"))
     check_keys(target, ("x", "y"), f, prefix="target.", required=("x", "y"))
-    slip = t["slip"]
-    if not isinstance(slip, dict):
-        raise InputError(f, "slip", "must be a table with gamma_R, gamma_L, eta")
+    slip = table(t["slip"], f, "slip", ("gamma_R", "gamma_L", "eta"))
     check_keys(slip, ("gamma_R", "gamma_L", "eta"), f, prefix="slip.")
-    plant = t.get("plant", {})
+    plant = table(t.get("plant", {}), f, "plant", ("tau_max", "tau_dist"))
     check_keys(plant, ("tau_max", "tau_dist"), f, prefix="plant.")
     return Scenario(
         name=path.stem,
@@ -119,7 +120,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         initial_wheel_speeds=_pair(t.get("initial_wheel_speeds", [0.0, 0.0]), 2, f, "initial_wheel_speeds"),
         target=(_signal(target["x"], f, "target.x"), _signal(target["y"], f, "target.y")),
         slip=tuple(_signal(slip.get(k, {}), f, f"slip.{k}") for k in ("gamma_R", "gamma_L", "eta")),
-        tau_max=number(plant.get("tau_max", 0.0), f, "plant.tau_max", nonnegative=True),
+        tau_max=number(plant.get("tau_max", 0.0), f, "plant.tau_max", nonnegative=True, bound=MAX_MAGNITUDE),
         tau_dist=_pair(plant.get("tau_dist", [0.0, 0.0]), 2, f, "plant.tau_dist"),
         source=f,
     )
