@@ -291,6 +291,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         except MemoryError:
             print("wmr-codegen: error: out of memory", file=sys.stderr)
             return 1
+        except RuntimeError as exc:
+            from wmr_codegen.cbuild import CompileError
+
+            if not isinstance(exc, CompileError):
+                raise
+            # The machine, not the input: no compiler, or the export does not build.
+            print(f"wmr-codegen: error: the C controller could not be built: {exc}", file=sys.stderr)
+            return 1
 
 
 if __name__ == "__main__":  # pragma: no cover
