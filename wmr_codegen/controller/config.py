@@ -169,12 +169,12 @@ def validate(cfg: ControllerConfig, file: str) -> ControllerConfig:
     ):
         if val < 0 or (strict and val == 0):
             raise InputError(file, key, f"must be {'positive' if strict else 'non-negative'} (got {val!r})")
+    _check_sizes_and_magnitudes(cfg, file)
     if not cfg.W0_low <= cfg.W0_high:
         raise InputError(file, "rbf.W0_high", "must not be below rbf.W0_low")
     for key, vec in (("kinematic.Lambda", cfg.Lambda), ("dynamic.K", cfg.K)):
         if len(vec) != 2 or min(vec) <= 0:
             raise InputError(file, key, "must be two positive numbers")
-    _check_sizes_and_magnitudes(cfg, file)
     return cfg
 
 
