@@ -50,17 +50,41 @@ def terminate_as_interrupt() -> Iterator[None]:
 
 @contextlib.contextmanager
 def signals_blocked() -> Iterator[None]:
-    """Hold SIGINT, SIGTERM and SIGHUP until the block ends (then they are delivered).
+    """Hold SIGINT, SIGTERM and SIGHUP until the block ends, then act on the first one.
 
     Used around the few renames that swap an output directory into place and
     around the removal of a temporary directory, so that no signal can leave
     the previous output half-moved or a temporary directory half-deleted.
+
+    The holding is done at the Python level (a recording handler), not with
+    pthread_sigmask: the process has other threads (OpenBLAS, CasADi) that
+    would receive a signal masked in the main thread alone, and Python would
+    then run the handler in the main thread at once. Off the main thread,
+    where no handler can be set, the block runs unprotected.
     """
-    if not hasattr(signal, "pthread_sigmask"):
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, ENDING_SIGNALS)
+    pending: list[int] = []
+
+    def hold(signum: int, frame: object) -> None:
+        pending.append(signum)
+
+    saved = {}
+    for sig in ENDING_SIGNALS:
+        try:
+            saved[sig] = signal.signal(sig, hold)
+        except (ValueError, OSError):  # not settable here
+            pass
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+        if pending:
+            signum = pending[0]
+            handler = saved.get(signum)
+            if callable(handler):
+                handler(signum, None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(signum)
