@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping
+from importlib import resources
+from string import Template
 
 import casadi as ca
 
@@ -91,6 +93,16 @@ def _c_literal_array(values) -> str:
     return ",\n".join(rows)
 
 
+def template_text(name: str) -> str:
+    """A non-Python template shipped in wmr_codegen/templates/ (package data)."""
+    return resources.files("wmr_codegen").joinpath("templates", name).read_text(encoding="utf-8")
+
+
+def render_template(name: str, **values: object) -> str:
+    """A template with its ${placeholders} filled; a missing value is an error, not a blank."""
+    return Template(template_text(name)).substitute({k: str(v) for k, v in values.items()})
+
+
 def header_source(controller: Controller, banner_lines: list[str]) -> str:
     f = controller.step
     ops = arithmetic_operation_count(f)
@@ -102,212 +114,18 @@ def header_source(controller: Controller, banner_lines: list[str]) -> str:
         "precision throughout). Nothing is allocated: all memory is in wmr_controller_state,",
         "which the caller owns; there is no global state, so several controllers may coexist.",
     ]
-    return _c_banner(lines) + f"""#ifndef WMR_CONTROLLER_H
-#define WMR_CONTROLLER_H
-
-#ifdef __cplusplus
-extern "C" {{
-#endif
-
-#ifdef WMR_USE_FLOAT
-typedef float wmr_real;
-#else
-typedef double wmr_real;
-#endif
-
-#define WMR_MEM_SIZE {controller.n_mem}
-#define WMR_DIAG_SIZE {N_DIAG} /* {diag_doc} */
-#define WMR_OP_COUNT {ops}
-#define WMR_SZ_ARG {f.sz_arg()}
-#define WMR_SZ_RES {f.sz_res()}
-#define WMR_SZ_IW {max(f.sz_iw(), 1)}
-#define WMR_SZ_W {max(f.sz_w(), 1)}
-
-/* Measured pose of the axle midpoint M and wheel speeds (rad/s). */
-typedef struct {{
-    wmr_real x_M, y_M, theta, phidot_R, phidot_L;
-}} wmr_meas;
-
-/* Target D: position (m) and velocity (m/s) in the world frame. */
-typedef struct {{
-    wmr_real x_D, y_D, xdot_D, ydot_D;
-}} wmr_ref;
-
-/* Controller memory: mem = [Gamma_hat, gamma_hat, W_hat (column-major, {controller.config.n_sigma}x2),
- * previous reference velocity (2), started flag]; the rest is scratch. */
-typedef struct {{
-    wmr_real mem[WMR_MEM_SIZE];
-    wmr_real mem_next[WMR_MEM_SIZE];
-    wmr_real w[WMR_SZ_W];
-    int iw[WMR_SZ_IW];
-    const wmr_real* arg[WMR_SZ_ARG];
-    wmr_real* res[WMR_SZ_RES];
-}} wmr_controller_state;
-
-/* Set the adaptive gains and network weights to their initial values. */
-void wmr_controller_init(wmr_controller_state* state);
-
-/* One sample: torques tau_out = [tau_R, tau_L] (N m) and the adaptive update over dt (s).
- * Returns 0 on success. */
-int wmr_controller_step(wmr_controller_state* state, const wmr_meas* meas, const wmr_ref* ref,
-                        wmr_real dt, wmr_real tau_out[2]);
-
-/* The same, also writing the diagnostics (see WMR_DIAG_SIZE) when diag_out is not NULL. */
-int wmr_controller_step_diag(wmr_controller_state* state, const wmr_meas* meas, const wmr_ref* ref,
-                             wmr_real dt, wmr_real tau_out[2], wmr_real* diag_out);
-
-/* sizeof(wmr_real) this library was built with: 8 (double) or 4 (float). */
-int wmr_controller_real_size(void);
-
-/* SHA-256 of the parameters and configuration that generated this code. */
-const char* wmr_controller_inputs_hash(void);
-
-#ifdef __cplusplus
-}}
-#endif
-
-#endif /* WMR_CONTROLLER_H */
-"""
+    return render_template(
+        "wmr_controller.h.in", banner=_c_banner(lines), n_mem=controller.n_mem, n_diag=N_DIAG,
+        diag_doc=diag_doc, ops=ops, sz_arg=f.sz_arg(), sz_res=f.sz_res(), sz_iw=max(f.sz_iw(), 1),
+        sz_w=max(f.sz_w(), 1), n_sigma=controller.config.n_sigma,
+    )
 
 
 def api_source(controller: Controller, banner_lines: list[str], digest: str) -> str:
-    return _c_banner(banner_lines) + f"""#include "wmr_controller.h"
-
-#ifdef WMR_USE_FLOAT
-#define WMR_STEP {STEP_NAMES["float"]}
-#define WMR_LIT(x) x##f
-#else
-#define WMR_STEP {STEP_NAMES["double"]}
-#define WMR_LIT(x) x
-#endif
-
-/* The CasADi kernel (wmr_step_double.c or wmr_step_float.c). */
-int WMR_STEP(const wmr_real** arg, wmr_real** res, int* iw, wmr_real* w, int mem);
-
-static const wmr_real wmr_mem0[WMR_MEM_SIZE] = {{
-{_c_literal_array(controller.mem0)}
-}};
-
-void wmr_controller_init(wmr_controller_state* state) {{
-    int i;
-    for (i = 0; i < WMR_MEM_SIZE; ++i) {{
-        state->mem[i] = wmr_mem0[i];
-    }}
-}}
-
-int wmr_controller_step_diag(wmr_controller_state* state, const wmr_meas* meas, const wmr_ref* ref,
-                             wmr_real dt, wmr_real tau_out[2], wmr_real* diag_out) {{
-    wmr_real meas_v[5];
-    wmr_real ref_v[4];
-    int i, status;
-    meas_v[0] = meas->x_M; meas_v[1] = meas->y_M; meas_v[2] = meas->theta;
-    meas_v[3] = meas->phidot_R; meas_v[4] = meas->phidot_L;
-    ref_v[0] = ref->x_D; ref_v[1] = ref->y_D; ref_v[2] = ref->xdot_D; ref_v[3] = ref->ydot_D;
-    state->arg[0] = meas_v;
-    state->arg[1] = ref_v;
-    state->arg[2] = state->mem;
-    state->arg[3] = &dt;
-    state->res[0] = tau_out;
-    state->res[1] = state->mem_next;
-    state->res[2] = diag_out;
-    status = WMR_STEP(state->arg, state->res, state->iw, state->w, 0);
-    if (status == 0) {{
-        for (i = 0; i < WMR_MEM_SIZE; ++i) {{
-            state->mem[i] = state->mem_next[i];
-        }}
-    }}
-    return status;
-}}
-
-int wmr_controller_step(wmr_controller_state* state, const wmr_meas* meas, const wmr_ref* ref,
-                        wmr_real dt, wmr_real tau_out[2]) {{
-    return wmr_controller_step_diag(state, meas, ref, dt, tau_out, 0);
-}}
-
-int wmr_controller_real_size(void) {{
-    return (int)sizeof(wmr_real);
-}}
-
-const char* wmr_controller_inputs_hash(void) {{
-    return "{digest}";
-}}
-"""
-
-
-MAIN_C = """/* Host example: drive the generated controller against a crude wheel model.
- * Build: make && ./example   (or ./example_float). Not part of the firmware. */
-#include <math.h>
-#include <stdio.h>
-
-#include "wmr_controller.h"
-
-int main(void) {
-    wmr_controller_state ctl; /* caller-owned: put it where your firmware wants */
-    wmr_meas meas = {0};
-    wmr_ref ref = {0};
-    wmr_real tau[2];
-    const wmr_real dt = (wmr_real)0.001;
-    const wmr_real inertia = (wmr_real)1.3; /* roughly M_11 of Table 1 */
-    int k;
-    wmr_controller_init(&ctl);
-    for (k = 0; k < 2000; ++k) {
-        const wmr_real t = (wmr_real)k * dt;
-        wmr_real speed;
-        ref.x_D = (wmr_real)4.0 + (wmr_real)0.4 * t; /* the line (32) */
-        ref.y_D = (wmr_real)-0.5 + (wmr_real)0.3 * t;
-        ref.xdot_D = (wmr_real)0.4;
-        ref.ydot_D = (wmr_real)0.3;
-        if (wmr_controller_step(&ctl, &meas, &ref, dt, tau) != 0) {
-            return 1;
-        }
-        /* A crude plant: each wheel is an inertia, the pose follows the no-slip kinematics. */
-        meas.phidot_R += dt * tau[0] / inertia;
-        meas.phidot_L += dt * tau[1] / inertia;
-        speed = (wmr_real)0.075 * (meas.phidot_R + meas.phidot_L);
-        meas.x_M += dt * speed * (wmr_real)cos((double)meas.theta);
-        meas.y_M += dt * speed * (wmr_real)sin((double)meas.theta);
-        meas.theta += dt * (wmr_real)0.25 * (meas.phidot_R - meas.phidot_L);
-        if (k % 500 == 0) {
-            printf("t=%5.3f  tau=[%9.4f %9.4f]\\n", (double)t, (double)tau[0], (double)tau[1]);
-        }
-    }
-    printf("real size %d, inputs %s\\n", wmr_controller_real_size(), wmr_controller_inputs_hash());
-    return 0;
-}
-"""
-
-MAKEFILE = """# Generated by wmr-codegen. `make` builds the host examples; `make arm` cross-compiles the
-# controller for a Cortex-M4F (arm-none-eabi-gcc, Debian package gcc-arm-none-eabi).
-CC = cc
-CFLAGS = -std=c99 -O2 -Wall -Wextra -Werror -pedantic
-FLOAT_FLAGS = -DWMR_USE_FLOAT -Wdouble-promotion -Wfloat-conversion
-ARM_CC = arm-none-eabi-gcc
-ARM_SIZE = arm-none-eabi-size
-ARM_FLAGS = -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -ffunction-sections -fdata-sections
-HEADERS = wmr_controller.h
-
-all: example example_float
-
-example: main.c wmr_controller.c wmr_step_double.c $(HEADERS)
-\t$(CC) $(CFLAGS) -o $@ main.c wmr_controller.c wmr_step_double.c -lm
-
-example_float: main.c wmr_controller.c wmr_step_float.c $(HEADERS)
-\t$(CC) $(CFLAGS) $(FLOAT_FLAGS) -o $@ main.c wmr_controller.c wmr_step_float.c -lm
-
-arm: arm_wmr_controller.o arm_wmr_step_float.o
-\t$(ARM_SIZE) -t arm_wmr_controller.o arm_wmr_step_float.o
-
-arm_wmr_controller.o: wmr_controller.c $(HEADERS)
-\t$(ARM_CC) $(CFLAGS) $(FLOAT_FLAGS) $(ARM_FLAGS) -c -o $@ wmr_controller.c
-
-arm_wmr_step_float.o: wmr_step_float.c
-\t$(ARM_CC) $(CFLAGS) $(FLOAT_FLAGS) $(ARM_FLAGS) -c -o $@ wmr_step_float.c
-
-clean:
-\trm -f example example_float *.o
-
-.PHONY: all arm clean
-"""
+    return render_template(
+        "wmr_controller.c.in", banner=_c_banner(banner_lines), step_float=STEP_NAMES["float"],
+        step_double=STEP_NAMES["double"], mem0=_c_literal_array(controller.mem0), digest=digest,
+    )
 
 
 def render_c(controller: Controller, banner_lines: list[str], digest: str) -> dict[str, bytes]:
@@ -316,8 +134,8 @@ def render_c(controller: Controller, banner_lines: list[str], digest: str) -> di
     files = {
         "c/wmr_controller.h": header_source(controller, banner_lines),
         "c/wmr_controller.c": api_source(controller, banner_lines, digest),
-        "c/main.c": MAIN_C,
-        "c/Makefile": MAKEFILE,
+        "c/main.c": template_text("main.c"),
+        "c/Makefile": template_text("Makefile"),
     }
     for precision, name in SOURCES.items():
         files[f"c/{name}"] = step_source(controller, precision, banner)
