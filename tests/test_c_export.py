@@ -64,7 +64,7 @@ def sample_inputs(ctl, model, rng, kind: str):
     mem[-3:-1] = rng.uniform(-1, 1, 2)
     mem[-1] = rng.integers(0, 2)
     meas = np.r_[p_M, th, rng.uniform(-20, 20, 2)]
-    dt = rng.choice([1e-3, 1e-2, 0.0])
+    dt = rng.choice([1e-3, 1e-2, 1e-6])  # dt <= 0 is refused by the C API (test_c_fuzz.py)
     if kind == "s~0":
         diag = np.array(ctl.step(meas, ref, mem, dt)[2]).ravel()
         meas[3:] = diag[4:6] + rng.choice([0.0, 1e-9, 1e-4]) * rng.normal(size=2)
@@ -155,7 +155,7 @@ def test_no_nan_for_extreme_finite_inputs(exported, model):
                 ([0, 0, 0, 1e-30, -1e-30], [c, 1e-30, 0, 0]),
             ]
             for meas, ref in cases:
-                for dt in (0.0, 1e-3):
+                for dt in (1e-6, 1e-3):
                     lib.reset()
                     for _ in range(3):
                         tau, diag = lib.step(meas, ref, dt)

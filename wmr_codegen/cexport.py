@@ -68,9 +68,29 @@ def to_single_precision(code: str) -> str:
     return "\n".join(out) + "\n"
 
 
+def kernel_function(controller: Controller, precision: str) -> ca.Function:
+    """The function exported as C for one precision, cut from core's step_export.
+
+    double: (tau, mem_next, diag), which is CasADi's step, so the double C equals it bit
+    for bit. float: (tau, mem_next[n_adapt:], diag, adapt_inc); the API adds adapt_inc
+    to the adaptive states with a Kahan sum. Each kernel computes only what its API uses,
+    which keeps the Cortex-M4 text small.
+    """
+    if controller.step_export is None:
+        raise ValueError("this Controller has no step_export; build it with controller.core.build_controller")
+    f = controller.step_export
+    ins = f.sx_in()
+    tau, mem_next, diag, inc = f.call(ins)
+    if precision == "double":
+        outs, names = [tau, mem_next, diag], ["tau", "mem_next", "diag"]
+    else:
+        outs, names = [tau, mem_next[controller.n_adapt :], diag, inc], ["tau", "mem_tail", "diag", "adapt_inc"]
+    return ca.Function(STEP_NAMES[precision], ins, outs, f.name_in(), names)
+
+
 def step_source(controller: Controller, precision: str, banner: str) -> str:
     """CasADi's C code of the step for one precision, with wmr-codegen's banner."""
-    f = _renamed(controller.step, STEP_NAMES[precision])
+    f = kernel_function(controller, precision)
     opts = {"with_header": False, "casadi_int": "int", "with_export": False,
             "casadi_real": "float" if precision == "float" else "double"}
     cg = ca.CodeGenerator(SOURCES[precision][:-2], opts)
@@ -104,7 +124,8 @@ def render_template(name: str, **values: object) -> str:
 
 
 def header_source(controller: Controller, banner_lines: list[str]) -> str:
-    f = controller.step
+    f = kernel_function(controller, "double")
+    kernels = [f, kernel_function(controller, "float")]
     ops = arithmetic_operation_count(f)
     diag_doc = ", ".join(f"{i}: {n}" for i, n in enumerate(DIAG_NAMES))
     lines = banner_lines + [
@@ -115,9 +136,9 @@ def header_source(controller: Controller, banner_lines: list[str]) -> str:
         "which the caller owns; there is no global state, so several controllers may coexist.",
     ]
     return render_template(
-        "wmr_controller.h.in", banner=_c_banner(lines), n_mem=controller.n_mem, n_diag=N_DIAG,
-        diag_doc=diag_doc, ops=ops, sz_arg=f.sz_arg(), sz_res=f.sz_res(), sz_iw=max(f.sz_iw(), 1),
-        sz_w=max(f.sz_w(), 1), n_sigma=controller.config.n_sigma,
+        "wmr_controller.h.in", banner=_c_banner(lines), n_mem=controller.n_mem, n_adapt=controller.n_adapt, n_diag=N_DIAG,
+        diag_doc=diag_doc, ops=ops, sz_arg=max(k.sz_arg() for k in kernels), sz_res=max(k.sz_res() for k in kernels),
+        sz_iw=max(1, *(k.sz_iw() for k in kernels)), sz_w=max(1, *(k.sz_w() for k in kernels)), n_sigma=controller.config.n_sigma,
     )
 
 

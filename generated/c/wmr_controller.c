@@ -4,7 +4,13 @@
  * Parameters and configuration SHA-256: c14b6fe33253006ce63eae803770a413e10f73df5e6b31c9789ddf928f56a1ec
  * Do not edit: regenerate with `wmr-codegen generate`.
  */
+#include <math.h>
+
 #include "wmr_controller.h"
+
+#ifdef __FAST_MATH__
+#error "wmr_controller.c needs IEEE semantics: -ffast-math removes the Kahan compensation and the isfinite checks"
+#endif
 
 #ifdef WMR_USE_FLOAT
 #define WMR_STEP wmr_step_f
@@ -14,7 +20,9 @@
 #define WMR_LIT(x) x
 #endif
 
-/* The CasADi kernel (wmr_step_double.c or wmr_step_float.c). */
+/* The CasADi kernel. wmr_step_double.c: (meas, ref, mem, dt) -> (tau, mem_next, diag).
+ * wmr_step_float.c: -> (tau, mem_next after the adaptive states, diag, adapt_inc), with
+ * adapt_inc = dt * d/dt [Gamma_hat, gamma_hat, vec(W_hat)] of (15), (20), (23). */
 int WMR_STEP(const wmr_real** arg, wmr_real** res, int* iw, wmr_real* w, int mem);
 
 static const wmr_real wmr_mem0[WMR_MEM_SIZE] = {
@@ -41,30 +49,81 @@ void wmr_controller_init(wmr_controller_state* state) {
     for (i = 0; i < WMR_MEM_SIZE; ++i) {
         state->mem[i] = wmr_mem0[i];
     }
+    for (i = 0; i < WMR_ADAPT_SIZE; ++i) {
+        state->comp[i] = WMR_LIT(0.0);
+    }
+}
+
+static int all_finite(const wmr_real* x, int n) {
+    int i;
+    for (i = 0; i < n; ++i) {
+        if (!isfinite(x[i])) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static int refuse(wmr_real tau_out[2], int status) {
+    if (tau_out) {
+        tau_out[0] = (wmr_real)WMR_SAFE_TAU;
+        tau_out[1] = (wmr_real)WMR_SAFE_TAU;
+    }
+    return status;
 }
 
 int wmr_controller_step_diag(wmr_controller_state* state, const wmr_meas* meas, const wmr_ref* ref,
                              wmr_real dt, wmr_real tau_out[2], wmr_real* diag_out) {
     wmr_real meas_v[5];
     wmr_real ref_v[4];
-    int i, status;
+    int i;
+    if (!state || !meas || !ref || !tau_out) {
+        return refuse(tau_out, WMR_ERR_INPUT);
+    }
     meas_v[0] = meas->x_M; meas_v[1] = meas->y_M; meas_v[2] = meas->theta;
     meas_v[3] = meas->phidot_R; meas_v[4] = meas->phidot_L;
     ref_v[0] = ref->x_D; ref_v[1] = ref->y_D; ref_v[2] = ref->xdot_D; ref_v[3] = ref->ydot_D;
+    /* "!(dt > 0)" also refuses a NaN dt. */
+    if (!all_finite(meas_v, 5) || !all_finite(ref_v, 4) || !isfinite(dt) || !(dt > WMR_LIT(0.0))) {
+        return refuse(tau_out, WMR_ERR_INPUT);
+    }
     state->arg[0] = meas_v;
     state->arg[1] = ref_v;
     state->arg[2] = state->mem;
     state->arg[3] = &dt;
     state->res[0] = tau_out;
+#ifdef WMR_USE_FLOAT
+    state->res[1] = state->mem_next + WMR_ADAPT_SIZE;
+    state->res[3] = state->inc;
+#else
     state->res[1] = state->mem_next;
+#endif
     state->res[2] = diag_out;
-    status = WMR_STEP(state->arg, state->res, state->iw, state->w, 0);
-    if (status == 0) {
-        for (i = 0; i < WMR_MEM_SIZE; ++i) {
-            state->mem[i] = state->mem_next[i];
-        }
+    if (WMR_STEP(state->arg, state->res, state->iw, state->w, 0) != 0) {
+        return refuse(tau_out, WMR_ERR_KERNEL);
     }
-    return status;
+#ifdef WMR_USE_FLOAT
+    /* Kahan: in float32, dt * H |e| falls below half an ULP of Gamma_hat once the loop has
+     * converged, and a plain sum would round it away. inc[] then holds the new compensation. */
+    for (i = 0; i < WMR_ADAPT_SIZE; ++i) {
+        const wmr_real y = state->inc[i] - state->comp[i];
+        const wmr_real t = state->mem[i] + y;
+        state->inc[i] = (t - state->mem[i]) - y;
+        state->mem_next[i] = t;
+    }
+#endif
+    if (!all_finite(tau_out, 2) || !all_finite(state->mem_next, WMR_MEM_SIZE)) {
+        return refuse(tau_out, WMR_ERR_OUTPUT);
+    }
+    for (i = 0; i < WMR_MEM_SIZE; ++i) {
+        state->mem[i] = state->mem_next[i];
+    }
+#ifdef WMR_USE_FLOAT
+    for (i = 0; i < WMR_ADAPT_SIZE; ++i) {
+        state->comp[i] = state->inc[i];
+    }
+#endif
+    return WMR_OK;
 }
 
 int wmr_controller_step(wmr_controller_state* state, const wmr_meas* meas, const wmr_ref* ref,

@@ -3,7 +3,7 @@
  * Robust adaptive tracking controller, law 'proposed': (11)-(23) with (36)-(37).
  * Parameters and configuration SHA-256: c14b6fe33253006ce63eae803770a413e10f73df5e6b31c9789ddf928f56a1ec
  * Do not edit: regenerate with `wmr-codegen generate`.
- * Operation count of one step: 983 arithmetic operations (1138 CasADi instructions).
+ * Operation count of one step: 1003 arithmetic operations (1159 CasADi instructions).
  *
  * Build with wmr_step_double.c, or with -DWMR_USE_FLOAT and wmr_step_float.c (single
  * precision throughout). Nothing is allocated: all memory is in wmr_controller_state,
@@ -23,12 +23,21 @@ typedef double wmr_real;
 #endif
 
 #define WMR_MEM_SIZE 47
+#define WMR_ADAPT_SIZE 44 /* the adaptive states: the first WMR_ADAPT_SIZE of mem */
 #define WMR_DIAG_SIZE 9 /* 0: e1, 1: e2, 2: s_R, 3: s_L, 4: vd_R, 5: vd_L, 6: vddot_R, 7: vddot_L, 8: zeta1 */
-#define WMR_OP_COUNT 983
+#define WMR_OP_COUNT 1003
 #define WMR_SZ_ARG 4
-#define WMR_SZ_RES 3
+#define WMR_SZ_RES 4
 #define WMR_SZ_IW 1
 #define WMR_SZ_W 83
+
+/* Return values of wmr_controller_step. On any nonzero status the memory is left exactly as
+ * it was and tau_out (when not NULL) holds the safe torque WMR_SAFE_TAU on both wheels. */
+#define WMR_OK 0
+#define WMR_ERR_INPUT 1  /* a NULL pointer, a non-finite measurement, reference or dt, or dt <= 0 */
+#define WMR_ERR_OUTPUT 2 /* the step would have produced a non-finite torque or memory */
+#define WMR_ERR_KERNEL 3 /* the CasADi kernel returned nonzero (it does not today) */
+#define WMR_SAFE_TAU 0   /* zero torque: the wheels coast; braking is the caller's decision */
 
 /* Measured pose of the axle midpoint M and wheel speeds (rad/s). */
 typedef struct {
@@ -41,10 +50,14 @@ typedef struct {
 } wmr_ref;
 
 /* Controller memory: mem = [Gamma_hat, gamma_hat, W_hat (column-major, 21x2),
- * previous reference velocity (2), started flag]; the rest is scratch. */
+ * previous reference velocity (2), started flag]. comp is the running compensation of the
+ * Kahan sum that integrates the adaptive states in the float build (zero and unused in
+ * double). The rest is scratch. */
 typedef struct {
     wmr_real mem[WMR_MEM_SIZE];
+    wmr_real comp[WMR_ADAPT_SIZE];
     wmr_real mem_next[WMR_MEM_SIZE];
+    wmr_real inc[WMR_ADAPT_SIZE];
     wmr_real w[WMR_SZ_W];
     int iw[WMR_SZ_IW];
     const wmr_real* arg[WMR_SZ_ARG];
@@ -55,11 +68,12 @@ typedef struct {
 void wmr_controller_init(wmr_controller_state* state);
 
 /* One sample: torques tau_out = [tau_R, tau_L] (N m) and the adaptive update over dt (s).
- * Returns 0 on success. */
+ * Returns WMR_OK (0) on success; see WMR_ERR_* for the refusals. */
 int wmr_controller_step(wmr_controller_state* state, const wmr_meas* meas, const wmr_ref* ref,
                         wmr_real dt, wmr_real tau_out[2]);
 
-/* The same, also writing the diagnostics (see WMR_DIAG_SIZE) when diag_out is not NULL. */
+/* The same, also writing the diagnostics (see WMR_DIAG_SIZE) when diag_out is not NULL
+ * (their content is unspecified when the status is nonzero). */
 int wmr_controller_step_diag(wmr_controller_state* state, const wmr_meas* meas, const wmr_ref* ref,
                              wmr_real dt, wmr_real tau_out[2], wmr_real* diag_out);
 

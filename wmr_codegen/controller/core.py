@@ -39,6 +39,9 @@ class Controller:
     step: ca.Function  # (meas, ref, mem, dt) -> (tau, mem_next, diag)
     adapt0: np.ndarray
     mem0: np.ndarray
+    # (meas, ref, mem, dt) -> (tau, mem_next, diag, adapt_inc): the C kernel. adapt_inc =
+    # dt * adapt_dot, so that the float C API can add it with a compensated sum.
+    step_export: ca.Function | None = None
 
     @property
     def n_adapt(self) -> int:
@@ -115,7 +118,14 @@ def build_controller(model: Model, cfg: ControllerConfig) -> Controller:
 
     adapt0 = np.concatenate([[cfg.Gamma_hat_0, cfg.gamma_hat_0], cfg.W0().ravel(order="F")])
     mem0 = np.concatenate([adapt0, [0.0, 0.0, 0.0]])
-    return Controller(cfg, law, step, adapt0, mem0)
+    # The exported kernel: the step plus the Euler increment of (15), (20), (23) on its own.
+    # Kahan summation cannot live in the SX graph (SX simplifies (x + y) - x to y), so the
+    # float C API adds adapt_inc itself; the double API takes mem_next as CasADi computes it.
+    step_export = ca.Function(
+        "wmr_step_export", [meas, ref, mem, dt], [tau_k, mem_next, diag_k, dt * adapt_dot_k],
+        ["meas", "ref", "mem", "dt"], ["tau", "mem_next", "diag", "adapt_inc"],
+    )
+    return Controller(cfg, law, step, adapt0, mem0, step_export)
 
 
 def desired_velocity_function(model: Model, cfg: ControllerConfig) -> ca.Function:

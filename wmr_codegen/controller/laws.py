@@ -109,14 +109,25 @@ def fractional_sign(s: ca.SX, alpha: float) -> ca.SX:
     return ca.fabs(s) ** alpha * ca.sign(s)
 
 
-def rbf_activations(x: ca.SX, centres: ca.DM, width: float, input_scale: ca.DM) -> ca.SX:
+def rbf_activations(
+    x: ca.SX, centres: ca.DM, width: float, input_scale: ca.DM, exponent_floor: float = -40.0
+) -> ca.SX:
     """sigma = [1, sigma_1..sigma_N] of (6) and (8), on the scaled input x / input_scale.
 
     (6) as printed has lost its minus sign: sigma_i = exp(-|x - xi_i|^2 / (2 psi_i^2)).
+    The exponent is clamped at exponent_floor, so sigma_i >= exp(-40) ~ 4.2e-18: a
+    Gaussian that would underflow would otherwise yield subnormal floats (in sigma and
+    in the products W^T sigma, Q sigma s^T of (10), (23)), which cost 5-7x a normal
+    step on x86. exp(-40) is normal in float32 with 20 decades to spare (FLT_MIN ~
+    1.2e-38) for those products. The change to sigma is below 4.3e-18, far below any
+    rounding of the bias neuron's 1.
     """
     xs = x / input_scale
     n = centres.shape[0]
-    acts = [ca.exp(-ca.sumsqr(xs - centres[i, :].T) / (2 * width**2)) for i in range(n)]
+    acts = [
+        ca.exp(ca.fmax(-ca.sumsqr(xs - centres[i, :].T) / (2 * width**2), exponent_floor))
+        for i in range(n)
+    ]
     return ca.vertcat(1, *acts)
 
 
