@@ -178,10 +178,10 @@ def test_header_says_what_generated_it(repo):
     assert re.search(r"SHA-256: [0-9a-f]{64}", header)
     assert re.search(r"Operation count of one step: \d+ arithmetic operations", header)
     ops = int(re.search(r"#define WMR_OP_COUNT (\d+)", header).group(1))
-    from wmr_codegen.cexport import arithmetic_operation_count
+    from wmr_codegen.cexport import arithmetic_operation_count, kernel_function
 
     ctl = build_controller(Model.load(), load_config())
-    assert ops == arithmetic_operation_count(ctl.step)
+    assert ops == arithmetic_operation_count(kernel_function(ctl, "double"))
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])

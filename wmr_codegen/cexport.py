@@ -52,6 +52,23 @@ def _silence_unused(code: str) -> str:
     return _RELEASE_RE.sub(r"\1\n  (void)mem;", code)
 
 
+_FMAX_BODY_RE = re.compile(r"(casadi_real casadi_fmax\(casadi_real x, casadi_real y\) \{\n)(.*?\n)(\})", re.S)
+
+
+def _inline_fmax(code: str) -> str:
+    """Float kernel: casadi_fmax as a compare, not fmaxf().
+
+    A Cortex-M4 has no max instruction, so newlib's fmaxf is a call of about 40
+    instructions with NaN classification; the kernel calls it 25 times a step. For
+    non-NaN operands the two are the same (CasADi uses this very compare before C99);
+    a NaN is propagated instead of dropped, which the API then refuses (WMR_ERR_OUTPUT).
+    """
+    new, n = _FMAX_BODY_RE.subn(r"\1  return x>y ? x : y;\n\3", code)
+    if n != 1:
+        raise RuntimeError("CasADi's casadi_fmax helper has changed; update cexport._inline_fmax")
+    return new
+
+
 def to_single_precision(code: str) -> str:
     """Make every math call and floating literal single precision, outside comments."""
     out = []
@@ -85,7 +102,10 @@ def kernel_function(controller: Controller, precision: str) -> ca.Function:
         outs, names = [tau, mem_next, diag], ["tau", "mem_next", "diag"]
     else:
         outs, names = [tau, mem_next[controller.n_adapt :], diag, inc], ["tau", "mem_tail", "diag", "adapt_inc"]
-    return ca.Function(STEP_NAMES[precision], ins, outs, f.name_in(), names)
+    # cse merges structurally equal subexpressions (the model functions each recompute
+    # sin(theta) and cos(theta)): the same IEEE operations on the same operands, so the
+    # values are bit-identical, with 4 sin/cos fewer on the target.
+    return ca.Function(STEP_NAMES[precision], ins, outs, f.name_in(), names, {"cse": True})
 
 
 def step_source(controller: Controller, precision: str, banner: str) -> str:
@@ -97,7 +117,7 @@ def step_source(controller: Controller, precision: str, banner: str) -> str:
     cg.add(f)
     code = _silence_unused(cg.dump())
     if precision == "float":
-        code = to_single_precision(code)
+        code = _inline_fmax(to_single_precision(code))
     return banner + code
 
 

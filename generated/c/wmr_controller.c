@@ -4,12 +4,10 @@
  * Parameters and configuration SHA-256: c14b6fe33253006ce63eae803770a413e10f73df5e6b31c9789ddf928f56a1ec
  * Do not edit: regenerate with `wmr-codegen generate`.
  */
-#include <math.h>
-
 #include "wmr_controller.h"
 
 #ifdef __FAST_MATH__
-#error "wmr_controller.c needs IEEE semantics: -ffast-math removes the Kahan compensation and the isfinite checks"
+#error "wmr_controller.c needs IEEE semantics: -ffast-math removes the Kahan compensation and the finiteness checks"
 #endif
 
 #ifdef WMR_USE_FLOAT
@@ -54,14 +52,15 @@ void wmr_controller_init(wmr_controller_state* state) {
     }
 }
 
+/* x - x is 0 for a finite x and NaN for an infinite or NaN one, so the sum is NaN exactly
+ * when one element is not finite; cheaper than one isfinite() and branch per element. */
 static int all_finite(const wmr_real* x, int n) {
+    wmr_real z = WMR_LIT(0.0);
     int i;
     for (i = 0; i < n; ++i) {
-        if (!isfinite(x[i])) {
-            return 0;
-        }
+        z += x[i] - x[i];
     }
-    return 1;
+    return z == z;
 }
 
 static int refuse(wmr_real tau_out[2], int status) {
@@ -84,7 +83,7 @@ int wmr_controller_step_diag(wmr_controller_state* state, const wmr_meas* meas, 
     meas_v[3] = meas->phidot_R; meas_v[4] = meas->phidot_L;
     ref_v[0] = ref->x_D; ref_v[1] = ref->y_D; ref_v[2] = ref->xdot_D; ref_v[3] = ref->ydot_D;
     /* "!(dt > 0)" also refuses a NaN dt. */
-    if (!all_finite(meas_v, 5) || !all_finite(ref_v, 4) || !isfinite(dt) || !(dt > WMR_LIT(0.0))) {
+    if (!all_finite(meas_v, 5) || !all_finite(ref_v, 4) || !all_finite(&dt, 1) || !(dt > WMR_LIT(0.0))) {
         return refuse(tau_out, WMR_ERR_INPUT);
     }
     state->arg[0] = meas_v;

@@ -118,11 +118,16 @@ def simulate_sil(
     rate: float = 1000.0,
     substeps: int = 1,
     progress: Progress | None = None,
+    stepper=None,
 ) -> SimResult:
-    """Software in the loop: the compiled C controller drives the CasADi plant."""
+    """Software in the loop: the compiled C controller drives the CasADi plant.
+
+    `stepper`, when given, replaces the library compiled from c_dir: any object with
+    mem() and step(meas, ref, dt) -> (tau, diag), such as the PIL target (wmr_codegen.pil).
+    """
     from wmr_codegen.cbuild import load_controller
 
-    lib = load_controller(c_dir, precision, controller.n_mem, N_DIAG)
+    lib = stepper if stepper is not None else load_controller(c_dir, precision, controller.n_mem, N_DIAG)
     dt = 1.0 / rate
     n = int(round(scenario.duration * rate))
     plant = plant_step_function(model, scenario, dt, substeps)

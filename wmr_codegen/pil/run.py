@@ -1,0 +1,191 @@
+"""`wmr-codegen pil`: the float32 controller in closed loop on an emulated Cortex-M4F.
+
+The plant runs on the host (the sampled runner's RK4 step), the controller runs on QEMU's
+mps2-an386, and the two exchange binary frames every sample (templates/pil_target.c). The
+same closed loop then runs with the host float build (SIL) and with CasADi in double, and
+the three are compared: torques, trajectories, and the target's instruction count, stack
+and code size.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from wmr_codegen.pil.build import build_target, export_c
+from wmr_codegen.pil.target import PilTarget
+from wmr_codegen.pil.toolchain import require_tools
+
+# The goals of the PIL issue, checked and reported (not enforced) in the summary.
+GOALS = {"max_rel_diff_vs_host_float": 1e-4, "instructions_per_step_mean": 2500,
+         "controller_text_bytes": 8192, "stack_bytes_measured": 512}
+
+
+def rel_diff(a: np.ndarray, b: np.ndarray) -> float:
+    """Normwise relative difference of torque vectors (2 x n): max over samples of
+    |a_k - b_k|_inf / max(1 N m, |b_k|_inf). Relative for large torques, absolute below 1 N m."""
+    if a.size == 0:
+        return 0.0
+    return float(np.max(np.max(np.abs(a - b), axis=0) / np.maximum(1.0, np.max(np.abs(b), axis=0))))
+
+
+def rel_diff_elementwise(a: np.ndarray, b: np.ndarray) -> float:
+    """max |a - b| / max(1 N m, |b|) wheel by wheel: harsh on a wheel whose torque crosses zero."""
+    if a.size == 0:
+        return 0.0
+    return float(np.max(np.abs(a - b) / np.maximum(1.0, np.abs(b))))
+
+
+def host_float_replay(controller, c_dir: Path, res, target: PilTarget, refs: np.ndarray, dt: float) -> np.ndarray:
+    """The host float build (cbuild) on exactly what the target saw: isolates libm and compiler differences."""
+    from wmr_codegen.cbuild import load_controller
+    from wmr_codegen.controller.core import N_DIAG
+
+    lib = load_controller(c_dir, "float", controller.n_mem, N_DIAG)
+    out = np.empty((2, res.t.size))
+    for k in range(res.t.size):
+        lib.set_mem(target.mem_before[k])
+        out[:, k] = lib.step(res.x[:, k], refs[:, k], dt)[0]
+    return out
+
+
+def casadi_replay(controller, res, target: PilTarget, refs: np.ndarray, dt: float) -> np.ndarray:
+    """CasADi's double step on exactly what the target saw: its inputs and its memory before each step."""
+    n = res.t.size
+    meas = res.x[:, :n]
+    mem = np.array(target.mem_before[:n]).T
+    tau, _, _ = controller.step.map(n)(meas, refs[:, :n], mem, dt)
+    return np.array(tau)
+
+
+def run_pil(model, controller, scenario, out_dir: Path, rate: float = 1000.0,
+            progress: Callable[[str], None] | None = None) -> dict:
+    """Run the PIL closed loop and its two references; write summary.json, report.md, timeseries.csv."""
+    from wmr_codegen.controller.core import N_DIAG
+    from wmr_codegen.sim.results import timeseries_csv
+    from wmr_codegen.sim.runner import simulate_sampled, simulate_sil
+
+    say = progress or (lambda msg: None)
+    require_tools()
+    dt = 1.0 / rate
+    with tempfile.TemporaryDirectory(prefix="wmr-pil-") as tmp_name:
+        tmp = Path(tmp_name)
+        c_dir = export_c(model, controller, tmp)
+        say("cross-compiling the float32 controller and the target program")
+        image = build_target(c_dir, tmp / "build")
+        say(f"closed loop on the emulated Cortex-M4F, {scenario.duration:g} s")
+        target = PilTarget(image.elf, tmp / "run", controller.n_mem, N_DIAG)
+        t0 = time.perf_counter()
+        try:
+            pil = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate, stepper=target)
+        finally:
+            exit_status = target.close()
+        pil.mode, pil.wall_s = "pil-cortex-m4f", time.perf_counter() - t0
+        say("host float SIL and CasADi double, same closed loop")
+        host = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate)
+        dbl = simulate_sampled(model, controller, scenario, rate=rate)
+        t_sym = ca.SX.sym("t")
+        refs = np.array(ca.Function("ref", [t_sym], [scenario.ref(t_sym)]).map(pil.t.size)(ca.DM(pil.t).T))
+        tau_host_same = host_float_replay(controller, c_dir, pil, target, refs, dt)
+    tau_casadi = casadi_replay(controller, pil, target, refs, dt)
+    n = min(pil.t.size, host.t.size, dbl.t.size)
+    instr = target.instructions()[: pil.t.size]
+    qemu = subprocess.run(["qemu-system-arm", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
+    summary = {
+        "scenario": scenario.name,
+        "law": controller.config.law,
+        "duration_s": scenario.duration,
+        "rate_hz": rate,
+        "steps": int(pil.t.size),
+        "status": pil.status,
+        "target": "QEMU mps2-an386, Cortex-M4F (fpv4-sp-d16), -icount shift=0",
+        "qemu": qemu,
+        "target_exit_status": exit_status,
+        "inputs_sha256": target.inputs_hash,
+        "max_abs_diff_vs_host_float": float(np.max(np.abs(pil.tau[:, :n] - host.tau[:, :n]))) if n else 0.0,
+        "max_rel_diff_vs_host_float": rel_diff(pil.tau[:, :n], host.tau[:, :n]),
+        "max_rel_diff_vs_host_float_elementwise": rel_diff_elementwise(pil.tau[:, :n], host.tau[:, :n]),
+        "max_abs_diff_vs_host_float_same_inputs": float(np.max(np.abs(pil.tau - tau_host_same))) if n else 0.0,
+        "max_rel_diff_vs_host_float_same_inputs": rel_diff(pil.tau, tau_host_same),
+        "max_abs_diff_vs_casadi": float(np.max(np.abs(pil.tau - tau_casadi))) if n else 0.0,
+        "max_rel_diff_vs_casadi": rel_diff(pil.tau, tau_casadi),
+        "max_abs_state_diff_vs_host_float": float(np.max(np.abs(pil.x[:, :n] - host.x[:, :n]))) if n else 0.0,
+        "max_abs_state_diff_vs_casadi": float(np.max(np.abs(pil.x[:, :n] - dbl.x[:, :n]))) if n else 0.0,
+        "max_abs_tau_diff_closed_loop_vs_casadi": float(np.max(np.abs(pil.tau[:, :n] - dbl.tau[:, :n]))) if n else 0.0,
+        "instructions_per_step_mean": float(np.mean(instr)),
+        "instructions_per_step_median": float(np.median(instr)),
+        "instructions_per_step_max": float(np.max(instr)),
+        "instructions_per_step_min": float(np.min(instr)),
+        "instructions_per_systick_tick": target.instructions_per_tick,
+        "timing_overhead_instructions": target.overhead_instructions,
+        "stack_bytes_measured": int(max(target.stack)),
+        "stack_bytes_static": image.stack_bytes_static,
+        "controller_text_bytes": image.controller_linked_text,
+        "controller_object_text_bytes": image.controller_sizes["text"],
+        "controller_data_bytes": image.controller_sizes["data"],
+        "controller_bss_bytes": image.controller_sizes["bss"],
+        "controller_state_bytes": target.state_bytes,
+        "image_text_bytes": image.image_sizes["text"],
+        "heap_symbols_in_image": image.heap_symbols,
+        "pil_wall_s": pil.wall_s,
+    }
+    summary["goals"] = {k: {"goal": g, "measured": summary[k], "met": summary[k] <= g} for k, g in GOALS.items()}
+    summary["goals"]["no_heap_in_image"] = {"goal": [], "measured": image.heap_symbols, "met": not image.heap_symbols}
+
+    def fill(d: Path) -> None:
+        (d / "pil").mkdir()
+        (d / "pil" / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        (d / "pil" / "stack_usage.json").write_text(json.dumps(image.stack_frames, indent=2, sort_keys=True) + "\n")
+        (d / "timeseries.csv").write_text(timeseries_csv(pil))
+        (d / "report.md").write_text(report_markdown(summary))
+        (d / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "pil"}) + "\n")
+
+    from wmr_codegen.fsutil import write_directory_atomically
+
+    write_directory_atomically(out_dir, fill)
+    return summary
+
+
+def report_markdown(s: dict) -> str:
+    g = s["goals"]
+
+    def mark(key: str) -> str:
+        return "met" if g[key]["met"] else "**not met**"
+
+    return f"""# Processor in the loop: {s['scenario']}, law '{s['law']}'
+
+{s['steps']} samples at {s['rate_hz']:g} Hz ({s['duration_s']:g} s). The plant runs on the host; the float32
+controller runs on {s['target']} ({s['qemu']}), one binary frame each way per sample.
+
+Relative differences are normwise: max over samples of |tau_a - tau_b|_inf / max(1 N m, |tau_b|_inf).
+
+| comparison | max abs | max rel |
+| --- | --- | --- |
+| target torque vs host float SIL (closed loop) | {s['max_abs_diff_vs_host_float']:.3g} N m | {s['max_rel_diff_vs_host_float']:.3g} (wheel by wheel: {s['max_rel_diff_vs_host_float_elementwise']:.3g}) |
+| target torque vs host float build (same inputs and memory) | {s['max_abs_diff_vs_host_float_same_inputs']:.3g} N m | {s['max_rel_diff_vs_host_float_same_inputs']:.3g} |
+| target torque vs CasADi double step (same inputs and memory) | {s['max_abs_diff_vs_casadi']:.3g} N m | {s['max_rel_diff_vs_casadi']:.3g} |
+| trajectory vs host float SIL | {s['max_abs_state_diff_vs_host_float']:.3g} | |
+| trajectory vs CasADi double closed loop | {s['max_abs_state_diff_vs_casadi']:.3g} | |
+
+| target figure | value | goal |
+| --- | --- | --- |
+| instructions per step, mean / median / max | {s['instructions_per_step_mean']:.0f} / {s['instructions_per_step_median']:.0f} / {s['instructions_per_step_max']:.0f} | mean <= 2500: {mark('instructions_per_step_mean')} |
+| stack, measured by painting (incl. libm) | {s['stack_bytes_measured']} B | <= 512 B: {mark('stack_bytes_measured')} |
+| stack, static chain from -fstack-usage (libm excluded) | {s['stack_bytes_static']} B | |
+| controller code and constants kept in the linked image (--gc-sections) | {s['controller_text_bytes']} B | <= 8192 B: {mark('controller_text_bytes')} |
+| controller objects text / data / bss (incl. CasADi's unused introspection functions) | {s['controller_object_text_bytes']} / {s['controller_data_bytes']} / {s['controller_bss_bytes']} B | |
+| controller state struct (caller-owned) | {s['controller_state_bytes']} B | |
+| whole image text (with libm) | {s['image_text_bytes']} B | |
+| heap symbols in the linked image | {', '.join(s['heap_symbols_in_image']) or 'none'} | none: {mark('no_heap_in_image')} |
+
+Torque equality with the host float build: {s['max_rel_diff_vs_host_float']:.3g} against the goal 1e-4,
+{mark('max_rel_diff_vs_host_float')}. Instructions are counted with SysTick under `-icount shift=0`,
+{s['instructions_per_systick_tick']:g} instructions per tick (calibrated on the target), so one step's count
+has a resolution of one tick; the mean over {s['steps']} steps does not.
+"""
