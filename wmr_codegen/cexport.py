@@ -4,6 +4,9 @@ Files (under c/ of the output directory):
   wmr_step_double.c, wmr_step_float.c   CasADi's code of `wmr_step`, one per precision
   wmr_controller.h, wmr_controller.c    the API: state struct, init, step (no heap, reentrant)
   main.c, Makefile                      a host example; `make arm` cross-compiles for Cortex-M4F
+  CMakeLists.txt                        the static library target wmr_controller (option WMR_USE_FLOAT)
+
+The non-Python templates are files of their own in wmr_codegen/templates/.
 
 The float variant is CasADi's code with every math call and literal made
 single precision, so that it compiles under -Wdouble-promotion -Wfloat-conversion.
@@ -177,6 +180,7 @@ def render_c(controller: Controller, banner_lines: list[str], digest: str) -> di
         "c/wmr_controller.c": api_source(controller, banner_lines, digest),
         "c/main.c": template_text("main.c"),
         "c/Makefile": template_text("Makefile"),
+        "c/CMakeLists.txt": template_text("CMakeLists.txt"),
     }
     for precision, name in SOURCES.items():
         files[f"c/{name}"] = step_source(controller, precision, banner)

@@ -1,0 +1,79 @@
+"""Processor in the loop: the float32 controller on QEMU's Cortex-M4F equals the host float build.
+
+Skips, with the reason, where the cross toolchain or QEMU is missing (CI installs them).
+"""
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from wmr_codegen import Model
+from wmr_codegen.cli import main
+from wmr_codegen.controller.config import load_config
+from wmr_codegen.controller.core import build_controller
+from wmr_codegen.pil.toolchain import DEBIAN_PACKAGES, missing_tools
+from wmr_codegen.sim.scenario import load_scenario
+
+needs_tools = pytest.mark.skipif(
+    bool(missing_tools()), reason=f"{', '.join(missing_tools())} missing (Debian packages {DEBIAN_PACKAGES})"
+)
+KEYS = ("max_rel_diff_vs_host_float", "max_abs_diff_vs_casadi", "instructions_per_step_mean",
+        "instructions_per_step_max", "stack_bytes_measured", "stack_bytes_static", "controller_text_bytes")
+
+
+@pytest.fixture(scope="module")
+def pil_example2(tmp_path_factory):
+    """2 s of Example 2, closed loop: plant on the host, controller on the emulated target."""
+    if missing_tools():
+        pytest.skip(f"{', '.join(missing_tools())} missing (Debian packages {DEBIAN_PACKAGES})")
+    from wmr_codegen.pil.run import run_pil
+
+    model = Model.load()
+    ctl = build_controller(model, load_config())
+    scenario = load_scenario("example2").replace(duration=2.0, steady_state_from=1.0)
+    out = tmp_path_factory.mktemp("pil") / "run"
+    summary = run_pil(model, ctl, scenario, out)
+    return summary, out
+
+
+@needs_tools
+def test_pil_closed_loop_equals_host_float_sil_to_1e_4_in_torque(pil_example2):
+    s, out = pil_example2
+    assert s["status"] == "ok" and s["steps"] == 2000 and s["target_exit_status"] == 0
+    # Normwise: max_k |tau_pil - tau_host|_inf / max(1 N m, |tau_host|_inf), closed loop.
+    assert s["max_rel_diff_vs_host_float"] <= 1e-4, s["max_rel_diff_vs_host_float"]
+    # Step by step on the same inputs and memory only libm differs (newlib against glibc).
+    assert s["max_rel_diff_vs_host_float_same_inputs"] <= 1e-5
+    assert 0 < s["max_abs_diff_vs_host_float"]  # a different libm: not the same binary by accident
+    assert json.loads((out / "pil" / "summary.json").read_text()) == s
+    assert (out / "report.md").read_text().startswith("# Processor in the loop")
+
+
+@needs_tools
+def test_pil_summary_has_the_issue_keys_and_plausible_target_figures(pil_example2):
+    s, _ = pil_example2
+    for key in KEYS:
+        assert key in s, key
+    assert s["instructions_per_systick_tick"] == pytest.approx(40.0, rel=1e-3)  # 25 MHz SysTick, 1 GHz icount
+    assert 500 < s["instructions_per_step_mean"] <= s["instructions_per_step_max"] < 50_000
+    assert 64 <= s["stack_bytes_static"] and 64 <= s["stack_bytes_measured"] < 4096
+    assert 1000 < s["controller_text_bytes"] <= s["controller_object_text_bytes"]
+    assert s["heap_symbols_in_image"] == []  # no malloc anywhere in the linked image
+
+
+def test_pil_without_the_tools_is_one_line_naming_the_packages_and_exit_2(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("PATH", str(tmp_path))  # no arm-none-eabi-gcc, no qemu-system-arm
+    assert main(["pil", "--duration", "1", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert re.search(r"qemu-system-arm gcc-arm-none-eabi libnewlib-arm-none-eabi", err), err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "1e9"])
+def test_pil_refuses_a_bad_duration(tmp_path, capsys, value):
+    assert main(["pil", "--duration", value, "--out", str(tmp_path / "out")]) == 2
+    assert "--duration" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
