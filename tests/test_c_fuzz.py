@@ -230,3 +230,27 @@ def test_float_adaptive_gains_follow_double_over_a_million_steps(ctl, libs):
     assert np.all(grown > 0.01 * ctl.mem0[:2]), grown  # the gains did move, in double
     rel = np.abs(finals["float"] - finals["double"]) / np.abs(finals["double"])
     assert np.all(rel <= 1e-3), (finals, rel)
+
+
+def test_gaussians_are_clamped_so_that_no_subnormal_arises(ctl):
+    """Issue 9: Gaussians that underflow made subnormal floats and 5-7x slower steps. The
+    exponent of (6) is clamped at -40: sigma_i >= exp(-40), far above FLT_MIN, and an input
+    far from every centre gives exactly exp(-40); near the centres nothing changes."""
+    import casadi as ca
+
+    from wmr_codegen.controller import laws
+
+    cfg = ctl.config
+    x = ca.SX.sym("x", 6)
+    sigma = ca.Function("s", [x], [laws.rbf_activations(x, ca.DM(cfg.centres()), cfg.width, ca.DM(cfg.input_scale))])
+    far = np.array(sigma(np.full(6, 1e6))).ravel()
+    assert far[0] == 1.0 and np.all(far[1:] == np.exp(-40.0))
+    assert np.exp(-40.0) > 1e20 * np.finfo(np.float32).tiny
+    rng = np.random.default_rng(3)
+    for scale in (1e-3, 1.0, 30.0, 1e4):
+        s = np.array(sigma.map(200)(rng.normal(size=(6, 200)) * scale))
+        assert np.all(s >= np.exp(-40.0))
+    near = rng.uniform(-5, 5, (6, 200))  # within the span: the unclamped Gaussian of (6)
+    xs = near / np.array(cfg.input_scale)[:, None]
+    want = np.exp(-((xs[None, :, :] - cfg.centres()[:, :, None]) ** 2).sum(axis=1) / (2 * cfg.width**2))
+    np.testing.assert_allclose(np.array(sigma.map(200)(near))[1:], np.maximum(want, np.exp(-40.0)), rtol=1e-14)

@@ -18,33 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from wmr_codegen.cbuild import FLOAT_FLAGS, STRICT_FLAGS, compiler
-from wmr_codegen.cexport import arithmetic_operation_count
+from wmr_codegen.cexport import arithmetic_operation_count, kernel_function, template_text
 
-HARNESS = r"""
-#define _POSIX_C_SOURCE 199309L
-#include <stdio.h>
-#include <time.h>
-#include "wmr_controller.h"
-static double now_ns(void) { struct timespec ts; clock_gettime(CLOCK_MONOTONIC, &ts); return 1e9 * (double)ts.tv_sec + (double)ts.tv_nsec; }
-int main(void) {
-    wmr_controller_state s; wmr_meas m = {0}; wmr_ref r = {0}; wmr_real tau[2]; double best[15]; int rep, k;
-    volatile wmr_real sink = 0;
-    wmr_controller_init(&s);
-    r.x_D = (wmr_real)4.0; r.y_D = (wmr_real)-0.5; r.xdot_D = (wmr_real)0.4; r.ydot_D = (wmr_real)0.3;
-    for (rep = 0; rep < 15; ++rep) {
-        double t0 = now_ns();
-        for (k = 0; k < 20000; ++k) {
-            m.phidot_R = (wmr_real)(k % 7); m.x_M = (wmr_real)(0.0001 * (double)k);
-            wmr_controller_step(&s, &m, &r, (wmr_real)0.001, tau);
-            sink += tau[0];
-        }
-        best[rep] = (now_ns() - t0) / 20000.0;
-        wmr_controller_init(&s);
-    }
-    for (rep = 0; rep < 15; ++rep) printf("%.3f\n", best[rep]);
-    return sink != sink;
-}
-"""
 
 
 def _text_bytes(size_tool: str, objects: list[Path]) -> int | None:
@@ -58,7 +33,7 @@ def _text_bytes(size_tool: str, objects: list[Path]) -> int | None:
 def c_step_ns(c_dir: Path, work: Path, precision: str = "double") -> float:
     """Median time of one wmr_controller_step in C (-O2), over 15 batches of 20 000."""
     harness = work / "bench_main.c"
-    harness.write_text(HARNESS)
+    harness.write_text(template_text("bench_synthetic.c"))
     exe = work / f"bench_{precision}"
     kernel = "wmr_step_double.c" if precision == "double" else "wmr_step_float.c"
     flags = STRICT_FLAGS + (FLOAT_FLAGS if precision == "float" else [])
@@ -68,6 +43,54 @@ def c_step_ns(c_dir: Path, work: Path, precision: str = "double") -> float:
     )
     runs = [float(x) for x in subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()]
     return statistics.median(runs)
+
+
+def record_trajectory(model, controller, scenario, path: Path) -> int:
+    """The inputs of every step of a CasADi closed loop (meas, ref, dt), as bench_replay.c reads them."""
+    import casadi as ca
+
+    from wmr_codegen.sim.runner import simulate_sampled
+
+    res = simulate_sampled(model, controller, scenario)
+    t = ca.SX.sym("t")
+    refs = np.array(ca.Function("ref", [t], [scenario.ref(t)]).map(res.t.size)(ca.DM(res.t).T))
+    dt = np.full((1, res.t.size), float(res.t[1] - res.t[0]))
+    rec = np.ascontiguousarray(np.vstack([res.x, refs, dt]).T, dtype=np.float64)
+    path.write_bytes(rec.tobytes())
+    return rec.shape[0]
+
+
+def c_step_trajectory_ns(c_dir: Path, work: Path, record: Path, precision: str, repeats: int = 5) -> dict:
+    """Each step of a recorded closed loop, timed one by one (fastest of `repeats` passes).
+
+    Returns the median and the worst step, their ratio and the clock's overhead (ns).
+    Issue 9 asks that no input costs 5x the median: subnormal floats used to.
+    """
+    src = work / "bench_replay.c"
+    src.write_text(template_text("bench_replay.c"))
+    exe = work / f"bench_replay_{precision}"
+    kernel = "wmr_step_double.c" if precision == "double" else "wmr_step_float.c"
+    flags = STRICT_FLAGS + (FLOAT_FLAGS if precision == "float" else [])
+    subprocess.run(
+        [compiler(), *flags, f"-I{c_dir}", "-o", str(exe), str(src), str(c_dir / "wmr_controller.c"), str(c_dir / kernel), "-lm"],
+        check=True, capture_output=True,
+    )
+    out = subprocess.run([str(exe), str(record), str(repeats)], capture_output=True, text=True, check=True).stdout.split()
+    overhead, steps = float(out[0]), np.array([float(x) for x in out[1:]])
+    med, worst = float(np.median(steps)), float(np.max(steps))
+    return {"median_ns": med, "worst_ns": worst, "worst_over_median": worst / med, "p99_ns": float(np.percentile(steps, 99)),
+            "clock_overhead_ns": overhead, "steps": int(steps.size)}
+
+
+def m4_instructions(model, controller, scenario) -> dict | None:
+    """Instructions per step on the emulated Cortex-M4F, over a closed loop (None without the tools)."""
+    from wmr_codegen.pil.toolchain import missing_tools
+
+    if missing_tools():
+        return None
+    from wmr_codegen.pil.run import measure_on_target
+
+    return measure_on_target(model, controller, scenario)
 
 
 def object_sizes(c_dir: Path, work: Path) -> dict[str, int | None]:
@@ -139,20 +162,28 @@ def run_bench(quick: bool = False, progress=None) -> dict:
     model = Model.load()
     controller = build_controller(model, load_config())
     c_dir = packaged_generated_dir() / "c"
-    out: dict = {"ops": arithmetic_operation_count(controller.step)}
+    out: dict = {"ops": arithmetic_operation_count(kernel_function(controller, "double"))}
+    scenario = load_scenario("example1")
+    horizon = 4.0 if quick else scenario.duration
+    scenario = scenario.replace(duration=horizon)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         say("C step (double, float)")
         out["c_step_ns"] = c_step_ns(c_dir, work, "double")
         out["c_step_float_ns"] = c_step_ns(c_dir, work, "float")
+        say(f"C step on a recorded closed loop (example1, {horizon:g} s)")
+        record = work / "trajectory.bin"
+        record_trajectory(model, controller, scenario, record)
+        out["c_step_trajectory"] = {p: c_step_trajectory_ns(c_dir, work, record, p) for p in ("double", "float")}
         out.update(object_sizes(c_dir, work))
+    say("instructions per step on the emulated Cortex-M4F (2 s closed loop)")
+    m4 = m4_instructions(model, controller, scenario.replace(duration=min(horizon, 2.0), steady_state_from=min(horizon, 2.0) / 2))
+    out["m4_instructions_per_step"] = m4["instructions_per_step_mean"] if m4 else None
+    out["m4_instructions_per_step_max"] = m4["instructions_per_step_max"] if m4 else None
     say("CasADi step from Python")
     out["python_step_us"] = python_step_us(controller)
     out["python_over_c_ratio"] = out["python_step_us"] * 1e3 / out["c_step_ns"]
 
-    scenario = load_scenario("example1")
-    horizon = 4.0 if quick else scenario.duration
-    scenario = scenario.replace(duration=horizon)
     say(f"sampled run, {horizon:g} s at 1 kHz")
     res = simulate_sampled(model, controller, scenario)
     out["sampled_run_horizon_s"] = horizon
@@ -178,6 +209,11 @@ def format_table(b: dict) -> str:
         ("operations per step", f"{b['ops']}"),
         ("C step, double (host, -O2)", f"{b['c_step_ns']:.0f} ns"),
         ("C step, float (host, -O2)", f"{b['c_step_float_ns']:.0f} ns"),
+        *[(f"C step, {p}, recorded closed loop", f"median {r['median_ns']:.0f} ns, worst {r['worst_ns']:.0f} ns "
+           f"({r['worst_over_median']:.1f}x the median; clock overhead {r['clock_overhead_ns']:.0f} ns included)")
+          for p, r in b["c_step_trajectory"].items()],
+        ("instructions per step, Cortex-M4F (QEMU)", f"mean {b['m4_instructions_per_step']:.0f}, max {b['m4_instructions_per_step_max']:.0f}"
+         if b["m4_instructions_per_step"] is not None else "n/a (no qemu-system-arm / gcc-arm-none-eabi)"),
         ("CasADi step from Python", f"{b['python_step_us']:.1f} us  ({b['python_over_c_ratio']:.0f}x the C step)"),
         ("text bytes, host (double)", f"{b['text_bytes_host']}"),
         ("text bytes, Cortex-M4F (float)", f"{b['text_bytes_cortex_m4'] if b['text_bytes_cortex_m4'] is not None else 'n/a (no arm-none-eabi-gcc)'}"),

@@ -15,9 +15,8 @@ from pathlib import Path
 from wmr_codegen.cbuild import FLOAT_FLAGS, STRICT_FLAGS
 from wmr_codegen.cexport import c_banner_lines, render_c, template_text
 from wmr_codegen.errors import InputError
-from wmr_codegen.pil.toolchain import DEBIAN_PACKAGES
+from wmr_codegen.pil.toolchain import ARM_FLAGS, DEBIAN_PACKAGES
 
-ARM_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
 SECTION_FLAGS = ["-ffunction-sections", "-fdata-sections"]
 CONTROLLER_SOURCES = ("wmr_controller.c", "wmr_step_float.c")
 TARGET_TEMPLATES = ("pil_target.c", "startup_cortex_m4.c", "mps2_an386.ld")

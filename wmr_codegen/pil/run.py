@@ -64,29 +64,46 @@ def casadi_replay(controller, res, target: PilTarget, refs: np.ndarray, dt: floa
     return np.array(tau)
 
 
+def pil_closed_loop(model, controller, scenario, tmp: Path, rate: float = 1000.0, say=lambda msg: None):
+    """Export, cross-compile and run the closed loop on the target; (result, target, image, c_dir)."""
+    from wmr_codegen.controller.core import N_DIAG
+    from wmr_codegen.sim.runner import simulate_sil
+
+    require_tools()
+    c_dir = export_c(model, controller, tmp)
+    say("cross-compiling the float32 controller and the target program")
+    image = build_target(c_dir, tmp / "build")
+    say(f"closed loop on the emulated Cortex-M4F, {scenario.duration:g} s")
+    target = PilTarget(image.elf, tmp / "run", controller.n_mem, N_DIAG)
+    t0 = time.perf_counter()
+    try:
+        pil = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate, stepper=target)
+    finally:
+        target.exit_status = target.close()
+    pil.mode, pil.wall_s = "pil-cortex-m4f", time.perf_counter() - t0
+    return pil, target, image, c_dir
+
+
+def measure_on_target(model, controller, scenario) -> dict:
+    """Instructions per step (mean, max) of a closed loop on the target, for `bench`."""
+    with tempfile.TemporaryDirectory(prefix="wmr-pil-") as tmp:
+        pil, target, image, _ = pil_closed_loop(model, controller, scenario, Path(tmp))
+    instr = target.instructions()
+    return {"instructions_per_step_mean": float(np.mean(instr)), "instructions_per_step_max": float(np.max(instr)),
+            "stack_bytes_measured": int(max(target.stack)), "controller_text_bytes": image.controller_linked_text}
+
+
 def run_pil(model, controller, scenario, out_dir: Path, rate: float = 1000.0,
             progress: Callable[[str], None] | None = None) -> dict:
     """Run the PIL closed loop and its two references; write summary.json, report.md, timeseries.csv."""
-    from wmr_codegen.controller.core import N_DIAG
     from wmr_codegen.sim.results import timeseries_csv
     from wmr_codegen.sim.runner import simulate_sampled, simulate_sil
 
     say = progress or (lambda msg: None)
-    require_tools()
     dt = 1.0 / rate
     with tempfile.TemporaryDirectory(prefix="wmr-pil-") as tmp_name:
-        tmp = Path(tmp_name)
-        c_dir = export_c(model, controller, tmp)
-        say("cross-compiling the float32 controller and the target program")
-        image = build_target(c_dir, tmp / "build")
-        say(f"closed loop on the emulated Cortex-M4F, {scenario.duration:g} s")
-        target = PilTarget(image.elf, tmp / "run", controller.n_mem, N_DIAG)
-        t0 = time.perf_counter()
-        try:
-            pil = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate, stepper=target)
-        finally:
-            exit_status = target.close()
-        pil.mode, pil.wall_s = "pil-cortex-m4f", time.perf_counter() - t0
+        pil, target, image, c_dir = pil_closed_loop(model, controller, scenario, Path(tmp_name), rate, say)
+        exit_status = target.exit_status
         say("host float SIL and CasADi double, same closed loop")
         host = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate)
         dbl = simulate_sampled(model, controller, scenario, rate=rate)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import shutil
+import subprocess
 
 from wmr_codegen.errors import InputError
 
@@ -9,9 +10,21 @@ DEBIAN_PACKAGES = "qemu-system-arm gcc-arm-none-eabi libnewlib-arm-none-eabi"
 TOOLS = ("arm-none-eabi-gcc", "arm-none-eabi-size", "arm-none-eabi-nm", "qemu-system-arm")
 
 
+ARM_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
+
+
+def _has_newlib() -> bool:
+    """arm-none-eabi-gcc prints a bare name when it cannot find a library (no newlib)."""
+    proc = subprocess.run(["arm-none-eabi-gcc", *ARM_FLAGS, "-print-file-name=libm.a"], capture_output=True, text=True)
+    return proc.returncode == 0 and proc.stdout.strip() != "libm.a"
+
+
 def missing_tools() -> list[str]:
-    """The tools of TOOLS that are not on PATH (newlib is checked when linking)."""
-    return [t for t in TOOLS if shutil.which(t) is None]
+    """The tools of TOOLS that are not on PATH, and newlib for a Cortex-M4F if it is missing."""
+    missing = [t for t in TOOLS if shutil.which(t) is None]
+    if shutil.which("arm-none-eabi-gcc") and not _has_newlib():
+        missing.append("newlib (libm.a for the Cortex-M4F)")
+    return missing
 
 
 def require_tools() -> None:
