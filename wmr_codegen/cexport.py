@@ -72,6 +72,24 @@ def _inline_fmax(code: str) -> str:
     return new
 
 
+_ARG_CHECK_RE = re.compile(r"\barg\[(\d+)\]\? (arg\[\1\]\[\d+\]) : 0")
+_RES_CHECK_RE = re.compile(r"\bif \(res\[([013])\]!=0\) ")
+
+
+def _drop_null_checks(code: str) -> str:
+    """Float kernel: no NULL test on the inputs and on tau, mem_tail, adapt_inc.
+
+    wmr_controller.c always passes these pointers (only diag may be NULL, and its test
+    stays); CasADi's generic kernel tests each of them on every element, about 100
+    tests a step, which costs Cortex-M4 code size and cycles. Values are unchanged.
+    """
+    code, n_arg = _ARG_CHECK_RE.subn(r"\2", code)
+    code, n_res = _RES_CHECK_RE.subn("", code)
+    if n_arg == 0 or n_res == 0:
+        raise RuntimeError("CasADi's argument checks have changed; update cexport._drop_null_checks")
+    return code
+
+
 def to_single_precision(code: str) -> str:
     """Make every math call and floating literal single precision, outside comments."""
     out = []
@@ -120,7 +138,7 @@ def step_source(controller: Controller, precision: str, banner: str) -> str:
     cg.add(f)
     code = _silence_unused(cg.dump())
     if precision == "float":
-        code = _inline_fmax(to_single_precision(code))
+        code = _drop_null_checks(_inline_fmax(to_single_precision(code)))
     return banner + code
 
 

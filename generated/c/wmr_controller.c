@@ -102,26 +102,33 @@ int wmr_controller_step_diag(wmr_controller_state* state, const wmr_meas* meas, 
         return refuse(tau_out, WMR_ERR_KERNEL);
     }
 #ifdef WMR_USE_FLOAT
-    /* Kahan: in float32, dt * H |e| falls below half an ULP of Gamma_hat once the loop has
-     * converged, and a plain sum would round it away. inc[] then holds the new compensation. */
-    for (i = 0; i < WMR_ADAPT_SIZE; ++i) {
-        const wmr_real y = state->inc[i] - state->comp[i];
-        const wmr_real t = state->mem[i] + y;
-        state->inc[i] = (t - state->mem[i]) - y;
-        state->mem_next[i] = t;
+    {
+        /* Kahan: in float32, dt * H |e| falls below half an ULP of Gamma_hat once the loop
+         * has converged, and a plain sum would round it away. inc[] then holds the new
+         * compensation. z is the finiteness check of all_finite(), fused into this loop. */
+        wmr_real z = (tau_out[0] - tau_out[0]) + (tau_out[1] - tau_out[1]);
+        for (i = 0; i < WMR_ADAPT_SIZE; ++i) {
+            const wmr_real y = state->inc[i] - state->comp[i];
+            const wmr_real t = state->mem[i] + y;
+            state->inc[i] = (t - state->mem[i]) - y;
+            state->mem_next[i] = t;
+            z += t - t;
+        }
+        if (z != z || !all_finite(state->mem_next + WMR_ADAPT_SIZE, WMR_MEM_SIZE - WMR_ADAPT_SIZE)) {
+            return refuse(tau_out, WMR_ERR_OUTPUT);
+        }
     }
-#endif
-    if (!all_finite(tau_out, 2) || !all_finite(state->mem_next, WMR_MEM_SIZE)) {
-        return refuse(tau_out, WMR_ERR_OUTPUT);
-    }
-    for (i = 0; i < WMR_MEM_SIZE; ++i) {
-        state->mem[i] = state->mem_next[i];
-    }
-#ifdef WMR_USE_FLOAT
     for (i = 0; i < WMR_ADAPT_SIZE; ++i) {
         state->comp[i] = state->inc[i];
     }
+#else
+    if (!all_finite(tau_out, 2) || !all_finite(state->mem_next, WMR_MEM_SIZE)) {
+        return refuse(tau_out, WMR_ERR_OUTPUT);
+    }
 #endif
+    for (i = 0; i < WMR_MEM_SIZE; ++i) {
+        state->mem[i] = state->mem_next[i];
+    }
     return WMR_OK;
 }
 

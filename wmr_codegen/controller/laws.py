@@ -115,19 +115,37 @@ def rbf_activations(
     """sigma = [1, sigma_1..sigma_N] of (6) and (8), on the scaled input x / input_scale.
 
     (6) as printed has lost its minus sign: sigma_i = exp(-|x - xi_i|^2 / (2 psi_i^2)).
+
     The exponent is clamped at exponent_floor, so sigma_i >= exp(-40) ~ 4.2e-18: a
     Gaussian that would underflow would otherwise yield subnormal floats (in sigma and
     in the products W^T sigma, Q sigma s^T of (10), (23)), which cost 5-7x a normal
     step on x86. exp(-40) is normal in float32 with 20 decades to spare (FLT_MIN ~
     1.2e-38) for those products. The change to sigma is below 4.3e-18, far below any
     rounding of the bias neuron's 1.
+
+    Centres on one line through the origin, xi_i = t_i u (the packaged design: the
+    diagonal), use Pythagoras instead of N full distances: with tau = u.x/u.u the
+    projection of x on the line and r^2 = |x - tau u|^2 the distance from it,
+    |x - xi_i|^2 = r^2 + u.u (t_i - tau)^2 exactly. Both terms are sums of squares (no
+    cancellation), and a neuron costs 4 operations instead of 3 per input coordinate.
+    It is used only when the centres are exactly t_i u in floating point.
     """
+    import numpy as np  # local: only this function needs it
+
     xs = x / input_scale
-    n = centres.shape[0]
-    acts = [
-        ca.exp(ca.fmax(-ca.sumsqr(xs - centres[i, :].T) / (2 * width**2), exponent_floor))
-        for i in range(n)
-    ]
+    C = np.array(centres, dtype=float)
+    n = C.shape[0]
+    u = C[int(np.argmax(np.sum(C**2, axis=1)))]
+    uu = float(u @ u)
+    j = int(np.argmax(np.abs(u)))
+    t = C[:, j] / u[j] if uu > 0 else np.zeros(n)
+    if uu > 0 and np.array_equal(np.outer(t, u), C):
+        tau = ca.dot(ca.DM(u), xs) / uu
+        r2 = ca.sumsqr(xs - tau * ca.DM(u))
+        dist2 = [r2 + uu * (float(t[i]) - tau) ** 2 for i in range(n)]
+    else:
+        dist2 = [ca.sumsqr(xs - ca.DM(C[i]).reshape((-1, 1))) for i in range(n)]
+    acts = [ca.exp(ca.fmax(-d / (2 * width**2), exponent_floor)) for d in dist2]
     return ca.vertcat(1, *acts)
 
 
