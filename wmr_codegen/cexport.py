@@ -90,6 +90,20 @@ def _drop_null_checks(code: str) -> str:
     return code
 
 
+_EXP_FLOOR_RE = re.compile(r"^  (a\d+)=casadi_fmax\(\1,(a\d+)\);\n  \1=expf\(\1\);$", re.M)
+
+
+def _exp_of_floor(code: str) -> str:
+    """Float kernel: exp(fmax(x, floor)) of the clamped Gaussians as x > floor ? exp(x) : exp(floor).
+
+    The same value for every x (NaN included: both give exp(floor)), but the compiler folds
+    exp(floor) of the literal floor at compile time, so a Gaussian that is clamped (an input
+    far from the centres, the usual case in the printed examples) costs no expf call on
+    the Cortex-M4 (about 70 instructions each). Left as is where the pattern is absent.
+    """
+    return _EXP_FLOOR_RE.sub(r"  \1=(\1>\2 ? expf(\1) : expf(\2));", code)
+
+
 def to_single_precision(code: str) -> str:
     """Make every math call and floating literal single precision, outside comments."""
     out = []
@@ -138,7 +152,7 @@ def step_source(controller: Controller, precision: str, banner: str) -> str:
     cg.add(f)
     code = _silence_unused(cg.dump())
     if precision == "float":
-        code = _drop_null_checks(_inline_fmax(to_single_precision(code)))
+        code = _exp_of_floor(_drop_null_checks(_inline_fmax(to_single_precision(code))))
     return banner + code
 
 

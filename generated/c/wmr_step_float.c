@@ -410,8 +410,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a37=(a37/a50);
   a37=(-a37);
   a47=-40.f;
-  a37=casadi_fmax(a37,a47);
-  a37=expf(a37);
+  a37=(a37>a47 ? expf(a37) : expf(a47));
   a46=(a46*a37);
   a45=(a45+a46);
   a46=arg[2][4];
@@ -422,8 +421,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a52=(a48+a52);
   a52=(a52/a50);
   a52=(-a52);
-  a52=casadi_fmax(a52,a47);
-  a52=expf(a52);
+  a52=(a52>a47 ? expf(a52) : expf(a47));
   a46=(a46*a52);
   a45=(a45+a46);
   a46=arg[2][5];
@@ -434,8 +432,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a22=(a48+a22);
   a22=(a22/a50);
   a22=(-a22);
-  a22=casadi_fmax(a22,a47);
-  a22=expf(a22);
+  a22=(a22>a47 ? expf(a22) : expf(a47));
   a46=(a46*a22);
   a45=(a45+a46);
   a46=arg[2][6];
@@ -446,8 +443,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a09=(a48+a09);
   a09=(a09/a50);
   a09=(-a09);
-  a09=casadi_fmax(a09,a47);
-  a09=expf(a09);
+  a09=(a09>a47 ? expf(a09) : expf(a47));
   a46=(a46*a09);
   a45=(a45+a46);
   a46=arg[2][7];
@@ -458,8 +454,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a20=(a48+a20);
   a20=(a20/a50);
   a20=(-a20);
-  a20=casadi_fmax(a20,a47);
-  a20=expf(a20);
+  a20=(a20>a47 ? expf(a20) : expf(a47));
   a46=(a46*a20);
   a45=(a45+a46);
   a46=arg[2][8];
@@ -470,8 +465,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a03=(a48+a03);
   a03=(a03/a50);
   a03=(-a03);
-  a03=casadi_fmax(a03,a47);
-  a03=expf(a03);
+  a03=(a03>a47 ? expf(a03) : expf(a47));
   a46=(a46*a03);
   a45=(a45+a46);
   a46=arg[2][9];
@@ -482,8 +476,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a23=(a48+a23);
   a23=(a23/a50);
   a23=(-a23);
-  a23=casadi_fmax(a23,a47);
-  a23=expf(a23);
+  a23=(a23>a47 ? expf(a23) : expf(a47));
   a46=(a46*a23);
   a45=(a45+a46);
   a46=arg[2][10];
@@ -494,8 +487,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a16=(a48+a16);
   a16=(a16/a50);
   a16=(-a16);
-  a16=casadi_fmax(a16,a47);
-  a16=expf(a16);
+  a16=(a16>a47 ? expf(a16) : expf(a47));
   a46=(a46*a16);
   a45=(a45+a46);
   a46=arg[2][11];
@@ -506,8 +498,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a12=(a48+a12);
   a12=(a12/a50);
   a12=(-a12);
-  a12=casadi_fmax(a12,a47);
-  a12=expf(a12);
+  a12=(a12>a47 ? expf(a12) : expf(a47));
   a46=(a46*a12);
   a45=(a45+a46);
   a46=arg[2][12];
@@ -518,8 +509,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a56=(a48+a56);
   a56=(a56/a50);
   a56=(-a56);
-  a56=casadi_fmax(a56,a47);
-  a56=expf(a56);
+  a56=(a56>a47 ? expf(a56) : expf(a47));
   a46=(a46*a56);
   a45=(a45+a46);
   a46=arg[2][13];
@@ -530,8 +520,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a49=(a48+a49);
   a49=(a49/a50);
   a49=(-a49);
-  a49=casadi_fmax(a49,a47);
-  a49=expf(a49);
+  a49=(a49>a47 ? expf(a49) : expf(a47));
   a46=(a46*a49);
   a45=(a45+a46);
   a46=arg[2][14];
@@ -542,8 +531,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a18=(a48+a18);
   a18=(a18/a50);
   a18=(-a18);
-  a18=casadi_fmax(a18,a47);
-  a18=expf(a18);
+  a18=(a18>a47 ? expf(a18) : expf(a47));
   a46=(a46*a18);
   a45=(a45+a46);
   a46=arg[2][15];
@@ -554,8 +542,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a24=(a48+a24);
   a24=(a24/a50);
   a24=(-a24);
-  a24=casadi_fmax(a24,a47);
-  a24=expf(a24);
+  a24=(a24>a47 ? expf(a24) : expf(a47));
   a46=(a46*a24);
   a45=(a45+a46);
   a46=arg[2][16];
@@ -566,8 +553,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a38=(a48+a38);
   a38=(a38/a50);
   a38=(-a38);
-  a38=casadi_fmax(a38,a47);
-  a38=expf(a38);
+  a38=(a38>a47 ? expf(a38) : expf(a47));
   a46=(a46*a38);
   a45=(a45+a46);
   a46=arg[2][17];
@@ -578,8 +564,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a61=(a48+a61);
   a61=(a61/a50);
   a61=(-a61);
-  a61=casadi_fmax(a61,a47);
-  a61=expf(a61);
+  a61=(a61>a47 ? expf(a61) : expf(a47));
   a46=(a46*a61);
   a45=(a45+a46);
   a46=arg[2][18];
@@ -590,8 +575,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a05=(a48+a05);
   a05=(a05/a50);
   a05=(-a05);
-  a05=casadi_fmax(a05,a47);
-  a05=expf(a05);
+  a05=(a05>a47 ? expf(a05) : expf(a47));
   a46=(a46*a05);
   a45=(a45+a46);
   a46=arg[2][19];
@@ -602,8 +586,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a26=(a48+a26);
   a26=(a26/a50);
   a26=(-a26);
-  a26=casadi_fmax(a26,a47);
-  a26=expf(a26);
+  a26=(a26>a47 ? expf(a26) : expf(a47));
   a46=(a46*a26);
   a45=(a45+a46);
   a46=arg[2][20];
@@ -614,8 +597,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a60=(a48+a60);
   a60=(a60/a50);
   a60=(-a60);
-  a60=casadi_fmax(a60,a47);
-  a60=expf(a60);
+  a60=(a60>a47 ? expf(a60) : expf(a47));
   a46=(a46*a60);
   a45=(a45+a46);
   a46=arg[2][21];
@@ -626,8 +608,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a41=(a48+a41);
   a41=(a41/a50);
   a41=(-a41);
-  a41=casadi_fmax(a41,a47);
-  a41=expf(a41);
+  a41=(a41>a47 ? expf(a41) : expf(a47));
   a46=(a46*a41);
   a45=(a45+a46);
   a46=arg[2][22];
@@ -638,8 +619,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a48=(a48+a19);
   a48=(a48/a50);
   a48=(-a48);
-  a48=casadi_fmax(a48,a47);
-  a48=expf(a48);
+  a48=(a48>a47 ? expf(a48) : expf(a47));
   a46=(a46*a48);
   a45=(a45+a46);
   a43=(a43+a45);
