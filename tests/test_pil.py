@@ -77,3 +77,25 @@ def test_pil_refuses_a_bad_duration(tmp_path, capsys, value):
     assert main(["pil", "--duration", value, "--out", str(tmp_path / "out")]) == 2
     assert "--duration" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+@needs_tools
+def test_pil_refuses_to_replace_a_foreign_directory_before_running(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("do not lose me")
+    assert main(["pil", "--duration", "0.01", "--out", str(out)]) == 2
+    assert "refusing to replace it" in capsys.readouterr().err
+    assert (out / "thesis.tex").read_text() == "do not lose me"
+
+
+def test_a_dead_target_is_reported_not_waited_for(tmp_path):
+    """A target that exits at once (here: an ELF that is not one) gives TargetError, not a hang."""
+    if missing_tools():
+        pytest.skip(f"{', '.join(missing_tools())} missing (Debian packages {DEBIAN_PACKAGES})")
+    from wmr_codegen.pil.target import PilTarget, TargetError
+
+    bogus = tmp_path / "bogus.elf"
+    bogus.write_bytes(b"\x7fELF not really")
+    with pytest.raises(TargetError, match="QEMU exited"):
+        PilTarget(bogus, tmp_path / "run", 47, 9, timeout_s=20)

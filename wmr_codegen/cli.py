@@ -274,13 +274,21 @@ def run_pil_cmd(args: argparse.Namespace) -> int:
 
     if args.duration is not None and not (math.isfinite(args.duration) and 1e-3 <= args.duration <= 3600):
         raise InputError("command line", "--duration", f"must be between 0.001 and 3600 s (got {args.duration})")
+    from wmr_codegen.fsutil import is_ours
+
     require_tools()
+    if not is_ours(args.out):  # say so before a long run, not after it
+        raise InputError(str(args.out), None, "exists and is not a wmr-codegen output directory; refusing to replace it")
     scenario = load_scenario(args.scenario)
     if args.duration:
         scenario = scenario.replace(duration=args.duration, steady_state_from=min(scenario.steady_state_from, args.duration / 2))
     model = Model.load()
     controller = build_controller(model, load_config(args.config))
-    s = run_pil(model, controller, scenario, args.out, progress=lambda msg: print(f"pil: {msg} ...", file=sys.stderr))
+    try:
+        s = run_pil(model, controller, scenario, args.out, progress=lambda msg: print(f"pil: {msg} ...", file=sys.stderr))
+    except RuntimeError as exc:  # the target refused a step, QEMU died, or a build failed
+        print(f"wmr-codegen: pil stopped: {str(exc).splitlines()[0][:300]}", file=sys.stderr)
+        return 1
     print(f"target vs host float: max rel torque diff {s['max_rel_diff_vs_host_float']:.3g} "
           f"(abs {s['max_abs_diff_vs_host_float']:.3g} N m); vs CasADi double: abs {s['max_abs_diff_vs_casadi']:.3g} N m")
     print(f"instructions per step: mean {s['instructions_per_step_mean']:.0f}, max {s['instructions_per_step_max']:.0f}; "
