@@ -114,7 +114,8 @@ def test_float_build_stays_within_its_stated_bound_and_never_nan_on_fuzzed_input
     """The bound of test_c_export.py::test_float_build_matches_casadi_within_float_rounding,
     on the float-rounded inputs, wherever the float build's s is within float rounding of
     CasADi's (ds <= 1e-4 max(1, |v_d|)); edge inputs where v_d itself is ill-conditioned
-    in float (the guard near zeta_1 = 0 at large |zeta|) are checked for finiteness only."""
+    in float (the guard near zeta_1 = 0 at large |zeta|; about 3 % of these inputs) are
+    checked for finiteness only. No finite input is refused or gives a non-finite value."""
     cfg = ctl.config
     lib = libs["float"]
     f32 = lambda x: np.asarray(x, dtype=np.float32).astype(float)  # noqa: E731
@@ -124,10 +125,6 @@ def test_float_build_stays_within_its_stated_bound_and_never_nan_on_fuzzed_input
     for k, (meas, ref, mem, dt) in enumerate(inputs):
         lib.set_mem(mem)
         status, tau_f, diag_f = raw_step(lib, meas, ref, dt)
-        if status == WMR_ERR_OUTPUT:  # only where float32 overflows: state it and move on
-            assert np.all(tau_f == 0) and np.array_equal(lib.mem(), f32(mem))
-            assert not np.all(np.isfinite(tau[:, k].astype(np.float32))) or np.max(np.abs(mem)) >= 1e3 or np.max(np.abs(meas)) >= 1e2, k
-            continue
         assert status == WMR_OK, k
         assert np.all(np.isfinite(tau_f)) and np.all(np.isfinite(diag_f)) and np.all(np.isfinite(lib.mem())), k
         ds = np.max(np.abs(diag_f[2:4] - diag[2:4, k]))
