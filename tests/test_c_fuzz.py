@@ -251,3 +251,33 @@ def test_gaussians_are_clamped_so_that_no_subnormal_arises(ctl):
     xs = near / np.array(cfg.input_scale)[:, None]
     want = np.exp(-((xs[None, :, :] - cfg.centres()[:, :, None]) ** 2).sum(axis=1) / (2 * cfg.width**2))
     np.testing.assert_allclose(np.array(sigma.map(200)(near))[1:], np.maximum(want, np.exp(-40.0)), rtol=1e-14)
+
+
+def test_gaussians_by_product_recurrence_equal_the_direct_clamped_formula(ctl):
+    """The packaged centres are evenly spaced on the diagonal, so (6) is evaluated with 4
+    exponentials and two clamped product chains (laws._gaussians_on_a_line). It must equal
+    exp(max(-|x - xi_i|^2 / (2 psi^2), -40)) on inputs near and far from the line, inside and
+    far outside the centres' span, to rounding (1e-13 relative), and never be NaN."""
+    import casadi as ca
+
+    from wmr_codegen.controller import laws
+
+    cfg = ctl.config
+    x = ca.SX.sym("x", 6)
+    expr = laws.rbf_activations(x, ca.DM(cfg.centres()), cfg.width, ca.DM(cfg.input_scale))
+    n_exp = sum(1 for k in range(ca.Function("f", [x], [expr]).n_instructions())
+                if ca.Function("f", [x], [expr]).instruction_id(k) == ca.OP_EXP)
+    assert n_exp == 4  # G, the two chain ends, and the ratio factor
+    sigma = ca.Function("s", [x], [expr])
+    rng = np.random.default_rng(4)
+    scale_in = np.array(cfg.input_scale)[:, None]
+    for spread in (1e-3, 0.3, 1.0, 3.0, 10.0, 100.0, 1e6):
+        on_line = np.outer(np.ones(6), rng.normal(size=500) * spread) * scale_in
+        near = on_line + rng.normal(size=(6, 500)) * 0.2 * scale_in
+        for X in (on_line, near, rng.normal(size=(6, 500)) * spread * scale_in):
+            xs = X / scale_in
+            d2 = ((xs[None, :, :] - cfg.centres()[:, :, None]) ** 2).sum(axis=1)
+            want = np.exp(np.maximum(-d2 / (2 * cfg.width**2), -40.0))
+            got = np.array(sigma.map(X.shape[1])(X))[1:]
+            assert np.all(np.isfinite(got))
+            np.testing.assert_allclose(got, want, rtol=1e-13, atol=0)

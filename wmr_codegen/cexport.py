@@ -56,10 +56,11 @@ def _silence_unused(code: str) -> str:
 
 
 _FMAX_BODY_RE = re.compile(r"(casadi_real casadi_fmax\(casadi_real x, casadi_real y\) \{\n)(.*?\n)(\})", re.S)
+_FMIN_BODY_RE = re.compile(r"(casadi_real casadi_fmin\(casadi_real x, casadi_real y\) \{\n)(.*?\n)(\})", re.S)
 
 
 def _inline_fmax(code: str) -> str:
-    """Float kernel: casadi_fmax as a compare, not fmaxf().
+    """Float kernel: casadi_fmax (and casadi_fmin, where used) as a compare, not fmaxf().
 
     A Cortex-M4 has no max instruction, so newlib's fmaxf is a call of about 40
     instructions with NaN classification; the kernel calls it 25 times a step. For
@@ -69,6 +70,9 @@ def _inline_fmax(code: str) -> str:
     new, n = _FMAX_BODY_RE.subn(r"\1  return x>y ? x : y;\n\3", code)
     if n != 1:
         raise RuntimeError("CasADi's casadi_fmax helper has changed; update cexport._inline_fmax")
+    new, n_min = _FMIN_BODY_RE.subn(r"\1  return x<y ? x : y;\n\3", new)
+    if n_min == 0 and "casadi_fmin(" in new:
+        raise RuntimeError("CasADi's casadi_fmin helper has changed; update cexport._inline_fmax")
     return new
 
 

@@ -3,7 +3,7 @@
  * Robust adaptive tracking controller, law 'proposed': (11)-(23) with (36)-(37).
  * Parameters and configuration SHA-256: c14b6fe33253006ce63eae803770a413e10f73df5e6b31c9789ddf928f56a1ec
  * Do not edit: regenerate with `wmr-codegen generate`.
- * Operation count of one step: 717 arithmetic operations (874 CasADi instructions).
+ * Operation count of one step: 747 arithmetic operations (917 CasADi instructions).
  *
  * Build with wmr_step_double.c, or with -DWMR_USE_FLOAT and wmr_step_float.c (single
  * precision throughout). Nothing is allocated: all memory is in wmr_controller_state,
@@ -25,7 +25,7 @@ typedef double wmr_real;
 #define WMR_MEM_SIZE 47
 #define WMR_ADAPT_SIZE 44 /* the adaptive states: the first WMR_ADAPT_SIZE of mem */
 #define WMR_DIAG_SIZE 9 /* 0: e1, 1: e2, 2: s_R, 3: s_L, 4: vd_R, 5: vd_L, 6: vddot_R, 7: vddot_L, 8: zeta1 */
-#define WMR_OP_COUNT 717
+#define WMR_OP_COUNT 747
 #define WMR_SZ_ARG 4
 #define WMR_SZ_RES 4
 #define WMR_SZ_IW 1

@@ -124,11 +124,13 @@ def rbf_activations(
     rounding of the bias neuron's 1.
 
     Centres on one line through the origin, xi_i = t_i u (the packaged design: the
-    diagonal), use Pythagoras instead of N full distances: with tau = u.x/u.u the
-    projection of x on the line and r^2 = |x - tau u|^2 the distance from it,
-    |x - xi_i|^2 = r^2 + u.u (t_i - tau)^2 exactly. Both terms are sums of squares (no
-    cancellation), and a neuron costs 4 operations instead of 3 per input coordinate.
-    It is used only when the centres are exactly t_i u in floating point.
+    diagonal), use Pythagoras: with tau = u.x/u.u the projection of x on the line and
+    r^2 = |x - tau u|^2 the distance from it, |x - xi_i|^2 = r^2 + u.u (t_i - tau)^2
+    exactly, two sums of squares (no cancellation). When the t_i are also evenly spaced,
+    sigma_i = max(G g_i, F) with F = exp(floor), G = exp(max(-r^2/(2 psi^2), floor)) and
+    g_i = exp(max(-k (t_i - tau)^2, floor)), k = u.u/(2 psi^2), and g follows a product
+    recurrence: g_{i+1} / g_i = exp(A_i + B tau) with constants A_i, B. See
+    _gaussians_on_a_line; it needs 4 exponentials instead of N.
     """
     import numpy as np  # local: only this function needs it
 
@@ -139,14 +141,67 @@ def rbf_activations(
     uu = float(u @ u)
     j = int(np.argmax(np.abs(u)))
     t = C[:, j] / u[j] if uu > 0 else np.zeros(n)
-    if uu > 0 and np.array_equal(np.outer(t, u), C):
+    if n > 1 and t[-1] < t[0]:  # orient the line so that t increases with the index
+        u, t = -u, -t
+    on_a_line = uu > 0 and np.array_equal(np.outer(t, u), C)
+    if on_a_line:
         tau = ca.dot(ca.DM(u), xs) / uu
         r2 = ca.sumsqr(xs - tau * ca.DM(u))
+        # Product recurrence along evenly spaced, increasing t_i (a float32 ULP of spacing).
+        k = uu / (2 * width**2)
+        delta = (t[-1] - t[0]) / (n - 1) if n > 2 else 0.0
+        span = max(abs(t[0]), abs(t[-1]))
+        # Exponent of the ratio clamp: it must exceed every ratio on a path to an active
+        # neuron (|t - tau| <= sqrt(-floor/k) + span), and floor - clamp - |A| must stay
+        # well above float32's smallest normal exponent (-87.3).
+        ratio_clamp = 30.0
+        even = (
+            n > 2 and delta > 0 and np.all(np.abs(np.diff(t) - delta) <= 1e-12 * (t[-1] - t[0]))
+            and 2 * k * delta * (np.sqrt(-exponent_floor / k) + span) <= ratio_clamp
+            and k * ((t[-1] - t[0]) / 2) ** 2 <= -exponent_floor  # both ends clamped => all clamped
+            and exponent_floor >= -43.0
+        )
+        if even:
+            return ca.vertcat(1, *_gaussians_on_a_line(tau, r2, t[0], delta, n, k, width, exponent_floor, ratio_clamp))
         dist2 = [r2 + uu * (float(t[i]) - tau) ** 2 for i in range(n)]
     else:
         dist2 = [ca.sumsqr(xs - ca.DM(C[i]).reshape((-1, 1))) for i in range(n)]
     acts = [ca.exp(ca.fmax(-d / (2 * width**2), exponent_floor)) for d in dist2]
     return ca.vertcat(1, *acts)
+
+
+def _gaussians_on_a_line(tau, r2, t0: float, delta: float, n: int, k: float, width: float, floor: float, clamp: float):
+    """sigma_i = exp(max(-r^2/(2 psi^2) - k (t_i - tau)^2, floor)) for t_i = t0 + i delta, by products.
+
+    With a_i = -k (t_i - tau)^2, a_{i+1} - a_i = A_i + B tau, A_i = -k delta (2 t0 + (2i+1) delta),
+    B = 2 k delta: one exponential E = exp(B tau) gives every ratio rho_i = exp(A_i) E. Two
+    chains, from each end, c_{i+1} = max(c_i rho_i, F) (and leftwards with 1/rho_i), each
+    clamped at F = exp(floor) after every product, start from the exact clamped end value.
+    Each chain is an upper bound of g_i = exp(max(a_i, floor)) (induction: c_i >= g_i), and
+    a chain is exact from the end where it starts as long as it has not climbed from a
+    clamped value. a_i is concave in i, so at every neuron the chain that comes downhill,
+    or uphill from an unclamped end, is exact: g_i = min(left_i, right_i). (Both ends can be
+    clamped only when every neuron is: the caller checks k (span/2)^2 <= -floor.) B tau is clamped
+    at +-clamp, which no ratio on the way to an active neuron reaches, so that no product
+    is subnormal (c >= F, rho >= exp(-clamp - |A|)) and no NaN arises (c, rho > 0).
+    Rounding: at most n - 1 products, a relative error below n ULP.
+    """
+    import numpy as np
+
+    F = float(np.exp(floor))
+    G = ca.exp(ca.fmax(-r2 / (2 * width**2), floor))
+    E = ca.exp(ca.fmin(ca.fmax(2 * k * delta * tau, -clamp), clamp))
+    E_inv = 1 / E
+    A = [-k * delta * (2 * t0 + (2 * i + 1) * delta) for i in range(n - 1)]
+    t_last = t0 + (n - 1) * delta
+    left = [ca.exp(ca.fmax(-k * (t0 - tau) ** 2, floor))]
+    for i in range(n - 1):
+        left.append(ca.fmax(left[-1] * (float(np.exp(A[i])) * E), F))
+    right = [ca.exp(ca.fmax(-k * (t_last - tau) ** 2, floor))]
+    for i in reversed(range(n - 1)):
+        right.append(ca.fmax(right[-1] * (float(np.exp(-A[i])) * E_inv), F))
+    right.reverse()
+    return [ca.fmax(G * ca.fmin(left[i], right[i]), F) for i in range(n)]
 
 
 def rbf_output(W_hat: ca.SX, sigma: ca.SX) -> ca.SX:
