@@ -255,7 +255,7 @@ def test_gaussians_are_clamped_so_that_no_subnormal_arises(ctl):
 
 def test_gaussians_by_product_recurrence_equal_the_direct_clamped_formula(ctl):
     """The packaged centres are evenly spaced on the diagonal, so (6) is evaluated with 4
-    exponentials and two clamped product chains (laws._gaussians_on_a_line). It must equal
+    exponentials and two clamped product chains (the helper inside laws.rbf_activations). It must equal
     exp(max(-|x - xi_i|^2 / (2 psi^2), -40)) on inputs near and far from the line, inside and
     far outside the centres' span, to rounding (1e-13 relative), and never be NaN."""
     import casadi as ca

@@ -130,9 +130,40 @@ def rbf_activations(
     sigma_i = max(G g_i, F) with F = exp(floor), G = exp(max(-r^2/(2 psi^2), floor)) and
     g_i = exp(max(-k (t_i - tau)^2, floor)), k = u.u/(2 psi^2), and g follows a product
     recurrence: g_{i+1} / g_i = exp(A_i + B tau) with constants A_i, B. See
-    _gaussians_on_a_line; it needs 4 exponentials instead of N.
+    gaussians_on_a_line below; it needs 4 exponentials instead of N.
     """
     import numpy as np  # local: only this function needs it
+
+    def gaussians_on_a_line(tau, r2, t0: float, delta: float, n: int, k: float, width: float, floor: float, clamp: float):
+        """sigma_i = exp(max(-r^2/(2 psi^2) - k (t_i - tau)^2, floor)) for t_i = t0 + i delta, by products.
+
+        With a_i = -k (t_i - tau)^2, a_{i+1} - a_i = A_i + B tau, A_i = -k delta (2 t0 + (2i+1) delta),
+        B = 2 k delta: one exponential E = exp(B tau) gives every ratio rho_i = exp(A_i) E. Two
+        chains, from each end, c_{i+1} = max(c_i rho_i, F) (and leftwards with 1/rho_i), each
+        clamped at F = exp(floor) after every product, start from the exact clamped end value.
+        Each chain is an upper bound of g_i = exp(max(a_i, floor)) (induction: c_i >= g_i), and
+        a chain is exact from the end where it starts as long as it has not climbed from a
+        clamped value. a_i is concave in i, so at every neuron the chain that comes downhill,
+        or uphill from an unclamped end, is exact: g_i = min(left_i, right_i). (Both ends can be
+        clamped only when every neuron is: the caller checks k (span/2)^2 <= -floor.) B tau is clamped
+        at +-clamp, which no ratio on the way to an active neuron reaches, so that no product
+        is subnormal (c >= F, rho >= exp(-clamp - |A|)) and no NaN arises (c, rho > 0).
+        Rounding: at most n - 1 products, a relative error below n ULP.
+        """
+        F = float(np.exp(floor))
+        G = ca.exp(ca.fmax(-r2 / (2 * width**2), floor))
+        E = ca.exp(ca.fmin(ca.fmax(2 * k * delta * tau, -clamp), clamp))
+        E_inv = 1 / E
+        A = [-k * delta * (2 * t0 + (2 * i + 1) * delta) for i in range(n - 1)]
+        t_last = t0 + (n - 1) * delta
+        left = [ca.exp(ca.fmax(-k * (t0 - tau) ** 2, floor))]
+        for i in range(n - 1):
+            left.append(ca.fmax(left[-1] * (float(np.exp(A[i])) * E), F))
+        right = [ca.exp(ca.fmax(-k * (t_last - tau) ** 2, floor))]
+        for i in reversed(range(n - 1)):
+            right.append(ca.fmax(right[-1] * (float(np.exp(-A[i])) * E_inv), F))
+        right.reverse()
+        return [ca.fmax(G * ca.fmin(left[i], right[i]), F) for i in range(n)]
 
     xs = x / input_scale
     C = np.array(centres, dtype=float)
@@ -162,46 +193,12 @@ def rbf_activations(
             and exponent_floor >= -43.0
         )
         if even:
-            return ca.vertcat(1, *_gaussians_on_a_line(tau, r2, t[0], delta, n, k, width, exponent_floor, ratio_clamp))
+            return ca.vertcat(1, *gaussians_on_a_line(tau, r2, t[0], delta, n, k, width, exponent_floor, ratio_clamp))
         dist2 = [r2 + uu * (float(t[i]) - tau) ** 2 for i in range(n)]
     else:
         dist2 = [ca.sumsqr(xs - ca.DM(C[i]).reshape((-1, 1))) for i in range(n)]
     acts = [ca.exp(ca.fmax(-d / (2 * width**2), exponent_floor)) for d in dist2]
     return ca.vertcat(1, *acts)
-
-
-def _gaussians_on_a_line(tau, r2, t0: float, delta: float, n: int, k: float, width: float, floor: float, clamp: float):
-    """sigma_i = exp(max(-r^2/(2 psi^2) - k (t_i - tau)^2, floor)) for t_i = t0 + i delta, by products.
-
-    With a_i = -k (t_i - tau)^2, a_{i+1} - a_i = A_i + B tau, A_i = -k delta (2 t0 + (2i+1) delta),
-    B = 2 k delta: one exponential E = exp(B tau) gives every ratio rho_i = exp(A_i) E. Two
-    chains, from each end, c_{i+1} = max(c_i rho_i, F) (and leftwards with 1/rho_i), each
-    clamped at F = exp(floor) after every product, start from the exact clamped end value.
-    Each chain is an upper bound of g_i = exp(max(a_i, floor)) (induction: c_i >= g_i), and
-    a chain is exact from the end where it starts as long as it has not climbed from a
-    clamped value. a_i is concave in i, so at every neuron the chain that comes downhill,
-    or uphill from an unclamped end, is exact: g_i = min(left_i, right_i). (Both ends can be
-    clamped only when every neuron is: the caller checks k (span/2)^2 <= -floor.) B tau is clamped
-    at +-clamp, which no ratio on the way to an active neuron reaches, so that no product
-    is subnormal (c >= F, rho >= exp(-clamp - |A|)) and no NaN arises (c, rho > 0).
-    Rounding: at most n - 1 products, a relative error below n ULP.
-    """
-    import numpy as np
-
-    F = float(np.exp(floor))
-    G = ca.exp(ca.fmax(-r2 / (2 * width**2), floor))
-    E = ca.exp(ca.fmin(ca.fmax(2 * k * delta * tau, -clamp), clamp))
-    E_inv = 1 / E
-    A = [-k * delta * (2 * t0 + (2 * i + 1) * delta) for i in range(n - 1)]
-    t_last = t0 + (n - 1) * delta
-    left = [ca.exp(ca.fmax(-k * (t0 - tau) ** 2, floor))]
-    for i in range(n - 1):
-        left.append(ca.fmax(left[-1] * (float(np.exp(A[i])) * E), F))
-    right = [ca.exp(ca.fmax(-k * (t_last - tau) ** 2, floor))]
-    for i in reversed(range(n - 1)):
-        right.append(ca.fmax(right[-1] * (float(np.exp(-A[i])) * E_inv), F))
-    right.reverse()
-    return [ca.fmax(G * ca.fmin(left[i], right[i]), F) for i in range(n)]
 
 
 def rbf_output(W_hat: ca.SX, sigma: ca.SX) -> ca.SX:
