@@ -14,11 +14,17 @@ import tempfile
 import time
 import timeit
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from wmr_codegen.cbuild import FLOAT_FLAGS, STRICT_FLAGS, compiler
 from wmr_codegen.cexport import arithmetic_operation_count, kernel_function, template_text
+
+if TYPE_CHECKING:
+    from wmr_codegen.controller.core import Controller
+    from wmr_codegen.model import Model
+    from wmr_codegen.sim.scenario import Scenario
 
 
 
@@ -45,7 +51,7 @@ def c_step_ns(c_dir: Path, work: Path, precision: str = "double") -> float:
     return statistics.median(runs)
 
 
-def record_trajectory(model, controller, scenario, path: Path) -> int:
+def record_trajectory(model: "Model", controller: "Controller", scenario: "Scenario", path: Path) -> int:
     """The inputs of every step of a CasADi closed loop (meas, ref, dt), as bench_replay.c reads them."""
     import casadi as ca
 
@@ -82,7 +88,7 @@ def c_step_trajectory_ns(c_dir: Path, work: Path, record: Path, precision: str, 
             "clock_overhead_ns": overhead, "steps": int(steps.size)}
 
 
-def m4_instructions(model, controller, scenario) -> dict | None:
+def m4_instructions(model: "Model", controller: "Controller", scenario: "Scenario") -> dict | None:
     """Instructions per step on the emulated Cortex-M4F, over a closed loop (None without the tools)."""
     from wmr_codegen.pil.toolchain import missing_tools
 

@@ -11,11 +11,16 @@ import re
 import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from wmr_codegen.cbuild import FLOAT_FLAGS, STRICT_FLAGS
 from wmr_codegen.cexport import c_banner_lines, render_c, template_text
 from wmr_codegen.errors import InputError
 from wmr_codegen.pil.toolchain import ARM_FLAGS, DEBIAN_PACKAGES
+
+if TYPE_CHECKING:
+    from wmr_codegen.controller.core import Controller
+    from wmr_codegen.model import Model
 
 SECTION_FLAGS = ["-ffunction-sections", "-fdata-sections"]
 CONTROLLER_SOURCES = ("wmr_controller.c", "wmr_step_float.c")
@@ -39,7 +44,7 @@ class TargetImage:
     heap_symbols: list[str] = field(default_factory=list)
 
 
-def export_c(model, controller, dest: Path) -> Path:
+def export_c(model: "Model", controller: "Controller", dest: Path) -> Path:
     """Write the C export of this controller (the one that was built) under dest/c."""
     from wmr_codegen.generate import inputs_hash, tool_versions
 

@@ -14,6 +14,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -21,6 +22,13 @@ import numpy as np
 from wmr_codegen.pil.build import build_target, export_c
 from wmr_codegen.pil.target import PilTarget
 from wmr_codegen.pil.toolchain import require_tools
+
+if TYPE_CHECKING:
+    from wmr_codegen.controller.core import Controller
+    from wmr_codegen.model import Model
+    from wmr_codegen.pil.build import TargetImage
+    from wmr_codegen.sim.runner import SimResult
+    from wmr_codegen.sim.scenario import Scenario
 
 # The goals of the PIL issue, checked and reported (not enforced) in the summary.
 GOALS = {"max_rel_diff_vs_host_float": 1e-4, "instructions_per_step_mean": 2500,
@@ -42,7 +50,8 @@ def rel_diff_elementwise(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b) / np.maximum(1.0, np.abs(b))))
 
 
-def host_float_replay(controller, c_dir: Path, res, target: PilTarget, refs: np.ndarray, dt: float) -> np.ndarray:
+def host_float_replay(controller: Controller, c_dir: Path, res: SimResult, target: PilTarget, refs: np.ndarray,
+                      dt: float) -> np.ndarray:
     """The host float build (cbuild) on exactly what the target saw: isolates libm and compiler differences."""
     from wmr_codegen.cbuild import load_controller
     from wmr_codegen.controller.core import N_DIAG
@@ -55,7 +64,7 @@ def host_float_replay(controller, c_dir: Path, res, target: PilTarget, refs: np.
     return out
 
 
-def casadi_replay(controller, res, target: PilTarget, refs: np.ndarray, dt: float) -> np.ndarray:
+def casadi_replay(controller: Controller, res: SimResult, target: PilTarget, refs: np.ndarray, dt: float) -> np.ndarray:
     """CasADi's double step on exactly what the target saw: its inputs and its memory before each step."""
     n = res.t.size
     meas = res.x[:, :n]
@@ -64,7 +73,8 @@ def casadi_replay(controller, res, target: PilTarget, refs: np.ndarray, dt: floa
     return np.array(tau)
 
 
-def pil_closed_loop(model, controller, scenario, tmp: Path, rate: float = 1000.0, say=lambda msg: None):
+def pil_closed_loop(model: Model, controller: Controller, scenario: Scenario, tmp: Path, rate: float = 1000.0,
+                    say: Callable[[str], None] = lambda msg: None) -> tuple[SimResult, PilTarget, TargetImage, Path]:
     """Export, cross-compile and run the closed loop on the target; (result, target, image, c_dir)."""
     from wmr_codegen.controller.core import N_DIAG
     from wmr_codegen.sim.runner import simulate_sil
@@ -84,7 +94,7 @@ def pil_closed_loop(model, controller, scenario, tmp: Path, rate: float = 1000.0
     return pil, target, image, c_dir
 
 
-def measure_on_target(model, controller, scenario) -> dict:
+def measure_on_target(model: Model, controller: Controller, scenario: Scenario) -> dict:
     """Instructions per step (mean, max) of a closed loop on the target, for `bench`."""
     with tempfile.TemporaryDirectory(prefix="wmr-pil-") as tmp:
         pil, target, image, _ = pil_closed_loop(model, controller, scenario, Path(tmp))
@@ -93,7 +103,7 @@ def measure_on_target(model, controller, scenario) -> dict:
             "stack_bytes_measured": int(max(target.stack)), "controller_text_bytes": image.controller_linked_text}
 
 
-def run_pil(model, controller, scenario, out_dir: Path, rate: float = 1000.0,
+def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: Path, rate: float = 1000.0,
             progress: Callable[[str], None] | None = None) -> dict:
     """Run the PIL closed loop and its two references; write summary.json, report.md, timeseries.csv."""
     from wmr_codegen.sim.results import timeseries_csv
