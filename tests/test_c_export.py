@@ -65,7 +65,7 @@ def sample_inputs(ctl, model, rng, kind: str):
     mem[-3:-1] = rng.uniform(-1, 1, 2)
     mem[-1] = rng.integers(0, 2)
     meas = np.r_[p_M, th, rng.uniform(-20, 20, 2)]
-    dt = rng.choice([1e-3, 1e-2, 0.0])
+    dt = rng.choice([1e-3, 1e-2, 1e-6])  # dt <= 0 is refused by the C API (test_c_fuzz.py)
     if kind == "s~0":
         diag = np.array(ctl.step(meas, ref, mem, dt)[2]).ravel()
         meas[3:] = diag[4:6] + rng.choice([0.0, 1e-9, 1e-4]) * rng.normal(size=2)
@@ -156,7 +156,7 @@ def test_no_nan_for_extreme_finite_inputs(exported, model):
                 ([0, 0, 0, 1e-30, -1e-30], [c, 1e-30, 0, 0]),
             ]
             for meas, ref in cases:
-                for dt in (0.0, 1e-3):
+                for dt in (1e-6, 1e-3):
                     lib.reset()
                     for _ in range(3):
                         tau, diag = lib.step(meas, ref, dt)
@@ -179,10 +179,10 @@ def test_header_says_what_generated_it(repo):
     assert re.search(r"SHA-256: [0-9a-f]{64}", header)
     assert re.search(r"Operation count of one step: \d+ arithmetic operations", header)
     ops = int(re.search(r"#define WMR_OP_COUNT (\d+)", header).group(1))
-    from wmr_codegen.cexport import arithmetic_operation_count
+    from wmr_codegen.cexport import arithmetic_operation_count, kernel_function
 
     ctl = build_controller(Model.load(), load_config())
-    assert ops == arithmetic_operation_count(ctl.step)
+    assert ops == arithmetic_operation_count(kernel_function(ctl, "double"))
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
