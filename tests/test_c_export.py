@@ -216,3 +216,13 @@ def test_make_arm_cross_compiles_for_cortex_m4(repo, tmp_path):
     proc = subprocess.run(["make", "-s", "arm"], cwd=work, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert re.search(r"^\s*(\d+)\s+(\d+)\s+(\d+)\s+\d+\s+\w+\s+\(TOTALS\)", proc.stdout, re.M), proc.stdout
+
+
+def test_float_kernel_takes_the_cube_root_for_alpha_one_third_and_keeps_powf_otherwise(model):
+    from wmr_codegen.cexport import step_source
+
+    third = step_source(build_controller(model, load_config()), "float", "")
+    assert "cbrtf(" in third and "powf(" not in third
+    assert "pow(" in step_source(build_controller(model, load_config()), "double", "")  # bit-equal to CasADi
+    quarter = step_source(build_controller(model, load_config().replace(alpha=0.25)), "float", "")
+    assert "powf(" in quarter and "cbrtf(" not in quarter

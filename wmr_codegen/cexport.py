@@ -108,6 +108,38 @@ def _exp_of_floor(code: str) -> str:
     return _EXP_FLOOR_RE.sub(r"  \1=(\1>\2 ? expf(\1) : expf(\2));", code)
 
 
+_ASSIGN_RE = re.compile(r"^\s*(a\d+)=(.*);$")
+_POWF_RE = re.compile(r"powf\((a\d+),(a\d+)\)")
+_FLOAT_LITERAL_RE = re.compile(r"^([0-9.]+(?:[eE][+-]?\d+)?)f$")
+
+
+def _cbrt_of_third(code: str) -> str:
+    """Float kernel: powf(|x|, 1/3) as cbrtf(|x|), for alpha = 1/3 of (19).
+
+    CasADi has no cube root, so sgn^(1/3) arrives as powf of a fabs and the literal 1/3.
+    cbrtf is within an ULP of it for x >= 0 and costs a fraction of powf on a
+    Cortex-M4. The kernel is straight-line code, so the last assignment of each
+    variable tells whether it holds the literal 1/3 and whether the base is a fabs.
+    The double kernel keeps pow: it must equal CasADi bit for bit.
+    """
+    last: dict[str, str] = {}
+    out = []
+    for line in code.splitlines():
+        def swap(m: re.Match) -> str:
+            base, expo = last.get(m.group(1), ""), last.get(m.group(2), "")
+            lit = _FLOAT_LITERAL_RE.match(expo)
+            if lit and abs(float(lit.group(1)) - 1.0 / 3.0) < 1e-15 and base.startswith(("casadi_fabs(", "fabsf(")):
+                return f"cbrtf({m.group(1)})"
+            return m.group(0)
+
+        line = _POWF_RE.sub(swap, line)
+        a = _ASSIGN_RE.match(line)
+        if a:
+            last[a.group(1)] = a.group(2)
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
 def to_single_precision(code: str) -> str:
     """Make every math call and floating literal single precision, outside comments."""
     out = []
@@ -156,7 +188,7 @@ def step_source(controller: Controller, precision: str, banner: str) -> str:
     cg.add(f)
     code = _silence_unused(cg.dump())
     if precision == "float":
-        code = _exp_of_floor(_drop_null_checks(_inline_fmax(to_single_precision(code))))
+        code = _cbrt_of_third(_exp_of_floor(_drop_null_checks(_inline_fmax(to_single_precision(code)))))
     return banner + code
 
 

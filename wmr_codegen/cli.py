@@ -280,6 +280,8 @@ def _add_pil(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="example1", metavar="NAME|FILE", help="example1, example2 or a scenario TOML (default: example1)")
     p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML (default: packaged)")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
+    p.add_argument("--opt", choices=("O2", "Os"), default="O2",
+                   help="target optimisation: O2 (default: fewer instructions, less stack) or Os (less text)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     return p
 
@@ -308,7 +310,7 @@ def run_pil_cmd(args: argparse.Namespace) -> int:
     model = Model.load()
     controller = build_controller(model, load_config(args.config))
     try:
-        s = run_pil(model, controller, scenario, args.out, progress=lambda msg: print(f"pil: {msg} ...", file=sys.stderr))
+        s = run_pil(model, controller, scenario, args.out, progress=lambda msg: print(f"pil: {msg} ...", file=sys.stderr), opt=f"-{args.opt}")
     except RuntimeError as exc:  # the target refused a step, QEMU died, or a build failed
         print(f"wmr-codegen: pil stopped: {str(exc).splitlines()[0][:300]}", file=sys.stderr)
         return 1

@@ -161,7 +161,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a35=3.f;
   a36=casadi_fabs(a33);
   a37=3.3333333333333331e-01f;
-  a38=powf(a36,a37);
+  a38=cbrtf(a36);
   a38=(a38*a34);
   a38=(a35*a38);
   a38=casadi_fabs(a38);
@@ -670,7 +670,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res[0][0]=a34;
   a34=casadi_sign(a42);
   a31=casadi_fabs(a42);
-  a37=powf(a31,a37);
+  a37=cbrtf(a31);
   a37=(a37*a34);
   a35=(a35*a37);
   a35=casadi_fabs(a35);

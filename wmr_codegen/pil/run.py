@@ -74,7 +74,8 @@ def casadi_replay(controller: Controller, res: SimResult, target: PilTarget, ref
 
 
 def pil_closed_loop(model: Model, controller: Controller, scenario: Scenario, tmp: Path, rate: float = 1000.0,
-                    say: Callable[[str], None] = lambda msg: None) -> tuple[SimResult, PilTarget, TargetImage, Path]:
+                    say: Callable[[str], None] = lambda msg: None, opt: str = "-O2",
+                    ) -> tuple[SimResult, PilTarget, TargetImage, Path]:
     """Export, cross-compile and run the closed loop on the target; (result, target, image, c_dir)."""
     from wmr_codegen.controller.core import N_DIAG
     from wmr_codegen.sim.runner import simulate_sil
@@ -82,7 +83,7 @@ def pil_closed_loop(model: Model, controller: Controller, scenario: Scenario, tm
     require_tools()
     c_dir = export_c(model, controller, tmp)
     say("cross-compiling the float32 controller and the target program")
-    image = build_target(c_dir, tmp / "build")
+    image = build_target(c_dir, tmp / "build", opt=opt)
     say(f"closed loop on the emulated Cortex-M4F, {scenario.duration:g} s")
     target = PilTarget(image.elf, tmp / "run", controller.n_mem, N_DIAG)
     t0 = time.perf_counter()
@@ -104,7 +105,7 @@ def measure_on_target(model: Model, controller: Controller, scenario: Scenario) 
 
 
 def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: Path, rate: float = 1000.0,
-            progress: Callable[[str], None] | None = None) -> dict:
+            progress: Callable[[str], None] | None = None, opt: str = "-O2") -> dict:
     """Run the PIL closed loop and its two references; write summary.json, report.md, timeseries.csv."""
     from wmr_codegen.sim.results import timeseries_csv
     from wmr_codegen.sim.runner import simulate_sampled, simulate_sil
@@ -112,7 +113,7 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
     say = progress or (lambda msg: None)
     dt = 1.0 / rate
     with tempfile.TemporaryDirectory(prefix="wmr-pil-") as tmp_name:
-        pil, target, image, c_dir = pil_closed_loop(model, controller, scenario, Path(tmp_name), rate, say)
+        pil, target, image, c_dir = pil_closed_loop(model, controller, scenario, Path(tmp_name), rate, say, opt)
         exit_status = target.exit_status
         say("host float SIL and CasADi double, same closed loop")
         host = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate)
@@ -132,6 +133,7 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
         "steps": int(pil.t.size),
         "status": pil.status,
         "target": "QEMU mps2-an386, Cortex-M4F (fpv4-sp-d16), -icount shift=0",
+        "target_opt": opt,
         "qemu": qemu,
         "target_exit_status": exit_status,
         "inputs_sha256": target.inputs_hash,
