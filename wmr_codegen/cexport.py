@@ -16,6 +16,7 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping
 from importlib import resources
+from pathlib import Path
 from string import Template
 
 import casadi as ca
@@ -262,3 +263,15 @@ def c_banner_lines(versions: Mapping[str, str], digest: str, law: str) -> list[s
         f"Parameters and configuration SHA-256: {digest}",
         "Do not edit: regenerate with `wmr-codegen generate`.",
     ]
+
+
+def export_c(controller: Controller, params: Mapping[str, float], dest: Path) -> Path:
+    """Write the C export of this very controller under dest/c, stamped like `generate` would."""
+    from wmr_codegen.provenance import inputs_hash, tool_versions
+
+    dest = Path(dest)
+    digest = inputs_hash(params, {"config": controller.config.to_dict()})
+    for rel, data in render_c(controller, c_banner_lines(tool_versions(), digest, controller.config.law), digest).items():
+        (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+        (dest / rel).write_bytes(data)
+    return dest / "c"

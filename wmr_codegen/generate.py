@@ -14,11 +14,10 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import casadi
 import sympy
 
-from wmr_codegen import __version__
 from wmr_codegen.controller.config import ControllerConfig
+from wmr_codegen.provenance import inputs_hash, tool_versions  # noqa: F401 (re-exported)
 from wmr_codegen.fsutil import GENERATE_KIND, MANIFEST, write_directory_atomically
 
 MODEL_MODULE = "model_functions.py"
@@ -33,19 +32,8 @@ class Rendered:
     seconds: dict[str, float] = field(default_factory=dict)
 
 
-def tool_versions() -> dict[str, str]:
-    """Versions that change the output; Python itself does not."""
-    return {"wmr-codegen": __version__, "sympy": sympy.__version__, "casadi": casadi.__version__}
-
-
 def canonical_json(obj: object) -> str:
     return json.dumps(obj, sort_keys=True, indent=2) + "\n"
-
-
-def inputs_hash(params: Mapping[str, float], extra: Mapping[str, object] | None = None) -> str:
-    """SHA-256 of the parameters, configuration and tool versions, canonically encoded."""
-    payload = {"params": dict(params), "tools": tool_versions(), **(dict(extra or {}))}
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
 
 def header_lines(params: Mapping[str, float], digest: str, what: str) -> list[str]:

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from wmr_codegen.cbuild import FLOAT_FLAGS, STRICT_FLAGS
-from wmr_codegen.cexport import c_banner_lines, render_c, template_text
+from wmr_codegen.cexport import template_text
 from wmr_codegen.errors import InputError
 from wmr_codegen.pil.toolchain import ARM_FLAGS, DEBIAN_PACKAGES
 
@@ -46,13 +46,9 @@ class TargetImage:
 
 def export_c(model: "Model", controller: "Controller", dest: Path) -> Path:
     """Write the C export of this controller (the one that was built) under dest/c."""
-    from wmr_codegen.generate import inputs_hash, tool_versions
+    from wmr_codegen.cexport import export_c as write_export
 
-    digest = inputs_hash(model.params, {"config": controller.config.to_dict()})
-    for rel, data in render_c(controller, c_banner_lines(tool_versions(), digest, controller.config.law), digest).items():
-        (dest / rel).parent.mkdir(parents=True, exist_ok=True)
-        (dest / rel).write_bytes(data)
-    return dest / "c"
+    return write_export(controller, model.params, dest)
 
 
 def _run(cmd: list[str], cwd: Path) -> str:

@@ -6,14 +6,10 @@ time) into a temporary directory that is removed afterwards, failed runs include
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import tempfile
-from importlib import metadata
 from pathlib import Path
 
-from wmr_codegen import __version__
-from wmr_codegen.cexport import c_banner_lines, render_c
+from wmr_codegen.cexport import export_c as write_export
 from wmr_codegen.controller.core import Controller
 from wmr_codegen.model import Model
 from wmr_codegen.sim.runner import Progress, SimResult, simulate_sampled, simulate_sil
@@ -22,20 +18,9 @@ from wmr_codegen.sim.scenario import Scenario
 PRECISION = {"c": "double", "c-float": "float"}
 
 
-def _versions() -> dict[str, str]:
-    # The versions that go into a C banner, read without importing SymPy.
-    return {"wmr-codegen": __version__, "casadi": metadata.version("casadi"), "sympy": metadata.version("sympy")}
-
-
 def export_c(controller: Controller, model: Model, out_dir: Path) -> Path:
     """Write the C export of `controller` under out_dir/c and return that folder."""
-    digest = hashlib.sha256(
-        json.dumps({"params": model.params, "config": controller.config.to_dict()}, sort_keys=True).encode()
-    ).hexdigest()
-    for rel, data in render_c(controller, c_banner_lines(_versions(), digest, controller.config.law), digest).items():
-        (out_dir / rel).parent.mkdir(parents=True, exist_ok=True)
-        (out_dir / rel).write_bytes(data)
-    return out_dir / "c"
+    return write_export(controller, model.params, out_dir)
 
 
 def simulate_c(
