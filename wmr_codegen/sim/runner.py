@@ -51,7 +51,27 @@ def _clip(tau, tau_max: float):
 
 
 def plant_step_function(model: Model, scenario: Scenario, dt: float, substeps: int) -> ca.Function:
-    """x(t) -> x(t + dt) under a held torque: RK4 on xdot of (5) with the scenario's slip."""
+    """x(t) -> x(t + dt) under a held torque: xdot of (5) with the scenario's slip (31).
+
+    CasADi's "rk" integrator (classical RK4, `substeps` steps per sample) with
+    `simplify`, so that the step is a plain function that expands to SX and
+    code-generates (sim/plant.py). It equals the hand-written RK4 it replaced
+    (tests/test_compiled.py).
+    """
+    from wmr_codegen.sim.plant import rk4_step
+
+    dist = ca.DM(scenario.tau_dist)
+
+    def xdot(x, tau, t, _p):
+        return model.functions["xdot"](x, tau, scenario.slip_values(t), scenario.slip_values(t, 1), dist)
+
+    step = rk4_step(xdot, 0, dt, substeps)
+    x, tau, t = ca.SX.sym("x", 5), ca.SX.sym("tau", 2), ca.SX.sym("t")
+    return ca.Function("plant_step", [x, tau, t], [step(x, tau, t, ca.SX(0, 1))], ["x", "tau", "t"], ["x_next"])
+
+
+def plant_step_rk4_by_hand(model: Model, scenario: Scenario, dt: float, substeps: int) -> ca.Function:
+    """The hand-written RK4 that plant_step_function replaced; kept as the reference of its test."""
     x, tau, t = ca.SX.sym("x", 5), ca.SX.sym("tau", 2), ca.SX.sym("t")
     dist = ca.DM(scenario.tau_dist)
     h = dt / substeps
