@@ -126,6 +126,76 @@ def solve_ivp_baseline_s(model, controller, scenario, rate: float) -> float:
     return time.perf_counter() - t0
 
 
+def compiled_loop_figures(model, scenario, quick: bool, say) -> dict:
+    """The compiled closed loop against its SX path, on Example 1 tuned under a 30 N m limit.
+
+    compile_s is measured into a fresh cache directory; a second build of the
+    same loop must then find the library and compile nothing. compiled_run_ms
+    is one run returning the in-loop metrics (what a sweep does),
+    compiled_full_run_ms one run returning every sample (what simulate does),
+    sx_run_ms the same full run in CasADi's virtual machine (best of 3 each).
+    sweep_runs_per_s runs varied inputs in chunks on 2 threads (see sim/sweep.py).
+    """
+    import os
+
+    from wmr_codegen.controller.config import data_path, load_config
+    from wmr_codegen.controller.core import build_controller
+    from wmr_codegen.sim.compiled import ClosedLoop, RunInputs, _neutral
+
+    controller = build_controller(model, load_config(data_path("controller_tuned.toml")))
+    sc = _neutral(scenario)
+    run = RunInputs(tau_max=30.0)
+    out: dict = {"compiled_horizon_s": scenario.duration}
+    old = os.environ.get("WMR_CODEGEN_CACHE")
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["WMR_CODEGEN_CACHE"] = tmp
+        try:
+            say("compiled closed loop: build and compile")
+            t0 = time.perf_counter()
+            loop = ClosedLoop(model, controller, sc)
+            out["compiled_build_s"] = time.perf_counter() - t0 - loop.compile_s
+            out["compile_s"] = loop.compile_s
+            out["compiled_backend"] = loop.backend
+            again = ClosedLoop(model, controller, sc)
+            out["cached_second_build_compile_s"] = again.compile_s
+            out["cached_second_build_same_library"] = again.library == loop.library
+        finally:
+            if old is None:
+                os.environ.pop("WMR_CODEGEN_CACHE", None)
+            else:
+                os.environ["WMR_CODEGEN_CACHE"] = old
+
+        def best(f, k=3):
+            ts = []
+            for _ in range(k):
+                t0 = time.perf_counter()
+                f()
+                ts.append(time.perf_counter() - t0)
+            return min(ts) * 1e3
+
+        say("compiled run (metrics in the loop, every sample)")
+        out["compiled_run_ms"] = best(lambda: loop.run_metrics([run]))
+        out["compiled_full_run_ms"] = best(lambda: loop.run_full(run))
+        say("SX virtual machine run, same loop")
+        sx = ClosedLoop(model, controller, sc, backend="sx")
+        out["sx_run_ms"] = best(lambda: sx.run_full(run), 2)
+        out["sx_metrics_run_ms"] = best(lambda: sx.run_metrics([run]), 2)
+        out["sx_over_compiled_ratio"] = out["sx_run_ms"] / out["compiled_run_ms"]
+        out["compiled_realtime_factor"] = scenario.duration / (out["compiled_run_ms"] / 1e3)
+        n_runs = 32 if quick else 200
+        say(f"sweep rate, {n_runs} runs on 2 threads")
+        rng = np.random.default_rng(0)
+        runs = [RunInputs(params={"m_c": 30.0 * f}, slip_scale=s, tau_max=30.0) for f, s in zip(rng.uniform(0.7, 1.3, n_runs), rng.uniform(0, 2, n_runs))]
+        t0 = time.perf_counter()
+        for i in range(0, n_runs, 16):
+            loop.run_metrics(runs[i : i + 16], threads=2)
+        wall = time.perf_counter() - t0
+        out["sweep_runs"] = n_runs
+        out["sweep_runs_per_s"] = n_runs / wall
+        out["sweep_1000_runs_s_projected"] = 1000 / out["sweep_runs_per_s"]
+    return out
+
+
 def run_bench(quick: bool = False, progress=None) -> dict:
     """Measure everything; `quick` shortens the runner figures to a 4 s horizon."""
     from wmr_codegen import Model
@@ -164,6 +234,7 @@ def run_bench(quick: bool = False, progress=None) -> dict:
     out["solve_ivp_baseline_wall_s"] = base * horizon / base_horizon
     out["solve_ivp_baseline_measured_horizon_s"] = base_horizon
     out["solve_ivp_over_sampled_ratio"] = out["solve_ivp_baseline_wall_s"] / res.wall_s
+    out.update(compiled_loop_figures(model, scenario, quick, say))
     cont = {}
     for name in INTEGRATORS:
         say(f"continuous, {name}")
@@ -185,8 +256,24 @@ def format_table(b: dict) -> str:
         ("solve_ivp baseline, same loop", f"{b['solve_ivp_baseline_wall_s']:.2f} s  ({b['solve_ivp_over_sampled_ratio']:.0f}x the sampled runner; "
          f"timed over {b['solve_ivp_baseline_measured_horizon_s']:g} s, scaled)"),
     ]
+    rows.extend(compiled_rows(b))
     for name, r in b["continuous"].items():
         state = "" if r["status"] == "ok" else f"  stopped at t = {r['t_reached']:.2f} s: {r['message']}"
         rows.append((f"continuous, {name}", f"{r['wall_s']:.2f} s{state}"))
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
+
+
+def compiled_rows(b: dict) -> list[tuple[str, str]]:
+    """The compiled closed loop's lines of the table (Example 1 tuned, 30 N m limit)."""
+    h = b["compiled_horizon_s"]
+    return [
+        ("compiled loop: compile (once, cached)", f"{b['compile_s']:.2f} s (build {b['compiled_build_s']:.2f} s; second build compiles "
+         f"{b['cached_second_build_compile_s']:.2f} s, same library: {b['cached_second_build_same_library']}; backend {b['compiled_backend']})"),
+        (f"compiled run, {h:g} s at 1 kHz, metrics", f"{b['compiled_run_ms']:.1f} ms  ({b['compiled_realtime_factor']:.0f}x real time; "
+         f"goal for 40 s: <= 40 ms)"),
+        (f"compiled run, {h:g} s, every sample", f"{b['compiled_full_run_ms']:.1f} ms"),
+        (f"SX virtual machine, same run", f"{b['sx_run_ms']:.1f} ms every sample, {b['sx_metrics_run_ms']:.1f} ms metrics  "
+         f"({b['sx_over_compiled_ratio']:.1f}x the compiled metrics run)"),
+        (f"sweep, {b['sweep_runs']} runs of {h:g} s, 2 threads", f"{b['sweep_runs_per_s']:.1f} runs/s  (1000 runs: {b['sweep_1000_runs_s_projected']:.1f} s)"),
+    ]

@@ -49,7 +49,7 @@ from wmr_codegen.sim.scenario import Scenario
 
 BACKENDS = ("auto", "compiled", "sx")
 CFLAGS = ["-O2", "-fPIC", "-shared", "-ffp-contract=off"]  # no FMA contraction: the C equals the VM
-BLOCK = 1000  # samples per inner fold of the metrics horizon (keeps its work vector in cache)
+BLOCK = 100  # samples per inner fold of the metrics horizon: its work vector stays small (no page faults per call)
 DBL_MAX = float(np.finfo(float).max)
 NOISE_ROWS = 5  # x_M, y_M, theta, phi_R', phi_L'
 
@@ -250,20 +250,34 @@ class ClosedLoop:
         _, Y = self.sample.mapaccum(n)(Z0, N, TH, self.derived(TH))
         self.full_fn = ca.Function("wmr_cl_full", [Z0, N, TH], [Y], ["z0", "noise", "theta"], ["y"])
         ZA0, NA = ca.MX.sym("za0", self.n_za), ca.MX.sym("noise", NOISE_ROWS, n)
-        blocks, rest = divmod(n, BLOCK)
-        za, parts = ZA0, ca.horzsplit(NA, [0, blocks * BLOCK, n]) if blocks and rest else [NA]
         Q = self.derived(TH)
+        self.metrics_fn = ca.Function("wmr_cl_metrics", [ZA0, NA, TH], [self._fold(self.sample_acc, ZA0, NA, TH, Q)],
+                                      ["za0", "noise", "theta"], ["za"])
+        # Without noise (most runs) the loop has no noise input: nothing of size n crosses into it.
+        za, th, q = (self.sample_acc.sx_in(i) for i in (0, 2, 3))
+        clean = ca.Function("wmr_cl_sample_acc_clean", [za, th, q], [self.sample_acc(za, ca.SX.zeros(NOISE_ROWS), th, q)])
+        self.metrics_clean_fn = ca.Function("wmr_cl_metrics_clean", [ZA0, TH], [self._fold(clean, ZA0, None, TH, Q)],
+                                            ["za0", "theta"], ["za"])
+
+    def _fold(self, f: ca.Function, za: ca.MX, noise: ca.MX | None, th: ca.MX, q: ca.MX) -> ca.MX:
+        """za after n samples: f folded over blocks of BLOCK samples (small work vectors), then the rest."""
+        blocks, rest = divmod(self.n, BLOCK)
+        cut = [0, blocks * BLOCK, self.n] if blocks and rest else [0, self.n]
+        parts = ca.horzsplit(noise, cut) if noise is not None else [None, None]
         if blocks:
-            za = self.sample_acc.fold(BLOCK).fold(blocks)(za, parts[0], TH, Q)
+            args = [za, parts[0], th, q] if noise is not None else [za, th, q]
+            za = f.fold(BLOCK).fold(blocks)(*args)
         if rest:
-            za = self.sample_acc.fold(rest)(za, parts[-1], TH, Q)
-        self.metrics_fn = ca.Function("wmr_cl_metrics", [ZA0, NA, TH], [za], ["za0", "noise", "theta"], ["za"])
+            args = [za, parts[-1], th, q] if noise is not None else [za, th, q]
+            za = f.fold(rest)(*args)
+        return za
 
     # -- compile, cache, load --------------------------------------------------------
     def c_source(self) -> str:
         cg = ca.CodeGenerator("wmr_closed_loop.c", {"with_header": False})
         cg.add(self.full_fn)
         cg.add(self.metrics_fn)
+        cg.add(self.metrics_clean_fn)
         return cg.dump()
 
     def _load_compiled(self, cc: str) -> None:
@@ -286,6 +300,7 @@ class ClosedLoop:
         self.library = lib
         self.full_fn = ca.external("wmr_cl_full", str(lib))
         self.metrics_fn = ca.external("wmr_cl_metrics", str(lib))
+        self.metrics_clean_fn = ca.external("wmr_cl_metrics_clean", str(lib))
         self.backend = "compiled"
 
     # -- inputs ----------------------------------------------------------------------------
@@ -319,10 +334,10 @@ class ClosedLoop:
                               {"rate": self.rate, "substeps": self.substeps, "controller_impl": "casadi", "backend": self.backend})
         return res
 
-    def _batch_fn(self, size: int, threads: int):
-        key = (size, threads)
+    def _batch_fn(self, size: int, threads: int, noisy: bool):
+        key = (size, threads, noisy)
         if key not in self._batch_cache:
-            f = self.metrics_fn
+            f = self.metrics_fn if noisy else self.metrics_clean_fn
             self._batch_cache[key] = f if size == 1 else f.map(size, "thread", threads) if threads > 1 else f.map(size)
         return self._batch_cache[key]
 
@@ -334,10 +349,10 @@ class ClosedLoop:
         TH = np.column_stack([self.theta(r) for r in runs])
         ZA = np.column_stack([np.r_[self.z0(r), ACC0] for r in runs])
         if any(any(r.noise) for r in runs):
-            NZ = np.hstack([self.noise(r) for r in runs])
+            out = self._batch_fn(R, threads, True)(ZA, np.hstack([self.noise(r) for r in runs]), TH)
         else:
-            NZ = np.zeros((NOISE_ROWS, self.n))  # broadcast to every run by map
-        out = np.array(self._batch_fn(R, threads)(ZA, NZ, TH)).reshape(self.n_za, R)
+            out = self._batch_fn(R, threads, False)(ZA, TH)
+        out = np.array(out).reshape(self.n_za, R)
         return [self.figures(out[self.n_z :, j], TH[:, j]) for j in range(R)]
 
     # -- accumulator -> summary.json figures --------------------------------------------------
