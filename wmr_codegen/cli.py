@@ -149,7 +149,30 @@ def _add_simulate(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--every", type=int, default=1, metavar="N",
                    help="write every Nth sample to timeseries.csv (default 1: every sample; summary.json and the figures always use every sample)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    g = p.add_argument_group("the plant and the run (sampled mode, casadi controller: the compiled parametric loop)")
+    g.add_argument("--model", metavar="DIR", type=Path, help="a directory 'generate --params F --out DIR' wrote: plant and controller of that robot")
+    g.add_argument("--params", metavar="FILE", type=Path, help="the plant's parameter table (Table 1 keys); the controller keeps the model's")
+    g.add_argument("--slip-scale", type=float, metavar="K", help="factor on every slip signal of (31) (default 1)")
+    g.add_argument("--noise", metavar="P,H,V", help="measurement noise std: position (m), heading (rad), wheel speeds (rad/s)")
+    g.add_argument("--seed", type=int, metavar="N", help="seed of the measurement noise (default 0)")
+    g.add_argument("--initial-pose", metavar="X,Y,THETA", help="override the scenario's initial pose (m, m, rad)")
+    g.add_argument("--tau-dist", metavar="R,L", help="override the scenario's disturbance torque (N m)")
+    g.add_argument("--backend", choices=("auto", "compiled", "sx"), default="auto",
+                   help="compiled C (cached) or CasADi's SX virtual machine; auto falls back to sx without a C compiler")
     return p
+
+
+def _floats(text: str | None, n: int, option: str) -> tuple[float, ...] | None:
+    """'a,b,c' -> n floats, or an InputError naming the option."""
+    if text is None:
+        return None
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != n or not all(v == v and abs(v) != float("inf") for v in vals):
+        raise InputError("command line", option, f"must be {n} comma-separated numbers (got {text!r})")
+    return vals
 
 
 @command("simulate")(_add_simulate)
@@ -172,6 +195,14 @@ def run_simulate(args: argparse.Namespace) -> int:
         raise InputError("command line", "--every", f"must be a whole number of at least 1 (got {args.every})")
     if args.tau_max is not None and args.tau_max < 0:
         raise InputError("command line", "--tau-max", f"must not be negative (got {args.tau_max})")
+    noise = _floats(args.noise, 3, "--noise")
+    pose, dist = _floats(args.initial_pose, 3, "--initial-pose"), _floats(args.tau_dist, 2, "--tau-dist")
+    if noise is not None and min(noise) < 0:
+        raise InputError("command line", "--noise", f"standard deviations must not be negative (got {args.noise!r})")
+    knobs = [name for name, v in (("--params", args.params), ("--slip-scale", args.slip_scale), ("--noise", noise),
+                                  ("--seed", args.seed), ("--initial-pose", pose), ("--tau-dist", dist)) if v is not None]
+    if knobs and (args.mode != "sampled" or args.controller_impl != "casadi"):
+        raise InputError("command line", knobs[0], "needs --mode sampled with --controller-impl casadi (the parametric loop)")
     scenario = load_scenario(args.scenario)
     if args.duration:
         scenario = scenario.replace(duration=args.duration, steady_state_from=min(scenario.steady_state_from, args.duration / 2))
@@ -180,13 +211,20 @@ def run_simulate(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     if args.controller:
         config = config.replace(law=args.controller)
-    model = Model.load()
+    model = Model.load(args.model)
     controller = build_controller(model, config)
     progress = lambda f: print(f"\rsimulating ... {100 * f:5.1f} %", end="", file=sys.stderr)  # noqa: E731
     if args.mode == "continuous":
         res = simulate_continuous(model, controller, scenario, integrator=args.integrator, progress=progress)
     elif args.controller_impl == "casadi":
-        res = simulate_sampled(model, controller, scenario, rate=args.rate)
+        from wmr_codegen.params import load_params
+        from wmr_codegen.sim.compiled import RunInputs, run_one
+
+        run = RunInputs(params=load_params(args.params) if args.params else None,
+                        slip_scale=1.0 if args.slip_scale is None else args.slip_scale, noise=noise or (0.0, 0.0, 0.0),
+                        seed=args.seed or 0, initial_pose=pose, tau_dist=dist)
+        one = run_one(model, controller, scenario, run, rate=args.rate, backend=args.backend)
+        res, scenario = one.result, one.scenario
     else:
         import tempfile
 
@@ -216,6 +254,61 @@ def run_simulate(args: argparse.Namespace) -> int:
 
     write_directory_atomically(args.out, fill)
     return 0 if res.status == "ok" else 1
+
+
+def _add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "sweep",
+        help="Monte Carlo robustness sweep of the compiled closed loop: results.parquet, report.md, figures",
+        description=(
+            "Run many closed loops of one scenario with one or more controllers, with the plant's parameters, "
+            "slip, initial pose, disturbance, noise and actuator limit drawn from SPEC.toml by a seeded Sobol "
+            "design. Each chunk of runs is saved as soon as it is done (chunks/*.parquet); --resume finishes an "
+            "interrupted sweep without computing anything twice. One machine: CasADi threads; --workers N: a "
+            "Dask LocalCluster; --scheduler ADDRESS: a running Dask cluster."
+        ),
+        epilog=(
+            "examples:\n"
+            "  wmr-codegen sweep --spec robustness --out sweeps/rob\n"
+            "  wmr-codegen sweep --spec postures --runs 100 --out sweeps/post\n"
+            "  wmr-codegen sweep --spec my_spec.toml --workers 2 --out sweeps/mine\n"
+            "  wmr-codegen sweep --spec robustness --out sweeps/rob --resume      # after an interrupt"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--spec", required=True, metavar="robustness|postures|FILE", help="a packaged spec or a SPEC.toml")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--runs", type=int, metavar="N", help="override the spec's number of runs")
+    p.add_argument("--workers", type=int, metavar="N", help="start a Dask LocalCluster of N worker processes")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="send the chunks to a running Dask scheduler (tcp://HOST:PORT)")
+    p.add_argument("--threads", type=int, metavar="N", help="without Dask: CasADi threads (default: every core)")
+    p.add_argument("--resume", action="store_true", help="finish the sweep in DIR; chunks already saved are not rerun")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+@command("sweep")(_add_sweep)
+def run_sweep_cmd(args: argparse.Namespace) -> int:
+    from wmr_codegen.sim.sweep import sweep
+
+    for name in ("runs", "workers", "threads"):
+        val = getattr(args, name)
+        if val is not None and val < 1:
+            raise InputError("command line", f"--{name}", f"must be at least 1 (got {val})")
+    if args.workers is not None and args.scheduler:
+        raise InputError("command line", "--workers", "give --workers (a local cluster) or --scheduler (a running one), not both")
+    try:
+        df = sweep(args.spec, args.out, runs=args.runs, workers=args.workers, scheduler=args.scheduler,
+                   threads=args.threads, resume=args.resume, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"wmr-codegen: interrupted; the chunks saved in {args.out} are kept. Finish with --resume", file=sys.stderr)
+        return 130
+    rates = df.groupby("controller", sort=False)["success"].mean()
+    print(f"wrote {args.out / 'results.parquet'} and {args.out / 'report.md'}: {len(df)} runs, "
+          f"{df.attrs['computed_chunks']} chunks computed in {df.attrs['wall_s']:.1f} s")
+    for name, rate in rates.items():
+        print(f"  {name:<24s} success {100 * rate:5.1f} %")
+    return 0
 
 
 def _add_reproduce(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:

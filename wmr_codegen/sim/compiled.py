@@ -469,3 +469,50 @@ def run_one(model: Model, controller: Controller, scenario: Scenario, run: RunIn
     res.meta.update({"slip_scale": run.slip_scale, "seed": run.seed, "noise_position": run.noise[0],
                      "noise_heading": run.noise[1], "noise_wheel_speed": run.noise[2], "c": model.params["c"]})
     return Run(res, summarize(res, sc), sc, run, loop)
+
+
+def simulate(
+    scenario: str | Path | Scenario = "example1",
+    *,
+    controller: str | None = None,
+    config: str | Path | None = None,
+    model: str | Path | Model | None = None,
+    params: dict[str, float] | str | Path | None = None,
+    slip_scale: float = 1.0,
+    noise: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    seed: int = 0,
+    tau_max: float | None = None,
+    tau_dist: tuple[float, float] | None = None,
+    initial_pose: tuple[float, float, float] | None = None,
+    duration: float | None = None,
+    rate: float = 1000.0,
+    backend: str = "auto",
+) -> Run:
+    """The Python twin of `wmr-codegen simulate` (sampled mode): one closed loop, every sample.
+
+    scenario: example1, example2, a scenario TOML or a Scenario. controller
+    overrides the configuration's law. model: a directory `generate` wrote (the
+    plant and the controller then both come from it). params: the plant's
+    parameter table (a dict of Table 1 keys, or a TOML file); the controller
+    keeps the model's. slip_scale multiplies the slips of (31); noise is the
+    standard deviation of the measurement noise on position (m), heading (rad)
+    and wheel speeds (rad/s), drawn from `seed`. Returns a Run: `.result`
+    (every sample) and `.summary` (the figures of summary.json).
+    """
+    from wmr_codegen.controller.config import load_config
+    from wmr_codegen.controller.core import build_controller
+    from wmr_codegen.params import load_params
+    from wmr_codegen.sim.scenario import load_scenario
+
+    m = model if isinstance(model, Model) else Model.load(model)
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if duration is not None:
+        sc = sc.replace(duration=float(duration), steady_state_from=min(sc.steady_state_from, float(duration) / 2))
+    cfg = load_config(config)
+    if controller:
+        cfg = cfg.replace(law=controller)
+    plant = load_params(params) if isinstance(params, (str, Path)) else params
+    run = RunInputs(params=dict(plant) if plant else None, slip_scale=float(slip_scale), noise=tuple(float(v) for v in noise),
+                    seed=int(seed), tau_max=tau_max, initial_pose=None if initial_pose is None else tuple(initial_pose),
+                    tau_dist=None if tau_dist is None else tuple(tau_dist))
+    return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend)

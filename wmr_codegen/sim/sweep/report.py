@@ -1,0 +1,192 @@
+"""report.md and the figures of a sweep: where each controller fails, at a glance."""
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+
+import numpy as np
+
+from wmr_codegen.sim.sweep.spec import Spec
+
+N_WORST = 10
+N_BINS = 8
+
+
+def _label(col: str) -> str:
+    return col.replace("_factor", " (factor on the table)").replace("_", " ")
+
+
+def _err(df):
+    return np.maximum(df["steady_state_max_abs_e_1"], df["steady_state_max_abs_e_2"]).where(df["status"] == "ok", np.inf)
+
+
+def _bins(x: np.ndarray, n: int = N_BINS) -> np.ndarray:
+    lo, hi = float(np.min(x)), float(np.max(x))
+    return np.linspace(lo, hi if hi > lo else lo + 1.0, n + 1)
+
+
+def plot_success_vs_factors(df, spec: Spec, path: Path) -> bool:
+    import matplotlib.pyplot as plt
+
+    swept = spec.swept()
+    if not swept:
+        return False
+    cols = min(3, len(swept))
+    rows = -(-len(swept) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), squeeze=False)
+    for ax, col in zip(axes.flat, swept):
+        edges = _bins(df[col].to_numpy())
+        mid = 0.5 * (edges[1:] + edges[:-1])
+        for name, g in df.groupby("controller", sort=False):
+            idx = np.clip(np.digitize(g[col].to_numpy(), edges) - 1, 0, len(mid) - 1)
+            rate = [g["success"].to_numpy()[idx == i].mean() if np.any(idx == i) else np.nan for i in range(len(mid))]
+            ax.plot(mid, rate, "o-", label=name, ms=3)
+        ax.set(xlabel=_label(col), ylabel="success rate", ylim=(-0.05, 1.05))
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(swept):]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=8)
+    fig.suptitle(f"{spec.name}: success rate against each swept input ({N_BINS} bins)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def plot_heatmap(df, spec: Spec, path: Path) -> bool:
+    """Median steady-state max|e| over mass factor x slip factor, one panel per controller."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
+
+    mx, sy = "m_c_factor", "slip_scale"
+    if mx not in spec.swept() or sy not in spec.swept():
+        return False
+    ctrls = list(dict.fromkeys(df["controller"]))
+    fig, axes = plt.subplots(1, len(ctrls), figsize=(4.6 * len(ctrls), 3.8), squeeze=False)
+    ex, ey = _bins(df[mx].to_numpy()), _bins(df[sy].to_numpy())
+    err = _err(df).clip(upper=1e3).to_numpy()
+    finite = err[np.isfinite(err) & (err > 0)]
+    vmin = max(float(finite.min()), 1e-4) if finite.size else 1e-4
+    vmax = max(float(finite.max()), vmin * 10) if finite.size else 1.0
+    for ax, name in zip(axes.flat, ctrls):
+        g = df["controller"] == name
+        ix = np.clip(np.digitize(df.loc[g, mx], ex) - 1, 0, N_BINS - 1)
+        iy = np.clip(np.digitize(df.loc[g, sy], ey) - 1, 0, N_BINS - 1)
+        grid = np.full((N_BINS, N_BINS), np.nan)
+        e = err[g.to_numpy()]
+        for i in range(N_BINS):
+            for j in range(N_BINS):
+                sel = (ix == i) & (iy == j)
+                if sel.any():
+                    grid[j, i] = np.median(e[sel])
+        im = ax.pcolormesh(ex, ey, np.where(np.isfinite(grid), grid, vmax), norm=LogNorm(vmin, vmax), cmap="viridis")
+        ax.set(xlabel="m_c factor", ylabel="slip factor on (31)", title=name)
+    fig.colorbar(im, ax=axes.ravel().tolist(), label="median steady-state max|e| (m); diverged = top of scale")
+    fig.suptitle(f"{spec.name}: steady-state error over mass x slip")
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return True
+
+
+def plot_cdf(df, spec: Spec, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    for name, g in df.groupby("controller", sort=False):
+        e = np.sort(_err(g).to_numpy())
+        ax.step(np.where(np.isfinite(e), e, np.nan), np.arange(1, e.size + 1) / e.size, where="post", label=name)
+    ax.axvline(spec.success["max_abs_e"], color="k", ls=":", lw=1, label="success bound")
+    ax.set(xscale="log", xlabel="steady-state max|e| (m)", ylabel="share of runs at or below",
+           title=f"{spec.name}: error distribution per controller (diverged runs never reach the top)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+
+def rerun_command(row, spec: Spec, params_file: str | None) -> str:
+    """The `simulate` command line that reruns one sweep row alone and gives the same numbers."""
+    c = next(c for c in spec.controllers if c.name == row["controller"])
+    args = ["wmr-codegen", "simulate", "--scenario", spec.scenario, "--config", c.config]
+    if c.law:
+        args += ["--controller", c.law]
+    if spec.model:
+        args += ["--model", spec.model]
+    if params_file:
+        args += ["--params", params_file]
+    if spec.duration:
+        args += ["--duration", repr(float(spec.duration))]
+    args += ["--rate", repr(float(spec.rate)), "--slip-scale", repr(float(row["slip_scale"])),
+             "--tau-max", repr(float(row["tau_max_applied"])),
+             # OPTION=VALUE: argparse would take a leading minus sign for an option
+             "--initial-pose=" + ",".join(repr(float(row[k])) for k in ("x0", "y0", "theta0"))]
+    args += ["--tau-dist=" + ",".join(repr(float(row[f"tau_dist_{k}_applied"])) for k in ("R", "L"))]
+    noise = [float(row.get(f"noise_{k}", 0.0) or 0.0) for k in ("position", "heading", "wheel_speed")]
+    if any(noise):
+        args += ["--noise=" + ",".join(repr(v) for v in noise), "--seed", str(int(row["seed"]))]
+    args += ["--out", f"rerun/run-{int(row['run_id'])}"]
+    return shlex.join(args)
+
+
+def write_params_file(row, model_params: dict, path: Path) -> bool:
+    """The plant's parameter table of one row (TOML, the Table 1 keys); False if it is the nominal one."""
+    factors = {k: float(row[f"{k}_factor"]) for k in model_params if f"{k}_factor" in row}
+    if not factors:
+        return False
+    lines = [f"# plant parameters of sweep run {int(row['run_id'])}: the model's table times the drawn factors"]
+    for k, v in model_params.items():
+        lines.append(f"{k} = {float(v) * factors.get(k, 1.0)!r}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n")
+    return True
+
+
+def write_report(df, spec: Spec, out: Path, model_params: dict, wall_s: float, computed_chunks: int) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+    figs = []
+    if plot_success_vs_factors(df, spec, out / "success_vs_factors.png"):
+        figs.append(("Success rate against each swept input", "success_vs_factors.png"))
+    if plot_heatmap(df, spec, out / "error_heatmap_mass_slip.png"):
+        figs.append(("Steady-state error over mass factor x slip factor", "error_heatmap_mass_slip.png"))
+    plot_cdf(df, spec, out / "error_cdf.png")
+    figs.append(("Error distribution per controller", "error_cdf.png"))
+
+    s = spec.success
+    crit = [f"status ok (every sample finite)", f"steady-state max|e| of both components <= {s['max_abs_e']:g} m",
+            f"steady-state peak |tau| (applied) <= {s['max_abs_tau']:g} N m"]
+    if "max_saturated_fraction" in s:
+        crit.append(f"steady-state share of clipped samples <= {s['max_saturated_fraction']:g}")
+    lines = [f"# Sweep `{spec.name}`", "",
+             f"{len(df)} closed loops: {spec.points} design points x {len(spec.controllers)} controllers, scenario "
+             f"`{Path(spec.scenario).name}`, {df['backend'].iloc[0] if len(df) else '?'} loop, rate {spec.rate:g} Hz. "
+             f"Design: scrambled Sobol (scipy.stats.qmc), seed {spec.seed}. This call computed {computed_chunks} chunks in {wall_s:.1f} s.",
+             "", "## Success", "", "A run succeeds when: " + "; ".join(crit) + ".", "",
+             "| controller | runs | success | diverged | median steady-state max\\|e\\| (m) | 95th percentile (m) |",
+             "| --- | ---: | ---: | ---: | ---: | ---: |"]
+    for name, g in df.groupby("controller", sort=False):
+        e = _err(g)
+        fin = e[np.isfinite(e)]
+        lines.append(f"| {name} | {len(g)} | {100 * g['success'].mean():.1f} % | {int((g['status'] != 'ok').sum())} | "
+                     f"{(np.median(fin) if len(fin) else float('nan')):.4g} | {(np.percentile(fin, 95) if len(fin) else float('nan')):.4g} |")
+    lines += ["", "## What varied", "", "| input | distribution |", "| --- | --- |"]
+    for k, d in spec.factors.items():
+        lines.append(f"| {_label(k)} | {d.describe()} |")
+    for title, name in figs:
+        lines += ["", f"## {title}", "", f"![{title}]({name})"]
+    lines += ["", f"## The {N_WORST} worst runs", "",
+              "Ranked by steady-state max|e| (diverged first). Each command reruns the row alone through `simulate` "
+              "and gives the same numbers; `worst/run-ID.toml` is its plant's parameter table.", ""]
+    worst = df.assign(_e=_err(df)).sort_values(["_e", "run_id"], ascending=[False, True]).head(N_WORST)
+    for _, row in worst.iterrows():
+        pfile = out / "worst" / f"run-{int(row['run_id'])}.toml"
+        has = write_params_file(row, model_params, pfile)
+        e = row["_e"]
+        what = f"{row['status']} at t = {row['t_reached']:.3f} s" if row["status"] != "ok" else f"max|e| = {e:.4g} m"
+        lines += [f"- run {int(row['run_id'])}, {row['controller']}: {what}",
+                  f"  `{rerun_command(row, spec, str(pfile.resolve()) if has else None)}`"]
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path

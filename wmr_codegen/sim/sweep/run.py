@@ -1,0 +1,279 @@
+"""Running a sweep: chunks of runs on CasADi threads or as Dask tasks, each chunk saved at once.
+
+A chunk is `spec.chunk` consecutive design points run with one controller. It
+is the unit of work (one `ClosedLoop.run_metrics` call, one Dask task) and of
+saving (one Parquet file under chunks/, written through a temporary file and
+renamed, so that an interrupt never leaves half a chunk). `--resume` skips
+every chunk whose file exists; nothing is computed twice.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from wmr_codegen.errors import InputError
+from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, load_spec
+
+CHUNKS = "chunks"
+RESULTS = "results.parquet"
+MANIFEST = "manifest.json"
+# List-valued summary figures become two columns: e per component, torques per wheel.
+_PAIR_SUFFIX = {"steady_state_max_abs_e": ("1", "2"), "rms_e": ("1", "2")}
+
+
+@dataclass(frozen=True)
+class ChunkTask:
+    """Everything a worker needs to run one chunk; plain data, so that Dask can ship it."""
+
+    spec: dict  # Spec.to_json()
+    controller: int
+    start: int
+    stop: int
+    rows: dict  # design column -> values of the points start..stop-1
+
+    @property
+    def name(self) -> str:
+        return f"chunk-c{self.controller}-p{self.start:07d}.parquet"
+
+    @property
+    def size(self) -> int:
+        return self.stop - self.start
+
+
+_SETUP: dict = {}
+
+
+def _setup(spec: dict, controller: int):
+    """(model, controller, scenario, ClosedLoop) of one spec controller, built once per process."""
+    from wmr_codegen.controller.config import load_config
+    from wmr_codegen.controller.core import build_controller
+    from wmr_codegen.model import Model
+    from wmr_codegen.sim.compiled import closed_loop
+    from wmr_codegen.sim.scenario import load_scenario
+
+    key = (json.dumps({k: spec[k] for k in ("scenario", "model", "duration", "rate")}, sort_keys=True),
+           json.dumps(spec["controllers"][controller], sort_keys=True))
+    if key not in _SETUP:
+        model = Model.load(spec["model"])
+        c = spec["controllers"][controller]
+        cfg = load_config(c["config"])
+        if c.get("law"):
+            cfg = cfg.replace(law=c["law"])
+        ctl = build_controller(model, cfg)
+        sc = load_scenario(spec["scenario"])
+        if spec.get("duration"):
+            sc = sc.replace(duration=spec["duration"], steady_state_from=min(sc.steady_state_from, spec["duration"] / 2))
+        _SETUP[key] = (model, ctl, sc, closed_loop(model, ctl, sc, rate=spec["rate"]))
+    return _SETUP[key]
+
+
+def run_inputs(model, scenario, row: dict):
+    """The RunInputs of one design row (factors on the model's parameters, absolute pose, ...)."""
+    from wmr_codegen.sim.compiled import RunInputs
+
+    params = {k: model.params[k] * float(row[f"{k}_factor"]) for k in model.params if f"{k}_factor" in row}
+    pose = tuple(float(row.get(f"initial_pose_{k}", v)) for k, v in zip(POSE_KEYS, scenario.initial_pose))
+    dist = tuple(float(row.get(f"tau_dist_{k}", v)) for k, v in zip(DIST_KEYS, scenario.tau_dist))
+    noise = tuple(float(row.get(f"noise_{k}", 0.0)) for k in NOISE_KEYS)
+    return RunInputs(params=params or None, slip_scale=float(row.get("slip_scale", 1.0)), tau_dist=dist, noise=noise,
+                     seed=int(row["seed"]), initial_pose=pose, tau_max=float(row.get("tau_max", scenario.tau_max)))
+
+
+def flatten(figures: dict) -> dict:
+    """summary figures -> one flat row: [a, b] becomes key_1, key_2 (e) or key_R, key_L (torques)."""
+    out = {}
+    for k, v in figures.items():
+        if isinstance(v, list):
+            a, b = _PAIR_SUFFIX.get(k, ("R", "L"))
+            out[f"{k}_{a}"], out[f"{k}_{b}"] = (np.nan if x is None else float(x) for x in v)
+        elif v is None:
+            out[k] = np.nan
+        else:
+            out[k] = v
+    return out
+
+
+_PAIRED = ("steady_state_max_abs_e", "rms_e", "peak_tau", "steady_state_peak_abs_tau", "tau_variation",
+           "clipped_sign_changes_per_s", "steady_state_sign_changes_per_s")
+
+
+def run_chunk(task: ChunkTask, threads: int = 1):
+    """The rows of one chunk: its inputs (as drawn and as resolved), status and figures."""
+    import pandas as pd
+
+    model, ctl, sc, loop = _setup(task.spec, task.controller)
+    n = task.size
+    rows = [{k: task.rows[k][i] for k in task.rows} for i in range(n)]
+    runs = [run_inputs(model, sc, r) for r in rows]
+    figures = loop.run_metrics(runs, threads=threads)
+    ncon = len(task.spec["controllers"])
+    records = []
+    for i, (row, run, fig) in enumerate(zip(rows, runs, figures)):
+        point = task.start + i
+        rec = {"run_id": task.controller * math.ceil(task.spec["runs"] / ncon) + point, "point": point,
+               "controller": task.spec["controllers"][task.controller]["name"], **row,
+               "x0": run.initial_pose[0], "y0": run.initial_pose[1], "theta0": run.initial_pose[2],
+               "tau_max_applied": run.tau_max, "tau_dist_R_applied": run.tau_dist[0], "tau_dist_L_applied": run.tau_dist[1],
+               "backend": loop.backend}
+        for name in _PAIRED:
+            fig.setdefault(name, None)
+            if fig[name] is None:
+                fig[name] = [None, None]
+        rec.update(flatten({k: v for k, v in fig.items()}))
+        records.append(rec)
+    df = pd.DataFrame.from_records(records)
+    for name in _PAIRED:
+        for col in [c for c in df.columns if c.startswith(name + "_")]:
+            df[col] = df[col].astype(float)
+    return df
+
+
+def tasks(spec: Spec) -> list[ChunkTask]:
+    cols = design(spec)
+    sj = spec.to_json()
+    out = []
+    for c in range(len(spec.controllers)):
+        for start in range(0, spec.points, spec.chunk):
+            stop = min(start + spec.chunk, spec.points)
+            out.append(ChunkTask(sj, c, start, stop, {k: v[start:stop].tolist() for k, v in cols.items()}))
+    return out
+
+
+def _write_parquet(df, path: Path) -> None:
+    """Write through a temporary sibling and rename: a chunk file is whole or absent."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.close(fd)
+    try:
+        df.to_parquet(tmp, index=False)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _prepare_out(out: Path, spec: Spec, resume: bool) -> None:
+    manifest = out / MANIFEST
+    if out.exists() and any(out.iterdir()):
+        try:
+            have = json.loads(manifest.read_text())
+        except (OSError, ValueError):
+            raise InputError(str(out), None, "exists and is not a wmr-codegen sweep directory; choose another --out") from None
+        if have.get("kind") != "sweep":
+            raise InputError(str(out), None, "exists and is not a wmr-codegen sweep directory; choose another --out")
+        if not resume:
+            raise InputError(str(out), None, "holds a sweep already; pass --resume to finish it, or choose another --out")
+        if have.get("spec_sha256") != spec.digest():
+            raise InputError(str(out), None, "was started with another spec (or --runs); --resume needs the same one")
+    (out / CHUNKS).mkdir(parents=True, exist_ok=True)
+    if not manifest.exists():
+        manifest.write_text(json.dumps({"generator": "wmr-codegen", "kind": "sweep", "spec_sha256": spec.digest(),
+                                        "spec": spec.to_json()}, indent=2) + "\n")
+
+
+def execute(spec: Spec, out: Path | None, *, workers: int | None = None, scheduler: str | None = None,
+            threads: int | None = None, resume: bool = False, progress: bool = True, on_chunk=None):
+    """Run every chunk not yet saved; return (results DataFrame, number of chunks computed now)."""
+    import pandas as pd
+    from tqdm import tqdm
+
+    all_tasks = tasks(spec)
+    if out is not None:
+        out = Path(out)
+        _prepare_out(out, spec, resume)
+        pending = [t for t in all_tasks if not (out / CHUNKS / t.name).exists()]
+    else:
+        pending = list(all_tasks)
+    total = spec.points * len(spec.controllers)
+    done_runs = total - sum(t.size for t in pending)
+    frames: dict[str, pd.DataFrame] = {}
+    bar = tqdm(total=total, initial=done_runs, unit="run", disable=not progress, file=sys.stderr, dynamic_ncols=True,
+               desc=f"sweep {spec.name}")
+
+    def finished(task: ChunkTask, df: pd.DataFrame) -> None:
+        if out is not None:
+            _write_parquet(df, out / CHUNKS / task.name)
+        else:
+            frames[task.name] = df
+        bar.update(task.size)
+        if on_chunk is not None:
+            on_chunk(task)
+
+    try:
+        if scheduler is None and workers is None:
+            n_threads = threads or os.cpu_count() or 1
+            for task in pending:
+                finished(task, run_chunk(task, threads=n_threads))
+        else:
+            _run_dask(pending, finished, workers, scheduler)
+    finally:
+        bar.close()
+    if out is not None:
+        parts = [pd.read_parquet(out / CHUNKS / t.name) for t in all_tasks]
+    else:
+        parts = [frames[t.name] for t in all_tasks]
+    df = pd.concat(parts, ignore_index=True).sort_values("run_id", kind="stable").reset_index(drop=True)
+    return df, len(pending)
+
+
+def _run_dask(pending: list[ChunkTask], finished, workers: int | None, scheduler: str | None) -> None:
+    """Chunks as Dask tasks: on the cluster at `scheduler`, or on a LocalCluster of `workers` processes."""
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:
+        raise InputError("command line", "--workers/--scheduler", "needs dask.distributed: pip install \"wmr-codegen[cluster]\"") from None
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    by_key, futures = {}, []
+    try:
+        for t in pending:
+            f = client.submit(run_chunk, t, pure=False)
+            by_key[f.key] = t
+            futures.append(f)
+        for f in as_completed(futures):
+            finished(by_key[f.key], f.result())
+    except BaseException:
+        client.cancel(futures)  # an interrupt: what is saved stays saved, the rest is not run
+        raise
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def success(df, spec: Spec):
+    """The stated criterion: finite, steady-state max|e| and peak |tau| (and saturation) under their bounds."""
+    s = spec.success
+    ok = (df["status"] == "ok") & df["steady_state_max_abs_e_1"].notna()
+    ok &= np.maximum(df["steady_state_max_abs_e_1"], df["steady_state_max_abs_e_2"]) <= s["max_abs_e"]
+    ok &= np.maximum(df["steady_state_peak_abs_tau_R"], df["steady_state_peak_abs_tau_L"]) <= s["max_abs_tau"]
+    if "max_saturated_fraction" in s:
+        sat = df["steady_state_saturated_fraction"].astype(float).fillna(0.0)
+        ok &= sat <= s["max_saturated_fraction"]
+    return ok
+
+
+def resolve_spec(spec, runs: int | None = None) -> Spec:
+    """A Spec from a name, path or Spec, checked against the model's parameter keys."""
+    from wmr_codegen.model import Model
+
+    sp = spec if isinstance(spec, Spec) else load_spec(spec)
+    keys = tuple(Model.load(sp.model).params)
+    if not isinstance(spec, Spec):
+        sp = load_spec(spec, param_keys=keys)
+    if runs is not None:
+        if runs < 1:
+            raise InputError("command line", "--runs", f"must be at least 1 (got {runs})")
+        sp = sp.with_runs(runs)
+    return sp

@@ -1,0 +1,259 @@
+"""SPEC.toml of a sweep: scenario, controllers, run count, what varies and how, success criterion.
+
+    scenario = "example1"          # packaged name or a scenario TOML (relative to this file)
+    runs = 1000                    # closed loops in total, shared equally between the controllers
+    seed = 2024                    # of the Sobol design and of the sensor noise
+    model = "build/my_robot"       # optional: a directory `generate` wrote (default: packaged Table 1)
+    duration = 40.0                # optional: overrides the scenario's
+    rate = 1000.0                  # controller rate, Hz
+    chunk = 50                     # runs per chunk (a chunk file, a Dask task)
+
+    [[controller]]                 # one or more
+    name = "proposed"              # a label for the report
+    config = "controller_tuned.toml"   # packaged name or a controller TOML
+    law = "proposed"               # optional: overrides the config's law
+
+    [vary]                         # a number is fixed; [lo, hi] is uniform; {normal = [mean, std]} is Gaussian
+    slip_scale = [0.0, 2.0]        # factor on every slip signal of (31)
+    tau_max = 30.0                 # N m per wheel, 0 = no limit
+    [vary.params]                  # factors on the model's parameter table
+    m_c = [0.7, 1.3]
+    [vary.initial_pose]            # absolute: x (m), y (m), theta (rad); default the scenario's
+    [vary.tau_dist]                # R, L (N m)
+    [vary.noise]                   # standard deviations: position (m), heading (rad), wheel_speed (rad/s)
+
+    [success]                      # a run succeeds when it is finite and ...
+    max_abs_e = 0.05               # m: steady-state max|e| of both components at most this
+    max_abs_tau = 30.0             # N m: steady-state peak |tau| (applied) at most this
+    max_saturated_fraction = 0.5   # optional: steady-state share of clipped samples at most this
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wmr_codegen.controller.config import data_path
+from wmr_codegen.errors import InputError
+from wmr_codegen.tomlio import check_keys, number, read_toml
+
+PACKAGED = ("robustness", "postures")
+# Every input a run takes, in the order of the design's dimensions (the swept ones only).
+POSE_KEYS, DIST_KEYS, NOISE_KEYS = ("x", "y", "theta"), ("R", "L"), ("position", "heading", "wheel_speed")
+
+
+@dataclass(frozen=True)
+class Dist:
+    """A fixed value, a uniform range or a Gaussian; `ppf` maps a design coordinate in [0, 1)."""
+
+    kind: str  # fixed | uniform | normal
+    a: float
+    b: float = 0.0
+
+    @property
+    def swept(self) -> bool:
+        return self.kind != "fixed"
+
+    def ppf(self, u: np.ndarray) -> np.ndarray:
+        if self.kind == "fixed":
+            return np.full(np.shape(u), self.a)
+        if self.kind == "uniform":
+            return self.a + (self.b - self.a) * u
+        from scipy.stats import norm
+
+        return self.a + self.b * norm.ppf(u)
+
+    def describe(self) -> str:
+        return {"fixed": f"{self.a:g}", "uniform": f"uniform [{self.a:g}, {self.b:g}]", "normal": f"normal(mean {self.a:g}, std {self.b:g})"}[self.kind]
+
+    def to_json(self) -> Any:
+        return self.a if self.kind == "fixed" else [self.a, self.b] if self.kind == "uniform" else {"normal": [self.a, self.b]}
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    name: str
+    config: str  # absolute path of the controller TOML
+    law: str | None = None
+
+
+@dataclass(frozen=True)
+class Spec:
+    name: str
+    source: str
+    scenario: str  # packaged name or absolute path
+    runs: int
+    seed: int
+    controllers: tuple[ControllerSpec, ...]
+    factors: dict[str, Dist]  # column name -> distribution, for every input (fixed or swept)
+    success: dict[str, float]
+    model: str | None = None
+    duration: float | None = None
+    rate: float = 1000.0
+    chunk: int = 50
+    extra: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def points(self) -> int:
+        """Design points: every point runs with every controller (a paired comparison)."""
+        return math.ceil(self.runs / len(self.controllers))
+
+    def swept(self) -> list[str]:
+        return [k for k, d in self.factors.items() if d.swept]
+
+    def to_json(self) -> dict:
+        return {
+            "name": self.name, "scenario": self.scenario, "runs": self.runs, "seed": self.seed,
+            "controllers": [c.__dict__ for c in self.controllers], "factors": {k: d.to_json() for k, d in self.factors.items()},
+            "success": self.success, "model": self.model, "duration": self.duration, "rate": self.rate, "chunk": self.chunk,
+        }
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(self.to_json(), sort_keys=True).encode()).hexdigest()
+
+    def with_runs(self, runs: int) -> "Spec":
+        import dataclasses
+
+        return dataclasses.replace(self, runs=runs)
+
+
+def _dist(value: Any, file: str, key: str, *, nonnegative: bool = False) -> Dist:
+    if isinstance(value, list):
+        if len(value) != 2:
+            raise InputError(file, key, f"a range is [lo, hi] (got {value!r})")
+        lo, hi = (number(v, file, key, nonnegative=nonnegative) for v in value)
+        if not lo <= hi:
+            raise InputError(file, key, f"range [lo, hi] needs lo <= hi (got {value!r})")
+        return Dist("uniform", lo, hi) if lo < hi else Dist("fixed", lo)
+    if isinstance(value, dict):
+        check_keys(value, ("normal",), file, prefix=f"{key}.", required=("normal",))
+        v = value["normal"]
+        if not isinstance(v, list) or len(v) != 2:
+            raise InputError(file, f"{key}.normal", f"is [mean, std] (got {v!r})")
+        mean, std = number(v[0], file, f"{key}.normal"), number(v[1], file, f"{key}.normal", nonnegative=True)
+        if nonnegative:
+            raise InputError(file, key, "must not be negative, so a Gaussian is not allowed; give a range")
+        return Dist("normal", mean, std) if std > 0 else Dist("fixed", mean)
+    return Dist("fixed", number(value, file, key, nonnegative=nonnegative))
+
+
+def _resolve(text: str, base: Path, packaged_dir: str, names: tuple[str, ...] | None, file: str, key: str) -> str:
+    """A packaged name (kept as is for scenarios, made a path otherwise) or a path relative to the spec."""
+    if names is not None and text in names:
+        return text
+    packaged = data_path(f"{packaged_dir}{text}") if packaged_dir is not None else None
+    p = Path(text)
+    for cand in ([base / p] if not p.is_absolute() else [p]) + ([packaged] if packaged else []):
+        if cand.exists():
+            return str(cand.resolve())
+    raise InputError(file, key, f"no such file or packaged name: {text!r}")
+
+
+def spec_path(name_or_path: str | Path) -> Path:
+    text = str(name_or_path)
+    if text in PACKAGED:
+        return data_path(f"sweeps/{text}.toml")
+    return Path(text)
+
+
+def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = None) -> Spec:
+    """A packaged spec by name (robustness, postures) or a SPEC.toml; every error names file and key."""
+    from wmr_codegen.sim.scenario import BUILTIN
+
+    path = spec_path(name_or_path)
+    f = str(path)
+    t = read_toml(path)
+    base = path.resolve().parent
+    check_keys(t, ("scenario", "runs", "seed", "model", "duration", "rate", "chunk", "controller", "vary", "success"), f,
+               required=("scenario", "runs", "controller"))
+    runs = t["runs"]
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise InputError(f, "runs", f"must be a whole number of at least 1 (got {runs!r})")
+    seed = t.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise InputError(f, "seed", f"must be a non-negative whole number (got {seed!r})")
+    chunk = t.get("chunk", 50)
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise InputError(f, "chunk", f"must be a whole number of at least 1 (got {chunk!r})")
+    scenario = _resolve(str(t["scenario"]), base, "scenarios/", BUILTIN, f, "scenario")
+    model = None
+    if "model" in t:
+        mp = Path(str(t["model"]))
+        mp = mp if mp.is_absolute() else base / mp
+        if not (mp / "model_functions.py").is_file():
+            raise InputError(f, "model", f"{mp} is not a directory written by 'wmr-codegen generate'")
+        model = str(mp.resolve())
+    ctrls = t["controller"]
+    if not isinstance(ctrls, list) or not ctrls or not all(isinstance(c, dict) for c in ctrls):
+        raise InputError(f, "controller", "must be one or more [[controller]] tables")
+    controllers = []
+    for i, c in enumerate(ctrls):
+        key = f"controller[{i}]"
+        check_keys(c, ("name", "config", "law"), f, prefix=f"{key}.", required=("name",))
+        law = c.get("law")
+        if law is not None and law not in ("proposed", "linear", "world"):
+            raise InputError(f, f"{key}.law", f"must be proposed, linear or world (got {law!r})")
+        cfg = _resolve(str(c.get("config", "controller.toml")), base, "", None, f, f"{key}.config")
+        controllers.append(ControllerSpec(str(c["name"]), cfg, law))
+    if len({c.name for c in controllers}) != len(controllers):
+        raise InputError(f, "controller", "names must differ")
+    vary = t.get("vary", {})
+    if not isinstance(vary, dict):
+        raise InputError(f, "vary", "must be a table")
+    check_keys(vary, ("params", "slip_scale", "initial_pose", "tau_dist", "noise", "tau_max"), f, prefix="vary.")
+    factors: dict[str, Dist] = {}
+    params = vary.get("params", {})
+    if param_keys is not None:
+        check_keys(params, param_keys, f, prefix="vary.params.")
+    for k in params if param_keys is None else param_keys:
+        if k in params:
+            d = _dist(params[k], f, f"vary.params.{k}", nonnegative=True)
+            factors[f"{k}_factor"] = d
+    factors["slip_scale"] = _dist(vary.get("slip_scale", 1.0), f, "vary.slip_scale")
+    for group, keys in (("initial_pose", POSE_KEYS), ("tau_dist", DIST_KEYS), ("noise", NOISE_KEYS)):
+        table = vary.get(group, {})
+        if not isinstance(table, dict):
+            raise InputError(f, f"vary.{group}", f"must be a table of {', '.join(keys)}")
+        check_keys(table, keys, f, prefix=f"vary.{group}.")
+        for k in keys:
+            if k in table:
+                factors[f"{group}_{k}"] = _dist(table[k], f, f"vary.{group}.{k}", nonnegative=group == "noise")
+    if "tau_max" in vary:
+        factors["tau_max"] = _dist(vary["tau_max"], f, "vary.tau_max", nonnegative=True)
+    success = t.get("success", {})
+    check_keys(success, ("max_abs_e", "max_abs_tau", "max_saturated_fraction"), f, prefix="success.", required=("max_abs_e", "max_abs_tau"))
+    success = {k: number(v, f, f"success.{k}", positive=True) for k, v in success.items()}
+    duration = number(t["duration"], f, "duration", positive=True) if "duration" in t else None
+    rate = number(t.get("rate", 1000.0), f, "rate", positive=True)
+    return Spec(path.stem, f, scenario, runs, seed, tuple(controllers), factors, success, model, duration, rate, chunk)
+
+
+def design(spec: Spec) -> dict[str, np.ndarray]:
+    """One value per design point for every factor: scrambled Sobol over the swept ones.
+
+    scipy.stats.qmc.Sobol(d, scramble=True, seed=spec.seed); the first `points`
+    points of a 2^m sequence (m the smallest with 2^m >= points), so that the
+    first N points are the same whatever the total.
+    """
+    from scipy.stats import qmc
+
+    n = spec.points
+    swept = spec.swept()
+    cols: dict[str, np.ndarray] = {}
+    if swept:
+        m = max(0, math.ceil(math.log2(n)))
+        u = qmc.Sobol(len(swept), scramble=True, seed=spec.seed).random_base2(m)[:n]
+        u = np.clip(u, 1e-12, 1 - 1e-12)  # finite Gaussian tails
+        for j, k in enumerate(swept):
+            cols[k] = spec.factors[k].ppf(u[:, j])
+    for k, d in spec.factors.items():
+        if not d.swept:
+            cols[k] = d.ppf(np.zeros(n))
+    # The sensor noise of point i: the same for every controller (a paired comparison).
+    cols["seed"] = np.array([int(np.random.SeedSequence([spec.seed, i]).generate_state(1)[0]) for i in range(n)], dtype=np.int64)
+    return cols
