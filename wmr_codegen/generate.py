@@ -96,10 +96,21 @@ def render_controller_c(params: Mapping[str, float], config: ControllerConfig, m
     out.seconds["controller C export"] = time.perf_counter() - t0
 
 
+def render_plant_c(params: Mapping[str, float], model_source: bytes, out: Rendered) -> None:
+    """Add the plant's C (xdot and one RK4 step, parameters as inputs) to `out`; see plant_export.py."""
+    from wmr_codegen.plant_export import render_plant_c as render
+
+    t0 = time.perf_counter()
+    header = header_lines(params, inputs_hash(params), "C plant model of the WMR, parameters as inputs")
+    out.files.update(render(model_source.decode(), dict(params), header))
+    out.seconds["plant C export"] = time.perf_counter() - t0
+
+
 def render_all(params: Mapping[str, float], config: ControllerConfig) -> Rendered:
     """Every file of generated/, manifest last (it lists the others' hashes)."""
     out = render_model(params)
     render_controller_c(params, config, out.files[MODEL_MODULE], out)
+    render_plant_c(params, out.files[MODEL_MODULE], out)
     manifest = {
         "generator": "wmr-codegen",
         "tools": tool_versions(),
