@@ -192,3 +192,28 @@ def test_the_packaged_specs_load():
     rob = resolve_spec("robustness")
     assert {"m_c_factor", "I_c_factor", "slip_scale", "noise_position"} <= set(rob.swept())
     assert rob.factors["slip_scale"].a == 0.0 and rob.factors["slip_scale"].b == 2.0
+
+
+@pytest.mark.slow
+def test_the_cli_interrupted_by_sigint_keeps_its_chunks_and_resume_finishes_the_same(spec_file, local, tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    _, df = local
+    out = tmp_path / "cli"
+    cmd = [sys.executable, "-m", "wmr_codegen.cli", "sweep", "--spec", str(spec_file), "--out", str(out), "--no-progress", "--threads", "1"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / CHUNKS).glob("*.parquet"))) < 2:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    kept = sorted(p.name for p in (out / CHUNKS).glob("*.parquet"))
+    if proc.returncode == 0:
+        pytest.skip("the sweep finished before the interrupt arrived")
+    assert proc.returncode == 130 and "--resume" in err and 2 <= len(kept) < 6
+    assert main(["sweep", "--spec", str(spec_file), "--out", str(out), "--resume", "--no-progress"]) == 0
+    resumed = pd.read_parquet(out / "results.parquet")
+    pd.testing.assert_frame_equal(_inputs_and_figures(resumed), _inputs_and_figures(df), check_dtype=False)

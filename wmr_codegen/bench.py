@@ -235,6 +235,7 @@ def run_bench(quick: bool = False, progress=None) -> dict:
     out["solve_ivp_baseline_measured_horizon_s"] = base_horizon
     out["solve_ivp_over_sampled_ratio"] = out["solve_ivp_baseline_wall_s"] / res.wall_s
     out.update(compiled_loop_figures(model, scenario, quick, say))
+    out["solve_ivp_over_compiled_ratio"] = out["solve_ivp_baseline_wall_s"] * 1e3 / out["compiled_run_ms"]
     cont = {}
     for name in INTEGRATORS:
         say(f"continuous, {name}")
@@ -275,5 +276,6 @@ def compiled_rows(b: dict) -> list[tuple[str, str]]:
         (f"compiled run, {h:g} s, every sample", f"{b['compiled_full_run_ms']:.1f} ms"),
         (f"SX virtual machine, same run", f"{b['sx_run_ms']:.1f} ms every sample, {b['sx_metrics_run_ms']:.1f} ms metrics  "
          f"({b['sx_over_compiled_ratio']:.1f}x the compiled metrics run)"),
+        ("solve_ivp baseline over the compiled run", f"{b['solve_ivp_over_compiled_ratio']:.0f}x"),
         (f"sweep, {b['sweep_runs']} runs of {h:g} s, 2 threads", f"{b['sweep_runs_per_s']:.1f} runs/s  (1000 runs: {b['sweep_1000_runs_s_projected']:.1f} s)"),
     ]

@@ -163,14 +163,19 @@ def write_report(df, spec: Spec, out: Path, model_params: dict, wall_s: float, c
              f"{len(df)} closed loops: {spec.points} design points x {len(spec.controllers)} controllers, scenario "
              f"`{Path(spec.scenario).name}`, {df['backend'].iloc[0] if len(df) else '?'} loop, rate {spec.rate:g} Hz. "
              f"Design: scrambled Sobol (scipy.stats.qmc), seed {spec.seed}. This call computed {computed_chunks} chunks in {wall_s:.1f} s.",
-             "", "## Success", "", "A run succeeds when: " + "; ".join(crit) + ".", "",
-             "| controller | runs | success | diverged | median steady-state max\\|e\\| (m) | 95th percentile (m) |",
-             "| --- | ---: | ---: | ---: | ---: | ---: |"]
+             "", "## Success", "", "A run succeeds when: " + "; ".join(crit) + ". The share of steady-state samples at "
+             "the actuator limit and the torque variation per sample (metrics.py) tell a controller that works from one "
+             "that chatters at the limit.", "",
+             "| controller | runs | success | diverged | median steady-state max\\|e\\| (m) | 95th percentile (m) | "
+             "median steady-state share at the limit | median torque variation (N m/sample) |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for name, g in df.groupby("controller", sort=False):
         e = _err(g)
         fin = e[np.isfinite(e)]
         lines.append(f"| {name} | {len(g)} | {100 * g['success'].mean():.1f} % | {int((g['status'] != 'ok').sum())} | "
-                     f"{(np.median(fin) if len(fin) else float('nan')):.4g} | {(np.percentile(fin, 95) if len(fin) else float('nan')):.4g} |")
+                     f"{(np.median(fin) if len(fin) else float('nan')):.4g} | {(np.percentile(fin, 95) if len(fin) else float('nan')):.4g} | "
+                     f"{g['steady_state_saturated_fraction'].astype(float).median():.3g} | "
+                     f"{np.maximum(g['tau_variation_R'], g['tau_variation_L']).median():.3g} |")
     lines += ["", "## What varied", "", "| input | distribution |", "| --- | --- |"]
     for k, d in spec.factors.items():
         lines.append(f"| {_label(k)} | {d.describe()} |")
