@@ -53,13 +53,15 @@ def test_casadi_rk_integrator_equals_the_hand_written_rk4_it_replaced(model, sub
         np.testing.assert_allclose(np.array(new(x, tau, t)), np.array(old(x, tau, t)), rtol=0, atol=1e-12)
 
 
-def test_parametric_plant_at_other_parameters_equals_a_regenerated_model(model):
+def test_parametric_plant_at_other_parameters_equals_a_regenerated_model(model, derived):
     """Parameters as a run-time input give what `generate --params` would have derived."""
-    from wmr_codegen.generate import MODEL_MODULE, render_model
+    from derive.emit import casadi_module_source
+    from wmr_codegen.generate import header_lines, inputs_hash
 
     fns, keys = parametric_functions(model)
     other = {**model.params, "m_c": 41.0, "I_c": 12.0, "b": 0.35, "a": -0.05}
-    regen = Model.from_source(render_model(other).files[MODEL_MODULE].decode(), model.source)
+    source = casadi_module_source(derived, other, header_lines(other, inputs_hash(other), "CasADi functions of the WMR model"))
+    regen = Model.from_source(source, model.source)
     rng = np.random.default_rng(3)
     for params in (model.params, other):
         ref = model if params is model.params else regen
