@@ -27,6 +27,7 @@ on stderr says so.
 """
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import hashlib
 import os
@@ -35,6 +36,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -91,6 +93,40 @@ def find_compiler() -> str | None:
         if shutil.which(name):
             return shutil.which(name)
     return None
+
+
+class _CFunction:
+    """A function of the compiled library, called through ctypes on numpy buffers.
+
+    The same library that casadi.external loads, called without CasADi's
+    numpy -> DM conversion (which costs more than the run for a 5 x 40 000
+    noise input) and with the GIL released, so Python threads run runs in
+    parallel. Each call gets its own work arrays: the generated code is
+    reentrant.
+    """
+
+    def __init__(self, lib: ctypes.CDLL, name: str, n_out: list[int]):
+        self.f = getattr(lib, name)
+        self.f.restype = ctypes.c_int
+        self.f.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+        sizes = [ctypes.c_longlong() for _ in range(4)]
+        work = getattr(lib, f"{name}_work")
+        work.restype = ctypes.c_int
+        if work(*[ctypes.byref(v) for v in sizes]) != 0:
+            raise RuntimeError(f"{name}_work failed")
+        self.sz_arg, self.sz_res, self.sz_iw, self.sz_w = (int(v.value) for v in sizes)
+        self.n_out, self.name = n_out, name
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        ins = [np.ascontiguousarray(a, dtype=float) for a in args]
+        outs = [np.empty(n) for n in self.n_out]
+        arg = (ctypes.c_void_p * max(self.sz_arg, len(ins)))(*[a.ctypes.data for a in ins])
+        res = (ctypes.c_void_p * max(self.sz_res, len(outs)))(*[o.ctypes.data for o in outs])
+        iw = np.empty(max(self.sz_iw, 1), dtype=np.int64)
+        w = np.empty(max(self.sz_w, 1))
+        if self.f(arg, res, iw.ctypes.data, w.ctypes.data, 0) != 0:
+            raise RuntimeError(f"{self.name} returned an error")
+        return outs
 
 
 @dataclass(frozen=True)
@@ -298,9 +334,15 @@ class ClosedLoop:
                 os.replace(out, lib)  # atomic: concurrent workers never load a half-written library
             self.compile_s = time.perf_counter() - t0
         self.library = lib
-        self.full_fn = ca.external("wmr_cl_full", str(lib))
-        self.metrics_fn = ca.external("wmr_cl_metrics", str(lib))
-        self.metrics_clean_fn = ca.external("wmr_cl_metrics_clean", str(lib))
+        # casadi.external loads the same library (double only: a float build would load and
+        # return garbage); runs call it through ctypes on numpy buffers (see _CFunction).
+        self.external = {name: ca.external(name, str(lib)) for name in ("wmr_cl_full", "wmr_cl_metrics", "wmr_cl_metrics_clean")}
+        if self.external["wmr_cl_full"].size_out(0) != (self.n_y, self.n):
+            raise RuntimeError(f"{lib}: unexpected output size; delete it to rebuild")
+        c = ctypes.CDLL(str(lib))
+        self._c = {"full": _CFunction(c, "wmr_cl_full", [self.n_y * self.n]),
+                   "metrics": _CFunction(c, "wmr_cl_metrics", [self.n_za]),
+                   "metrics_clean": _CFunction(c, "wmr_cl_metrics_clean", [self.n_za])}
         self.backend = "compiled"
 
     # -- inputs ----------------------------------------------------------------------------
@@ -328,7 +370,10 @@ class ClosedLoop:
         """Every sample of one run, as runner.simulate_sampled returns it."""
         th, z0, nz = self.theta(run), self.z0(run), self.noise(run)
         t0 = time.perf_counter()
-        Y = np.array(self.full_fn(z0, nz, th))
+        if self.backend == "compiled":
+            Y = self._c["full"](z0, nz.T, th)[0].reshape(self.n, self.n_y).T  # CasADi is column-major
+        else:
+            Y = np.array(self.full_fn(z0, nz, th))
         wall = time.perf_counter() - t0
         res = _sampled_result(Y, self.times, self.controller, wall, "sampled",
                               {"rate": self.rate, "substeps": self.substeps, "controller_impl": "casadi", "backend": self.backend})
@@ -348,6 +393,20 @@ class ClosedLoop:
         R = len(runs)
         TH = np.column_stack([self.theta(r) for r in runs])
         ZA = np.column_stack([np.r_[self.z0(r), ACC0] for r in runs])
+        if self.backend == "compiled":
+            def one(j: int) -> np.ndarray:
+                r = runs[j]
+                if any(r.noise):  # n x 5 in row order is CasADi's column-major 5 x n
+                    return self._c["metrics"](ZA[:, j], self.noise(r).T, TH[:, j])[0]
+                return self._c["metrics_clean"](ZA[:, j], TH[:, j])[0]
+
+            if threads > 1 and R > 1:
+                with ThreadPoolExecutor(max_workers=threads) as pool:
+                    cols = list(pool.map(one, range(R)))
+            else:
+                cols = [one(j) for j in range(R)]
+            out = np.column_stack(cols)
+            return [self.figures(out[self.n_z :, j], TH[:, j]) for j in range(R)]
         if any(any(r.noise) for r in runs):
             out = self._batch_fn(R, threads, True)(ZA, np.hstack([self.noise(r) for r in runs]), TH)
         else:
