@@ -144,3 +144,14 @@ def test_without_a_c_compiler_it_falls_back_to_sx_with_one_line(model, tuned, sh
     assert np.abs(sx.run_full().x - loop.run_full().x).max() <= 1e-9
     with pytest.raises(RuntimeError, match="no C compiler"):
         ClosedLoop(model, tuned, compiled._neutral(short), backend="compiled")
+
+
+@pytest.mark.slow
+def test_compiled_and_sx_agree_over_the_whole_40_s_of_example_1(model, tuned):
+    sc = compiled._neutral(load_scenario("example1"))
+    loop, sx = compiled.closed_loop(model, tuned, load_scenario("example1")), ClosedLoop(model, tuned, sc, backend="sx")
+    run = RunInputs(tau_max=30.0, noise=(0.001, 0.001, 0.01), seed=1, slip_scale=1.2)
+    a, b = loop.run_full(run), sx.run_full(run)
+    assert np.abs(a.x - b.x).max() <= 1e-9
+    fa, fb = loop.run_metrics([run])[0], sx.run_metrics([run])[0]
+    assert all(_same(fa[k], fb[k]) for k in fa)
