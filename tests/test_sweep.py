@@ -195,25 +195,27 @@ def test_the_packaged_specs_load():
 
 
 @pytest.mark.slow
-def test_the_cli_interrupted_by_sigint_keeps_its_chunks_and_resume_finishes_the_same(spec_file, local, tmp_path):
+def test_the_cli_interrupted_by_sigint_keeps_its_chunks_and_resume_finishes_the_same(tmp_path):
     import signal
     import subprocess
     import sys
     import time
 
-    _, df = local
+    spec = tmp_path / "longer.toml"
+    spec.write_text(SPEC.replace("duration = 1.0", "duration = 4.0").replace("runs = 12", "runs = 40"))
+    reference = wmr_codegen.sweep(spec, None, threads=2, progress=False)
     out = tmp_path / "cli"
-    cmd = [sys.executable, "-m", "wmr_codegen.cli", "sweep", "--spec", str(spec_file), "--out", str(out), "--no-progress", "--threads", "1"]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    cmd = [sys.executable, "-m", "wmr_codegen.cli", "sweep", "--spec", str(spec), "--out", str(out), "--no-progress", "--threads", "1"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
-    while time.time() < deadline and len(list((out / CHUNKS).glob("*.parquet"))) < 2:
-        time.sleep(0.05)
+    while time.time() < deadline and not list((out / CHUNKS).glob("*.parquet")):
+        time.sleep(0.01)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
-    kept = sorted(p.name for p in (out / CHUNKS).glob("*.parquet"))
-    if proc.returncode == 0:
-        pytest.skip("the sweep finished before the interrupt arrived")
-    assert proc.returncode == 130 and "--resume" in err and 2 <= len(kept) < 6
-    assert main(["sweep", "--spec", str(spec_file), "--out", str(out), "--resume", "--no-progress"]) == 0
+    kept = {p.name: p.stat().st_mtime_ns for p in (out / CHUNKS).glob("*.parquet")}
+    assert proc.returncode == 130 and "--resume" in err and 1 <= len(kept) < 20
+    assert not (out / "results.parquet").exists()
+    assert main(["sweep", "--spec", str(spec), "--out", str(out), "--resume", "--no-progress"]) == 0
+    assert {n: (out / CHUNKS / n).stat().st_mtime_ns for n in kept} == kept
     resumed = pd.read_parquet(out / "results.parquet")
-    pd.testing.assert_frame_equal(_inputs_and_figures(resumed), _inputs_and_figures(df), check_dtype=False)
+    pd.testing.assert_frame_equal(_inputs_and_figures(resumed), _inputs_and_figures(reference), check_dtype=False)
