@@ -185,6 +185,8 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
     from tqdm import tqdm
 
     all_tasks = tasks(spec)
+    if scheduler is not None or workers is not None:
+        _require_dask()  # before anything is written
     if out is not None:
         out = Path(out)
         _prepare_out(out, spec, resume)
@@ -223,12 +225,18 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
     return df, len(pending)
 
 
-def _run_dask(pending: list[ChunkTask], finished, workers: int | None, scheduler: str | None) -> None:
-    """Chunks as Dask tasks: on the cluster at `scheduler`, or on a LocalCluster of `workers` processes."""
+def _require_dask() -> None:
     try:
-        from dask.distributed import Client, LocalCluster, as_completed
+        import dask.distributed  # noqa: F401
     except ImportError:
         raise InputError("command line", "--workers/--scheduler", "needs dask.distributed: pip install \"wmr-codegen[cluster]\"") from None
+
+
+def _run_dask(pending: list[ChunkTask], finished, workers: int | None, scheduler: str | None) -> None:
+    """Chunks as Dask tasks: on the cluster at `scheduler`, or on a LocalCluster of `workers` processes."""
+    _require_dask()
+    from dask.distributed import Client, LocalCluster, as_completed
+
     cluster = None
     if scheduler is None:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
