@@ -21,7 +21,8 @@ Two horizons are built on it with `mapaccum`/`fold`:
 Both are code-generated into one C file, compiled once with the system C
 compiler into the user's cache directory (keyed by the SHA-256 of the source
 and the compiler command) and loaded back with `casadi.external` (double only:
-CasADi would load a float build without complaint and return garbage). Without
+CasADi would load a float build without complaint and return garbage); runs
+call the same library through ctypes on numpy buffers (see _CFunction). Without
 a C compiler the same functions run in CasADi's virtual machine, and one line
 on stderr says so.
 """
@@ -161,10 +162,6 @@ def _all_finite(v: ca.SX) -> ca.SX:
     return flag
 
 
-def _sign(v):
-    return ca.sign(v)
-
-
 def _where(cond: ca.SX, a: ca.SX, b: ca.SX) -> ca.SX:
     """Element-wise cond ? a : b for vectors (casadi.if_else takes a scalar condition)."""
     return ca.vertcat(*(ca.if_else(cond[i], a[i], b[i]) for i in range(cond.numel())))
@@ -239,7 +236,7 @@ class ClosedLoop:
         clipped = ca.logic_and(limited, ca.logic_or(abs_t[0] >= tau_max, abs_t[1] >= tau_max))
         sat_strict = ca.logic_and(limited, ca.logic_or(abs_t[0] > tau_max, abs_t[1] > tau_max))
         had_prev, ss_prev = g("n_ok") > 0, g("n_ss") > 0
-        flip = _sign(applied) * _sign(g("prev_tau")) < 0
+        flip = ca.sign(applied) * ca.sign(g("prev_tau")) < 0  # np.sign: zero has no sign
         new = {
             "alive": alive,
             "n_ok": g("n_ok") + 1,
