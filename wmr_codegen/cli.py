@@ -3,12 +3,13 @@ from __future__ import annotations
 
 import argparse
 import re
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from wmr_codegen.errors import InputError
-from wmr_codegen.interrupt import Terminated, terminate_as_interrupt
+from wmr_codegen.interrupt import Terminated
 
 EXIT_BAD_INPUT = 2
 EXIT_STALE = 1
@@ -198,7 +199,12 @@ def run_simulate(args: argparse.Namespace) -> int:
     # The C runs keep a CasADi run beside the C one, to compare them.
     runs = 2 if args.mode == "sampled" and args.controller_impl != "casadi" else 1
     limits.check_memory(runs * samples, config.n_sigma, controller.n_mem, N_DIAG, limits.blame(duration_from, rate_from))
-    progress = lambda f: print(f"\rsimulating ... {100 * f:5.1f} %", end="", file=sys.stderr)  # noqa: E731
+    from wmr_codegen.interrupt import check
+
+    def progress(f: float) -> None:
+        check()  # between steps: a safe point to act on a swallowed signal
+        print(f"\rsimulating ... {100 * f:5.1f} %", end="", file=sys.stderr)
+
     if args.mode == "continuous":
         res = simulate_continuous(model, controller, scenario, integrator=args.integrator, output_dt=limits.CONTINUOUS_OUTPUT_DT, progress=progress)
     elif args.controller_impl == "casadi":
@@ -240,13 +246,18 @@ def run_reproduce(args: argparse.Namespace) -> int:
     import json
 
     from wmr_codegen.fsutil import check_output_dir, write_directory_atomically
+    from wmr_codegen.interrupt import check
     from wmr_codegen.sim.reproduce import reproduce
 
     check_output_dir(args.out, "reproduce")
     done = {}
 
+    def say(msg: str) -> None:
+        check()  # between runs: a safe point to act on a swallowed signal
+        print(msg, file=sys.stderr)
+
     def fill(tmp: Path) -> None:
-        done.update(reproduce(tmp))
+        done.update(reproduce(tmp, say=say))
         (tmp / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "reproduce"}) + "\n")
 
     write_directory_atomically(args.out, fill, kind="reproduce")
@@ -273,32 +284,40 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command. Bad input: one line on stderr, exit 2. SIGINT and SIGTERM
-    unwind like an exception, so temporary directories go and earlier output stays."""
-    with terminate_as_interrupt():
+    unwind like an exception (exit 130 and 143), so temporary directories go and
+    earlier output stays."""
+    from wmr_codegen import interrupt
+
+    with interrupt.terminate_as_interrupt():
         try:
             parser = build_parser()
             args = parser.parse_args(argv)
-            return _COMMANDS[args.command][1](args)
+            code = _COMMANDS[args.command][1](args)
+            interrupt.check()  # a signal whose exception a C extension swallowed
+            return code
         except InputError as exc:
             print(f"wmr-codegen: error: {exc}", file=sys.stderr)
             return EXIT_BAD_INPUT
-        except Terminated as exc:
-            print(f"\nwmr-codegen: terminated ({exc})", file=sys.stderr)
-            return 128 + exc.signum
-        except KeyboardInterrupt:
-            print("\nwmr-codegen: interrupted", file=sys.stderr)
-            return 130
-        except MemoryError:
-            print("wmr-codegen: error: out of memory", file=sys.stderr)
-            return 1
-        except RuntimeError as exc:
+        except SystemExit:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - sorted out below, or raised again
+            signum = exc.signum if isinstance(exc, Terminated) else interrupt.received()
+            if signum is None and isinstance(exc, KeyboardInterrupt):
+                signum = signal.SIGINT
+            if signum is not None:
+                what = "interrupted" if signum == signal.SIGINT else f"terminated ({signal.Signals(signum).name})"
+                print(f"\nwmr-codegen: {what}", file=sys.stderr)
+                return 128 + signum
+            if isinstance(exc, MemoryError):
+                print("wmr-codegen: error: out of memory", file=sys.stderr)
+                return 1
             from wmr_codegen.cbuild import CompileError
 
-            if not isinstance(exc, CompileError):
-                raise
-            # The machine, not the input: no compiler, or the export does not build.
-            print(f"wmr-codegen: error: the C controller could not be built: {exc}", file=sys.stderr)
-            return 1
+            if isinstance(exc, CompileError):
+                # The machine, not the input: no compiler, or the export does not build.
+                print(f"wmr-codegen: error: the C controller could not be built: {exc}", file=sys.stderr)
+                return 1
+            raise
 
 
 if __name__ == "__main__":  # pragma: no cover

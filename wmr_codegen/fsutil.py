@@ -16,6 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from wmr_codegen.errors import InputError
+from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
 
 MANIFEST = "manifest.json"
@@ -175,6 +176,7 @@ def write_directory_atomically(target: Path, fill: Callable[[Path], None], kind:
             raise InputError(shown, None, f"cannot be written ({_why(exc)})") from None
         fill(tmp)
         os.chmod(tmp, 0o755)
+        check_signals()  # a signal swallowed while filling must not let the swap happen
         with signals_blocked():
             _swap_into_place(tmp, real, shown)
         created = []

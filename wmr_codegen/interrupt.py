@@ -24,28 +24,53 @@ class Terminated(KeyboardInterrupt):
         self.signum = signum
 
 
-def _raise_terminated(signum: int, frame: object) -> None:
+# Signals received inside terminate_as_interrupt(). An exception raised by a handler
+# can be lost or turned into another one when it fires inside a C extension (SWIG
+# code of CasADi returns "a result with an exception set", a SystemError); the record
+# is what the CLI trusts.
+_received: list[int] = []
+
+
+def _on_signal(signum: int, frame: object) -> None:
+    _received.append(signum)
+    if signum == getattr(signal, "SIGINT", None):
+        raise KeyboardInterrupt
     raise Terminated(signum)
+
+
+def received() -> int | None:
+    """The first ending signal received inside terminate_as_interrupt(), if any."""
+    return _received[0] if _received else None
+
+
+def check() -> None:
+    """Raise again for a signal whose exception was swallowed: call at safe points."""
+    signum = received()
+    if signum is not None:
+        raise KeyboardInterrupt if signum == getattr(signal, "SIGINT", None) else Terminated(signum)
 
 
 @contextlib.contextmanager
 def terminate_as_interrupt() -> Iterator[None]:
-    """Within the block, SIGTERM and SIGHUP raise Terminated; the old handlers come back after.
+    """Within the block, SIGTERM and SIGHUP raise Terminated and SIGINT KeyboardInterrupt,
+    and every such signal is recorded (see received()); the old handlers come back after.
 
     Only default handlers are replaced (a host program's own stay), and only in
     the main thread, where Python runs signal handlers.
     """
     previous = {}
+    _received.clear()
     if threading.current_thread() is threading.main_thread():
-        for name in ("SIGTERM", "SIGHUP"):
-            sig = getattr(signal, name, None)
-            if sig is not None and signal.getsignal(sig) == signal.SIG_DFL:
-                previous[sig] = signal.signal(sig, _raise_terminated)
+        for sig in ENDING_SIGNALS:
+            default = signal.default_int_handler if sig == getattr(signal, "SIGINT", None) else signal.SIG_DFL
+            if signal.getsignal(sig) == default:
+                previous[sig] = signal.signal(sig, _on_signal)
     try:
         yield
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        _received.clear()
 
 
 @contextlib.contextmanager
