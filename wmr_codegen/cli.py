@@ -196,9 +196,13 @@ def run_simulate(args: argparse.Namespace) -> int:
     samples = limits.check_sample_count(scenario.duration, rate, args.mode, duration_from, rate_from)
     model = Model.load()
     controller = build_controller(model, config)
-    # The C runs keep a CasADi run beside the C one, to compare them.
+    # The C runs keep a CasADi run beside the C one, to compare them; the sampled
+    # runs go through CasADi's mapaccum, whose memory grows with the step's work vector.
     runs = 2 if args.mode == "sampled" and args.controller_impl != "casadi" else 1
-    limits.check_memory(runs * samples, config.n_sigma, controller.n_mem, N_DIAG, limits.blame(duration_from, rate_from))
+    work = controller.step.sz_w() if args.mode == "sampled" else 0
+    limits.check_memory(
+        runs * samples, config.n_sigma, controller.n_mem, N_DIAG, limits.blame(duration_from, rate_from), step_work=work
+    )
     from wmr_codegen.interrupt import check
 
     def progress(f: float) -> None:

@@ -26,6 +26,12 @@ CONTINUOUS_OUTPUT_DT = 0.01
 # Per sample, beyond the arrays: the CSV row as text (22 columns of up to 16
 # characters, held twice while the file is assembled) and Python overhead.
 _CSV_BYTES_PER_SAMPLE = 2 * 22 * 16 + 200
+# CasADi's mapaccum over the horizon needs memory per sample in proportion to the
+# work vector of one controller step (sz_w, in doubles), and in steps rather than
+# smoothly. The peak resident size of `simulate` measured 3.1 GB for hidden = 20
+# at 1.6e5 samples and 10 GB for hidden = 1000 at 1.6e4 samples, that is at most
+# 26 x 8 x sz_w bytes a sample; 28 leaves a margin (docs/DECISIONS.md, "Input limits").
+MAPACCUM_WORK_FACTOR = 28
 
 
 @dataclass(frozen=True)
@@ -58,12 +64,14 @@ def sample_count(duration: float, rate: float, mode: str = "sampled") -> float:
     return float(round(n)) if math.isfinite(n) else math.inf
 
 
-def bytes_per_sample(n_sigma: int, n_mem: int, n_diag: int) -> int:
+def bytes_per_sample(n_sigma: int, n_mem: int, n_diag: int, step_work: int = 0) -> int:
     """Memory one sample costs, in bytes: the closed-loop output row (state 5, torque 2,
     applied torque 2, diag, adaptive gains 2 + 2 n_sigma) held twice (CasADi's result and
-    its numpy copy), the carried state (5 + n_mem), the time, the CSV rows."""
+    its numpy copy), the carried state (5 + n_mem), the time, the CSV rows, and for a
+    run through CasADi's mapaccum MAPACCUM_WORK_FACTOR x the step's work vector
+    (`step_work` = Controller.step.sz_w(); 0 for the continuous mode)."""
     row = 5 + 2 + 2 + n_diag + 2 + 2 * n_sigma
-    return 8 * (2 * row + 5 + n_mem + 1 + 22) + _CSV_BYTES_PER_SAMPLE
+    return 8 * (2 * row + 5 + n_mem + 1 + 22 + MAPACCUM_WORK_FACTOR * step_work) + _CSV_BYTES_PER_SAMPLE
 
 
 def available_memory() -> int | None:
@@ -110,14 +118,17 @@ def check_sample_count(duration: float, rate: float, mode: str, duration_from: S
     return int(n)
 
 
-def check_memory(samples: int, n_sigma: int, n_mem: int, n_diag: int, source: Source, budget: int | None = None) -> int:
+def check_memory(
+    samples: int, n_sigma: int, n_mem: int, n_diag: int, source: Source, budget: int | None = None, step_work: int = 0
+) -> int:
     """Refuse a run whose estimated memory exceeds the budget; return the estimate in bytes."""
-    need = samples * bytes_per_sample(n_sigma, n_mem, n_diag)
+    per = bytes_per_sample(n_sigma, n_mem, n_diag, step_work)
+    need = samples * per
     budget = memory_budget() if budget is None else budget
     if need > budget:
         raise InputError(
             source.file, source.key,
-            f"{samples} samples of {bytes_per_sample(n_sigma, n_mem, n_diag)} bytes need about "
+            f"{samples} samples of {per} bytes need about "
             f"{need / 2**30:.3g} GiB, more than the {budget / 2**30:.3g} GiB this run may use "
             f"({MEMORY_FRACTION:.0%} of the available memory); shorten the run or lower the rate",
         )
