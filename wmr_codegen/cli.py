@@ -68,7 +68,7 @@ def _add_generate(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--params", metavar="FILE", type=Path, help="parameter TOML (default: packaged Table 1)")
-    p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML for the C export (default: packaged, the paper's Section 4 values)")
+    p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML for the C export (default: packaged controller_smooth.toml; the paper's values are controller_paper.toml)")
     p.add_argument("--out", metavar="DIR", type=Path, default=Path("generated"), help="output directory (default: ./generated)")
     p.add_argument("--check", action="store_true", help="do not write; exit 1 with a diff if DIR is stale")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
@@ -159,9 +159,9 @@ def _add_simulate(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--scenario", default="example1", metavar="NAME|FILE", help="example1, example2 or a scenario TOML (default: example1)")
     p.add_argument("--controller", choices=("proposed", "linear", "world"), help="control law (default: the config's, proposed)")
-    p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML (default: packaged, the paper's values with the guard on)")
+    p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML (default: packaged controller_smooth.toml, chatter-free under a limit; the paper's values are controller_paper.toml)")
     p.add_argument("--mode", choices=("sampled", "continuous"), default="sampled")
-    p.add_argument("--integrator", choices=("cvodes", "idas", "rk", "collocation"), default="cvodes", help="for --mode continuous")
+    p.add_argument("--integrator", choices=("cvodes", "idas", "rk", "collocation"), help="for --mode continuous (default cvodes)")
     p.add_argument("--controller-impl", choices=("casadi", "c", "c-float"), default="casadi", help="sampled mode: who computes the step")
     p.add_argument("--rate", type=float, metavar="HZ", help=f"controller rate (default {DEFAULT_RATE:g})")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
@@ -215,6 +215,13 @@ def run_simulate(args: argparse.Namespace) -> int:
     check_output_dir(args.out, "simulate")
     if args.every < 1:
         raise InputError("command line", "--every", f"must be a whole number of at least 1 (got {args.every})")
+    # Options that the chosen mode would silently ignore are refused instead.
+    if args.mode == "continuous":
+        for option, given in (("--controller-impl", args.controller_impl != "casadi"), ("--rate", args.rate is not None)):
+            if given:
+                raise InputError("command line", option, "applies to --mode sampled only (the continuous mode runs the CasADi law)")
+    elif args.integrator is not None:
+        raise InputError("command line", "--integrator", "applies to --mode continuous only")
     noise = _floats(args.noise, 3, "--noise")
     pose, dist = _floats(args.initial_pose, 3, "--initial-pose"), _floats(args.tau_dist, 2, "--tau-dist")
     if noise is not None and min(noise) < 0:
@@ -251,7 +258,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         print(f"\rsimulating ... {100 * f:5.1f} %", end="", file=sys.stderr)
 
     if args.mode == "continuous":
-        res = simulate_continuous(model, controller, scenario, integrator=args.integrator, output_dt=limits.CONTINUOUS_OUTPUT_DT, progress=progress)
+        res = simulate_continuous(model, controller, scenario, integrator=args.integrator or "cvodes", output_dt=limits.CONTINUOUS_OUTPUT_DT, progress=progress)
     elif args.controller_impl == "casadi":
         from wmr_codegen.params import load_params
         from wmr_codegen.sim.compiled import RunInputs, run_one
@@ -271,7 +278,10 @@ def run_simulate(args: argparse.Namespace) -> int:
 
     def fill(tmp_dir: Path) -> None:
         summary = write_run(res, scenario, tmp_dir, title, plots=not args.no_plots, every=args.every)
-        (tmp_dir / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "simulate"}) + "\n")
+        inputs = {"scenario": scenario.source or scenario.name, "config": str(args.config or "packaged controller_smooth.toml"),
+                  "controller": config.law, "mode": args.mode, "controller_impl": res.meta.get("controller_impl", "casadi"),
+                  "params": None if args.params is None else str(args.params), "model": None if args.model is None else str(args.model)}
+        (tmp_dir / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "simulate", "inputs": inputs}, indent=2) + "\n")
         print(json.dumps({k: summary[k] for k in SUMMARY_KEYS_SHOWN}, indent=2))
 
     write_directory_atomically(args.out, fill, kind="simulate")
@@ -300,7 +310,8 @@ def _add_sweep(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--spec", required=True, metavar="robustness|postures|FILE", help="a packaged spec or a SPEC.toml")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
-    p.add_argument("--runs", type=int, metavar="N", help="override the spec's number of runs")
+    p.add_argument("--runs", type=int, metavar="N",
+                   help="override the spec's number of runs (rounded up to whole design points: every point runs every controller)")
     p.add_argument("--workers", type=int, metavar="N", help="start a Dask LocalCluster of N worker processes")
     p.add_argument("--scheduler", metavar="ADDRESS", help="send the chunks to a running Dask scheduler (tcp://HOST:PORT)")
     p.add_argument("--threads", type=int, metavar="N", help="without Dask: CasADi threads (default: every core)")

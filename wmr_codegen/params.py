@@ -39,13 +39,17 @@ def load_params(path: str | Path | None = None) -> dict[str, float]:
     whose magnitude lies outside [MIN_MAGNITUDE, MAX_MAGNITUDE].
     """
     p = default_params_path() if path is None else Path(path)
-    table = read_toml(p)
-    check_keys(table, PARAMETER_KEYS, str(p), required=PARAMETER_KEYS)
+    return validate_params(read_toml(p), str(p))
+
+
+def validate_params(table: Mapping[str, object], source: str) -> dict[str, float]:
+    """The checks of load_params on a table already in memory (a TOML file's or a Python dict)."""
+    check_keys(table, PARAMETER_KEYS, source, required=PARAMETER_KEYS)
     out = {}
     for key in PARAMETER_KEYS:
-        x = number(table[key], str(p), key, positive=key not in _SIGNED, bound=MAX_MAGNITUDE)
+        x = number(table[key], source, key, positive=key not in _SIGNED, bound=MAX_MAGNITUDE)
         if x != 0 and abs(x) < MIN_MAGNITUDE:
-            raise InputError(str(p), key, f"must be at least {MIN_MAGNITUDE:g} in magnitude (got {table[key]!r})")
+            raise InputError(source, key, f"must be at least {MIN_MAGNITUDE:g} in magnitude (got {table[key]!r})")
         out[key] = x
     return out
 

@@ -28,6 +28,8 @@ on stderr says so.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import ctypes
 import dataclasses
 import hashlib
@@ -527,6 +529,15 @@ def run_one(model: Model, controller: Controller, scenario: Scenario, run: RunIn
     return Run(res, summarize(res, sc), sc, run, loop)
 
 
+def _api_number(value, key: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+    """A keyword of the Python API: a finite real, positive or non-negative if asked."""
+    from wmr_codegen.tomlio import number
+
+    if isinstance(value, np.generic):  # numpy scalars are welcome
+        value = value.item()
+    return number(value, "wmr_codegen.simulate", key, positive=positive, nonnegative=nonnegative)
+
+
 def simulate(
     scenario: str | Path | Scenario = "example1",
     *,
@@ -557,9 +568,22 @@ def simulate(
     """
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import build_controller
-    from wmr_codegen.params import load_params
+    from wmr_codegen.params import load_params, validate_params
     from wmr_codegen.sim.scenario import load_scenario
 
+    # The same checks as the command line, naming the keyword.
+    _api_number(slip_scale, "slip_scale", nonnegative=True)
+    _api_number(rate, "rate", positive=True)
+    for name, value in (("tau_max", tau_max), ("duration", duration)):
+        if value is not None:
+            _api_number(value, name, positive=name == "duration", nonnegative=True)
+    for v in noise:
+        _api_number(v, "noise", nonnegative=True)
+    for name, vec in (("tau_dist", tau_dist), ("initial_pose", initial_pose)):
+        for v in vec or ():
+            _api_number(v, name)
+    if isinstance(params, Mapping):
+        params = validate_params(params, "wmr_codegen.simulate(params=...)")
     m = model if isinstance(model, Model) else Model.load(model)
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if duration is not None:

@@ -34,14 +34,19 @@ def plot_success_vs_factors(df, spec: Spec, path: Path) -> bool:
     cols = min(3, len(swept))
     rows = -(-len(swept) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), squeeze=False)
+    # Distinct markers and dashes, largest first, so that controllers with equal rates stay visible.
+    styles = [("o", "-", 6), ("s", "--", 5), ("^", "-.", 4), ("v", ":", 3), ("D", "-", 2.5)]
     for ax, col in zip(axes.flat, swept):
         edges = _bins(df[col].to_numpy())
         mid = 0.5 * (edges[1:] + edges[:-1])
-        for name, g in df.groupby("controller", sort=False):
+        for k, (name, g) in enumerate(df.groupby("controller", sort=False)):
             idx = np.clip(np.digitize(g[col].to_numpy(), edges) - 1, 0, len(mid) - 1)
             rate = [g["success"].to_numpy()[idx == i].mean() if np.any(idx == i) else np.nan for i in range(len(mid))]
-            ax.plot(mid, rate, "o-", label=name, ms=3)
+            marker, dash, size = styles[k % len(styles)]
+            ax.plot(mid, rate, marker=marker, ls=dash, label=name, ms=size, lw=1.2, mfc="none" if k % 2 else None)
         ax.set(xlabel=_label(col), ylabel="success rate", ylim=(-0.05, 1.05))
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3))
+        ax.locator_params(axis="x", nbins=5)
         ax.grid(alpha=0.3)
     for ax in list(axes.flat)[len(swept):]:
         ax.axis("off")
@@ -62,7 +67,7 @@ def plot_heatmap(df, spec: Spec, path: Path) -> bool:
     if mx not in spec.swept() or sy not in spec.swept():
         return False
     ctrls = list(dict.fromkeys(df["controller"]))
-    fig, axes = plt.subplots(1, len(ctrls), figsize=(4.6 * len(ctrls), 3.8), squeeze=False)
+    fig, axes = plt.subplots(1, len(ctrls), figsize=(4.6 * len(ctrls), 4.0), squeeze=False, layout="constrained")
     ex, ey = _bins(df[mx].to_numpy()), _bins(df[sy].to_numpy())
     err = _err(df).clip(upper=1e3).to_numpy()
     finite = err[np.isfinite(err) & (err > 0)]
@@ -79,9 +84,12 @@ def plot_heatmap(df, spec: Spec, path: Path) -> bool:
                 sel = (ix == i) & (iy == j)
                 if sel.any():
                     grid[j, i] = np.median(e[sel])
-        im = ax.pcolormesh(ex, ey, np.where(np.isfinite(grid), grid, vmax), norm=LogNorm(vmin, vmax), cmap="viridis")
+        # An empty bin stays blank (hatched); a diverged run counts as the top of the scale (err is inf, clipped).
+        ax.set_facecolor("white")
+        ax.fill_between([ex[0], ex[-1]], ey[0], ey[-1], hatch="//", facecolor="none", edgecolor="0.8", lw=0)
+        im = ax.pcolormesh(ex, ey, np.ma.masked_invalid(grid), norm=LogNorm(vmin, vmax), cmap="viridis")
         ax.set(xlabel="m_c factor", ylabel="slip factor on (31)", title=name)
-    fig.colorbar(im, ax=axes.ravel().tolist(), label="median steady-state max|e| (m); diverged = top of scale")
+    fig.colorbar(im, ax=axes.ravel().tolist(), label="median steady-state max|e| (m); diverged = top; hatched = no run")
     fig.suptitle(f"{spec.name}: steady-state error over mass x slip")
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
