@@ -7,7 +7,6 @@ and unchanged memory. Kahan: over 10^6 steps the float adaptive gains follow dou
 """
 from __future__ import annotations
 
-import ctypes
 
 import numpy as np
 import pytest

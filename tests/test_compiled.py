@@ -1,6 +1,7 @@
 """The compiled closed loop: CasADi's RK4, compiled = SX, in-loop metrics = summarize, cache, fallback."""
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -11,8 +12,28 @@ from wmr_codegen.sim import compiled
 from wmr_codegen.sim.compiled import ClosedLoop, RunInputs, run_one
 from wmr_codegen.sim.plant import parametric_functions
 from wmr_codegen.sim.results import summarize
-from wmr_codegen.sim.runner import plant_step_function, plant_step_rk4_by_hand, simulate_sampled
-from wmr_codegen.sim.scenario import load_scenario
+from wmr_codegen.sim.runner import plant_step_function, simulate_sampled
+from wmr_codegen.sim.scenario import Scenario, load_scenario
+
+
+def plant_step_rk4_by_hand(model: Model, scenario: Scenario, dt: float, substeps: int) -> ca.Function:
+    """The hand-written RK4 that plant_step_function replaced: the reference of its test."""
+    x, tau, t = ca.SX.sym("x", 5), ca.SX.sym("tau", 2), ca.SX.sym("t")
+    dist = ca.DM(scenario.tau_dist)
+    h = dt / substeps
+
+    def f(xx, tt):
+        return model.functions["xdot"](xx, tau, scenario.slip_values(tt), scenario.slip_values(tt, 1), dist)
+
+    xx = x
+    for i in range(substeps):
+        ti = t + i * h
+        k1 = f(xx, ti)
+        k2 = f(xx + h / 2 * k1, ti + h / 2)
+        k3 = f(xx + h / 2 * k2, ti + h / 2)
+        k4 = f(xx + h * k3, ti + h)
+        xx = xx + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("plant_step", [x, tau, t], [xx], ["x", "tau", "t"], ["x_next"])
 
 
 @pytest.fixture(scope="module")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import os
 import shutil
 import subprocess
 import tempfile
@@ -27,11 +28,23 @@ class CompileError(RuntimeError):
     pass
 
 
+def find_compiler() -> str | None:
+    """$CC if set, else cc, gcc or clang on PATH; None if there is none."""
+    cc = os.environ.get("CC")
+    if cc:
+        return shutil.which(cc)
+    for name in ("cc", "gcc", "clang"):
+        if shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
 def compiler() -> str:
-    for cc in ("cc", "gcc", "clang"):
-        if shutil.which(cc):
-            return cc
-    raise CompileError("no C compiler (cc, gcc or clang) on PATH")
+    """The C compiler of find_compiler(), or CompileError."""
+    cc = find_compiler()
+    if cc is None:
+        raise CompileError("no C compiler (cc, gcc or clang, or $CC) on PATH")
+    return cc
 
 
 def compile_shared(c_dir: Path, precision: str, out_dir: Path | None = None) -> Path:

@@ -6,7 +6,6 @@ and the previous contents of the directory are never lost.
 """
 from __future__ import annotations
 
-import errno
 import json
 import os
 import shutil

@@ -34,7 +34,6 @@ import ctypes
 import dataclasses
 import hashlib
 import os
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -46,8 +45,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from wmr_codegen.controller.core import N_DIAG, Controller, desired_velocity_function
+from wmr_codegen.controller.core import Controller, desired_velocity_function
 from wmr_codegen.model import Model
+from wmr_codegen.cbuild import find_compiler
 from wmr_codegen.sim.plant import parametric_functions, rk4_step
 from wmr_codegen.sim.runner import SimResult, _sampled_result
 from wmr_codegen.sim.scenario import Scenario
@@ -85,17 +85,6 @@ def cache_dir() -> Path:
         os.path.expanduser("~/Library/Caches") if sys.platform == "darwin" else os.path.expanduser("~/.cache")
     )
     return Path(base) / "wmr-codegen" / "closed-loop"
-
-
-def find_compiler() -> str | None:
-    """$CC if set, else cc, gcc or clang on PATH; None if there is none."""
-    cc = os.environ.get("CC")
-    if cc:
-        return shutil.which(cc)
-    for name in ("cc", "gcc", "clang"):
-        if shutil.which(name):
-            return shutil.which(name)
-    return None
 
 
 class _CFunction:
@@ -205,7 +194,6 @@ class ClosedLoop:
         n_par = self.n_par
         x, mem, k = ca.SX.sym("x", 5), ca.SX.sym("mem", ctl.n_mem), ca.SX.sym("k")
         noise, th = ca.SX.sym("noise", NOISE_ROWS), ca.SX.sym("theta", self.n_theta)
-        params, slip_scale, tau_dist = th[:n_par], th[n_par], th[n_par + 1 : n_par + 3]
         tau_max, ss_from = th[n_par + 3], th[n_par + 4]
         t = k * dt  # equals numpy's arange(n) * dt bit for bit
         ref = sc.ref(t)

@@ -70,26 +70,6 @@ def plant_step_function(model: Model, scenario: Scenario, dt: float, substeps: i
     return ca.Function("plant_step", [x, tau, t], [step(x, tau, t, ca.SX(0, 1))], ["x", "tau", "t"], ["x_next"])
 
 
-def plant_step_rk4_by_hand(model: Model, scenario: Scenario, dt: float, substeps: int) -> ca.Function:
-    """The hand-written RK4 that plant_step_function replaced; kept as the reference of its test."""
-    x, tau, t = ca.SX.sym("x", 5), ca.SX.sym("tau", 2), ca.SX.sym("t")
-    dist = ca.DM(scenario.tau_dist)
-    h = dt / substeps
-
-    def f(xx, tt):
-        return model.functions["xdot"](xx, tau, scenario.slip_values(tt), scenario.slip_values(tt, 1), dist)
-
-    xx = x
-    for i in range(substeps):
-        ti = t + i * h
-        k1 = f(xx, ti)
-        k2 = f(xx + h / 2 * k1, ti + h / 2)
-        k3 = f(xx + h / 2 * k2, ti + h / 2)
-        k4 = f(xx + h * k3, ti + h)
-        xx = xx + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("plant_step", [x, tau, t], [xx], ["x", "tau", "t"], ["x_next"])
-
-
 def _gains(mem_or_adapt: np.ndarray, n_sigma: int) -> np.ndarray:
     W = mem_or_adapt[2 : 2 + 2 * n_sigma]
     return np.vstack([mem_or_adapt[0], mem_or_adapt[1], np.sqrt(np.sum(W**2, axis=0))])
