@@ -153,7 +153,8 @@ def test_the_library_is_cached_and_a_second_build_does_not_compile(model, tuned,
     assert first.compile_s > 0 and first.library.parent == tmp_path / "cache"
     second = ClosedLoop(model, tuned, sc)
     assert second.compile_s == 0 and second.library == first.library
-    assert [p.name for p in (tmp_path / "cache").iterdir()] == [first.library.name]  # no build left-overs
+    # The library and its sidecar, no build left-overs.
+    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == [first.library.with_suffix(".json").name, first.library.name]
     assert compiled.cache_dir() == tmp_path / "cache"
 
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
@@ -23,27 +22,10 @@ import numpy as np
 from wmr_codegen.controller.core import N_DIAG, Controller
 from wmr_codegen.model import Model
 from wmr_codegen.sim.scenario import Scenario
+from wmr_codegen.sim.series import SimResult, _gains, _sampled_result  # noqa: F401 (re-exported)
 
 INTEGRATORS = ("cvodes", "idas", "rk", "collocation")
 Progress = Callable[[float], None]
-
-
-@dataclass
-class SimResult:
-    """Time series of one run; column k is the sample at t[k]."""
-
-    t: np.ndarray
-    x: np.ndarray  # 5 x n plant state
-    tau: np.ndarray  # 2 x n commanded torque
-    tau_applied: np.ndarray  # 2 x n after the plant's actuator limit
-    diag: np.ndarray  # 9 x n, see controller.core.DIAG_NAMES
-    gains: np.ndarray  # 3 x n: Gamma_hat, gamma_hat, |W_hat|_F
-    mode: str
-    wall_s: float
-    t_reached: float
-    status: str = "ok"  # ok | stopped
-    message: str = ""
-    meta: dict = field(default_factory=dict)
 
 
 def _clip(tau, tau_max: float):
@@ -70,43 +52,17 @@ def plant_step_function(model: Model, scenario: Scenario, dt: float, substeps: i
     return ca.Function("plant_step", [x, tau, t], [step(x, tau, t, ca.SX(0, 1))], ["x", "tau", "t"], ["x_next"])
 
 
-def _gains(mem_or_adapt: np.ndarray, n_sigma: int) -> np.ndarray:
-    W = mem_or_adapt[2 : 2 + 2 * n_sigma]
-    return np.vstack([mem_or_adapt[0], mem_or_adapt[1], np.sqrt(np.sum(W**2, axis=0))])
-
-
 def simulate_sampled(
     model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0, substeps: int = 1
 ) -> SimResult:
-    """Sampled-data closed loop, the whole horizon in one mapaccum call."""
-    dt = 1.0 / rate
-    n = int(round(scenario.duration * rate))
-    plant = plant_step_function(model, scenario, dt, substeps)
-    x, mem, t = ca.SX.sym("x", 5), ca.SX.sym("mem", controller.n_mem), ca.SX.sym("t")
-    tau, mem_next, diag = controller.step(x, scenario.ref(t), mem, dt)
-    applied = _clip(tau, scenario.tau_max)
-    z_next = ca.vertcat(plant(x, applied, t), mem_next)
-    out = ca.vertcat(x, tau, applied, diag, mem[:2 + 2 * controller.config.n_sigma])
-    F = ca.Function("closed_loop_sample", [ca.vertcat(x, mem), t], [z_next, out])
-    times = np.arange(n) * dt
-    t0 = time.perf_counter()
-    Z, Y = F.mapaccum(n)(np.r_[scenario.initial_state(), controller.mem0], ca.DM(times).T)
-    wall = time.perf_counter() - t0
-    return _sampled_result(np.array(Y), times, controller, wall, "sampled", {"rate": rate, "substeps": substeps, "controller_impl": "casadi"})
+    """Sampled-data closed loop: the loop definition (wmr_codegen.loop) in CasADi's SX virtual machine."""
+    from wmr_codegen.sim.compiled import ClosedLoop, RunInputs, _neutral
 
-
-def _sampled_result(Y: np.ndarray, times, controller: Controller, wall: float, mode: str, meta: dict) -> SimResult:
-    x, tau, applied = Y[0:5], Y[5:7], Y[7:9]
-    diag = Y[9 : 9 + N_DIAG]
-    gains = _gains(Y[9 + N_DIAG :], controller.config.n_sigma)
-    finite = np.all(np.isfinite(Y), axis=0)
-    status, msg, reached = "ok", "", float(times[-1])
-    if not finite.all():
-        k = int(np.argmin(finite))
-        status, msg, reached = "stopped", f"non-finite state at t = {times[k]:.4f} s", float(times[max(k - 1, 0)])
-        keep = slice(0, k)
-        x, tau, applied, diag, gains, times = x[:, keep], tau[:, keep], applied[:, keep], diag[:, keep], gains[:, keep], times[keep]
-    return SimResult(times, x, tau, applied, diag, gains, mode, wall, reached, status, msg, meta)
+    loop = ClosedLoop(model, controller, _neutral(scenario), rate=rate, substeps=substeps, backend="sx")
+    run = RunInputs(tau_max=scenario.tau_max, tau_dist=scenario.tau_dist, initial_pose=scenario.initial_pose)
+    res = loop.run_full(run)
+    res.meta.pop("backend", None)
+    return res
 
 
 def simulate_sil(
@@ -120,38 +76,23 @@ def simulate_sil(
     progress: Progress | None = None,
     stepper=None,
 ) -> SimResult:
-    """Software in the loop: the compiled C controller drives the CasADi plant.
+    """Software in the loop: the loop definition's stages with the compiled C controller in its place.
 
     `stepper`, when given, replaces the library compiled from c_dir: any object with
     mem() and step(meas, ref, dt) -> (tau, diag), such as the PIL target (wmr_codegen.pil).
     """
     from wmr_codegen.cbuild import load_controller
+    from wmr_codegen.loop.executors import run_stages
+    from wmr_codegen.sim.compiled import ClosedLoop, RunInputs, _neutral
 
     lib = stepper if stepper is not None else load_controller(c_dir, precision, controller.n_mem, N_DIAG)
-    dt = 1.0 / rate
-    n = int(round(scenario.duration * rate))
-    plant = plant_step_function(model, scenario, dt, substeps)
-    ref_f = ca.Function("ref", [t := ca.SX.sym("t")], [scenario.ref(t)])
-    times = np.arange(n) * dt
-    refs = np.array(ref_f.map(n)(ca.DM(times).T))
-    x = np.array(scenario.initial_state(), dtype=float)
-    n_w = 2 + 2 * controller.config.n_sigma
-    Y = np.empty((9 + N_DIAG + n_w, n))
+    loop = ClosedLoop(model, controller, _neutral(scenario), rate=rate, substeps=substeps, backend="sx")
+    run = RunInputs(tau_max=scenario.tau_max, tau_dist=scenario.tau_dist)
     t0 = time.perf_counter()
-    for k in range(n):
-        mem = lib.mem()
-        tau, diag = lib.step(x, refs[:, k], dt)
-        applied = tau if scenario.tau_max <= 0 else np.clip(tau, -scenario.tau_max, scenario.tau_max)
-        Y[:, k] = np.r_[x, tau, applied, diag, mem[:n_w]]
-        x = np.array(plant(x, applied, times[k])).ravel()
-        if progress and k % 1000 == 0:
-            progress(k / n)
-        if not np.all(np.isfinite(x)):
-            Y = Y[:, : k + 1]
-            break
+    Y = run_stages(loop.definition, lib, loop.theta(run), scenario.initial_state(), loop.n, progress=progress)
     wall = time.perf_counter() - t0
-    return _sampled_result(Y, times[: Y.shape[1]], controller, wall, f"sil-{precision}",
-                          {"rate": rate, "substeps": substeps, "controller_impl": "c" if precision == "double" else "c-float"})
+    return _sampled_result(Y, loop.times[: Y.shape[1]], controller, wall, f"sil-{precision}",
+                           {"rate": rate, "substeps": substeps, "controller_impl": "c" if precision == "double" else "c-float"})
 
 
 def integrator_options(name: str, chunk: float, max_steps: int) -> dict:

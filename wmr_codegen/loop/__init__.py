@@ -1,0 +1,1 @@
+"""One closed loop: the sample defined once (definition), and the executors that run it."""

@@ -1,0 +1,140 @@
+"""The closed-loop sample, defined once: sensors -> controller -> actuator clip -> plant.
+
+Every executor runs this definition (wmr_codegen.loop.executors): the SX
+virtual machine and the compiled lane library run `sample`, the composition
+of the stages; the C controller in the loop (SIL) and the target over the PIL
+link run the same stages one by one with their own controller in the
+controller's place. A new stage is added here, once, and every executor and
+the sweep get it.
+
+Signals of one sample k (t_k = k dt):
+
+  x       plant state [x_M, y_M, theta, phi_R', phi_L'] (the truth)
+  noise   the sensor stage's random draws at k (NOISE_ROWS values)
+  meas    what the controller sees: sensors(x, noise)
+  ref     [x_D, y_D, x_D', y_D'] of the scenario at t_k
+  mem     the controller's memory (adaptive states of (15), (20), (23), ...)
+  tau     the commanded torque; applied = clip(tau, tau_max)
+  theta   run-time inputs: [plant parameters (Table 1 keys), slip scale, tau_dist (2), tau_max, steady_state_from]
+
+and the lane state s = [x, mem, acc], with acc the in-loop figures of
+summary.json (loop.accumulator). The recorded y is
+[x, tau, applied, e_true, diag[2:], mem[:n_w]]: e_true is the tracking error of
+the plant's true pose, not of the measurement.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from wmr_codegen.controller.core import N_DIAG, Controller, desired_velocity_function
+from wmr_codegen.loop import accumulator
+from wmr_codegen.model import Model
+from wmr_codegen.sim.plant import parametric_functions, rk4_step
+from wmr_codegen.sim.scenario import Scenario
+
+NOISE_ROWS = 5  # white noise on x_M, y_M, theta, phi_R', phi_L'
+N_X = 5
+THETA_TAIL = ("slip_scale", "tau_dist_R", "tau_dist_L", "tau_max", "steady_state_from")
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Sizes and named slices of one loop's vectors (what an executor needs without the graph)."""
+
+    n_x: int
+    n_mem: int
+    n_acc: int
+    n_noise: int
+    n_theta: int
+    n_q: int
+    n_y: int
+    n_w: int
+    param_keys: tuple[str, ...]
+
+    @property
+    def n_s(self) -> int:
+        return self.n_x + self.n_mem + self.n_acc
+
+    def to_dict(self) -> dict:
+        return {**self.__dict__, "param_keys": list(self.param_keys)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Layout":
+        return cls(**{**d, "param_keys": tuple(d["param_keys"])})
+
+
+class LoopDefinition:
+    """The stages of one (model, controller, scenario signals, rate) and their composition."""
+
+    def __init__(self, model: Model, controller: Controller, scenario: Scenario, rate: float, substeps: int = 1):
+        self.model, self.controller, self.scenario = model, controller, scenario
+        self.rate, self.dt, self.substeps = float(rate), 1.0 / float(rate), substeps
+        fns, self.param_keys = parametric_functions(model)
+        n_par = len(self.param_keys)
+        self.n_par = n_par
+        self.n_w = 2 + 2 * controller.config.n_sigma
+        dt, sc = self.dt, scenario
+        x, tau, k = ca.SX.sym("x", N_X), ca.SX.sym("tau", 2), ca.SX.sym("k")
+        noise, th = ca.SX.sym("noise", NOISE_ROWS), ca.SX.sym("theta", n_par + len(THETA_TAIL))
+        t = k * dt  # equals numpy's arange(n) * dt bit for bit
+
+        # -- the stages ----------------------------------------------------------------------
+        self.reference = ca.Function("reference", [k], [sc.ref(t)], ["k"], ["ref"])
+        # Sensors: today the exact state plus white noise (noise = 0 is the ideal sensor).
+        self.sensors = ca.Function("sensors", [x, noise], [x + noise], ["x", "noise"], ["meas"])
+        self.clip = ca.Function("clip", [tau, th], [ca.if_else(th[n_par + 3] > 0, ca.fmin(ca.fmax(tau, -th[n_par + 3]), th[n_par + 3]), tau)],
+                                ["tau", "theta"], ["applied"])
+
+        def xdot(xx, uu, tt, p):
+            slip = p[n_par] * sc.slip_values(tt), p[n_par] * sc.slip_values(tt, 1)
+            return fns["xdot"](p[:n_par], xx, uu, *slip, p[n_par + 1 : n_par + 3])
+
+        rk4 = rk4_step(xdot, n_par + 3, dt, substeps)
+        self.plant = ca.Function("plant", [x, tau, k, th], [rk4(x, tau, t, th[: n_par + 3])], ["x", "applied", "k", "theta"], ["x_next"])
+        mem, ref = ca.SX.sym("mem", controller.n_mem), ca.SX.sym("ref", 4)
+        _, e_true = desired_velocity_function(model, controller.config)(x[:3], ref[:2], ref[2:], mem[0])
+        self.truth_error = ca.Function("truth_error", [x, ref, mem], [e_true], ["x", "ref", "mem"], ["e"])
+        self._compose()
+
+    def _compose(self) -> None:
+        """sample(s, k, noise, theta, q) -> (s_next, y): the stages in order, and the figures."""
+        ctl, n_par = self.controller, self.n_par
+        n_mem, n_acc = ctl.n_mem, accumulator.N_ACC
+        s, k = ca.SX.sym("s", N_X + n_mem + n_acc), ca.SX.sym("k")
+        noise, th = ca.SX.sym("noise", NOISE_ROWS), ca.SX.sym("theta", n_par + len(THETA_TAIL))
+        x, mem, acc = s[:N_X], s[N_X : N_X + n_mem], s[N_X + n_mem :]
+        ref = self.reference(k)
+        meas = self.sensors(x, noise)
+        tau, mem_next, diag = ctl.step(meas, ref, mem, self.dt)
+        applied = self.clip(tau, th)
+        x_next = self.plant(x, applied, k, th)
+        diag = ca.vertcat(self.truth_error(x, ref, mem), diag[2:])
+        y = ca.vertcat(x, tau, applied, diag, mem[: self.n_w])
+        W = mem[2 : self.n_w]
+        gains = ca.vertcat(mem[0], mem[1], ca.sqrt(ca.sumsqr(W)))
+        acc_next = accumulator.update(acc, k * self.dt, accumulator.all_finite(y), tau, applied, diag[0:2], diag[4:6],
+                                      diag[8], gains, th[n_par + 3], th[n_par + 4])
+        s_next = ca.vertcat(x_next, mem_next, acc_next)
+        # What depends on theta alone (the plant's parameter arithmetic) is computed once per
+        # run, not once per sample; shared subexpressions once per sample.
+        (s_next, y), q_syms, q_exprs = ca.extract_parametric([s_next, y], th)
+        q = ca.vertcat(*q_syms)
+        self.derived = ca.Function("wmr_cl_derived", [th], [ca.vertcat(*q_exprs)], ["theta"], ["q"])
+        s_next, y = ca.cse([s_next, y])
+        self.sample = ca.Function("wmr_cl_sample", [s, k, noise, th, q], [s_next, y],
+                                  ["s", "k", "noise", "theta", "q"], ["s_next", "y"])
+        self.layout = Layout(N_X, n_mem, n_acc, NOISE_ROWS, th.numel(), q.numel(), y.numel(), self.n_w, tuple(self.param_keys))
+
+    def initial_state(self, pose: tuple[float, float, float]) -> np.ndarray:
+        """s at k = 0 for an initial pose: the scenario's wheel speeds, the controller's memory, fresh figures."""
+        return initial_state(pose, self.scenario, self.controller.mem0)
+
+
+def initial_state(pose, scenario: Scenario, mem0: np.ndarray) -> np.ndarray:
+    return np.r_[np.asarray(pose, float), scenario.initial_wheel_speeds, mem0, accumulator.ACC0]
+
+
+N_Y_FIXED = N_X + 4 + N_DIAG  # x, tau, applied, diag: then mem[:n_w]

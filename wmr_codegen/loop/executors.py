@@ -1,0 +1,135 @@
+"""The executors of the one loop definition (loop.definition).
+
+- `SXExecutor`: CasADi's SX virtual machine, `sample` under `mapaccum` (no compiler needed);
+- `compiled_entry`: the lane library of `sample` (loop.lanes_c, templates/loop_driver.c),
+  from the input-keyed cache (loop.library) or built into it;
+- `run_stages`: the stages one sample at a time from Python, with another controller in the
+  controller's place: the exported C (SIL) or the target over the PIL link.
+
+All of them take the same run-time inputs (theta, the initial lane state, the
+sensor draws) and give the same y layout, so a result does not depend on the
+executor beyond rounding; the tests state the bounds.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable
+from typing import Protocol
+
+import casadi as ca
+import numpy as np
+
+from wmr_codegen.controller.config import ControllerConfig
+from wmr_codegen.loop import lanes_c, library
+from wmr_codegen.loop.definition import LoopDefinition
+from wmr_codegen.model import Model
+from wmr_codegen.sim.scenario import Scenario
+
+
+def key_inputs(model: Model, config: ControllerConfig, scenario: Scenario, rate: float, substeps: int,
+               lanes: int, isa: str, cc: str, vmath: str = "libm") -> dict:
+    """Everything the compiled loop is a function of (the cache key), without building a graph."""
+    from wmr_codegen.sim.plant import MODULE
+    import hashlib
+    from pathlib import Path
+
+    source = (Path(model.source) / MODULE).read_bytes()
+    return {
+        "code": library.code_fingerprint(),
+        "model_source_sha256": hashlib.sha256(source).hexdigest(),
+        "model_params": {k: float(v) for k, v in sorted(model.params.items())},
+        "config": json.loads(json.dumps(config.to_dict(), sort_keys=True)),
+        "signals": {"target": [dataclasses.asdict(s) for s in scenario.target], "slip": [dataclasses.asdict(s) for s in scenario.slip]},
+        "rate": float(rate), "substeps": int(substeps), "lanes": int(lanes), "isa": isa,
+        "vmath": vmath, "casadi": ca.__version__, "compiler": library.compiler_identity(cc),
+        "flags": library.flags(lanes, isa), "libs": ["-lmvec", "-lm"] if vmath == "libmvec" else ["-lm"],
+    }
+
+
+def render_c(defn: LoopDefinition, lanes: int, title: str, vmath: str = "libm") -> tuple[str, dict]:
+    """The lane library's C and the sidecar facts an executor needs without the graph."""
+    from wmr_codegen.cexport import render_template
+    from wmr_codegen.provenance import tool_versions
+
+    lay = defn.layout
+    sample = lanes_c.emit_function(defn.sample, "wmr_cl_sample", lanes, shared=frozenset({1}))
+    derived = lanes_c.emit_function(defn.derived, "wmr_cl_derived", lanes)
+    text = render_template(
+        "loop_driver.c", version=tool_versions()["wmr-codegen"], title=title, lanes=lanes, prelude=lanes_c.prelude(lanes, vmath),
+        n_s=lay.n_s, n_theta=lay.n_theta, n_q=lay.n_q, n_noise=lay.n_noise, n_y=lay.n_y, derived=derived.code, sample=sample.code,
+    )
+    facts = {"layout": lay.to_dict(), "mem0": defn.controller.mem0.tolist(),
+             "instructions": {"per_lane": sample.n_lane, "shared": sample.n_shared}}
+    return text, facts
+
+
+def compiled_entry(inputs: dict, cc: str, definition: Callable[[], LoopDefinition], title: str) -> library.Entry:
+    """The cached library for `inputs`, or a new one built from definition() (called only on a miss)."""
+    entry = library.lookup(inputs)
+    if entry is None:
+        entry = library.build(inputs, cc, lambda: render_c(definition(), inputs["lanes"], title, inputs["vmath"]))
+    return entry
+
+
+class SXExecutor:
+    """`sample` in CasADi's virtual machine: one mapaccum over the horizon per run."""
+
+    def __init__(self, defn: LoopDefinition):
+        self.defn = defn
+        self._horizons: dict[int, ca.Function] = {}
+
+    def run(self, theta: np.ndarray, state: np.ndarray, n: int, noise: np.ndarray | None = None,
+            record: bool = False, threads: int = 1) -> tuple[np.ndarray, np.ndarray | None]:
+        """The LaneLibrary.run contract, run by run."""
+        if n not in self._horizons:
+            self._horizons[n] = self.defn.sample.mapaccum(n)
+        F, lay = self._horizons[n], self.defn.layout
+        K = ca.DM(np.arange(n, dtype=float)).T
+        R = theta.shape[1]
+        out_s, out_y = np.empty_like(state, dtype=float), (np.empty((n, lay.n_y, R)) if record else None)
+        for r in range(R):
+            q = self.defn.derived(theta[:, r])
+            nz = np.zeros((lay.n_noise, n)) if noise is None else noise[:, :, r].T
+            S, Y = F(state[:, r], K, nz, theta[:, r], q)
+            out_s[:, r] = np.array(S[:, -1]).ravel() if n else state[:, r]
+            if record:
+                out_y[:, :, r] = np.array(Y).T
+        return out_s, out_y
+
+
+class ControllerStage(Protocol):
+    """What takes the controller's place in `run_stages`: the C API (cbuild) or the PIL target."""
+
+    def mem(self) -> np.ndarray: ...
+
+    def step(self, meas: np.ndarray, ref: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def run_stages(defn: LoopDefinition, controller: ControllerStage, theta: np.ndarray, x0: np.ndarray, n: int,
+               noise: np.ndarray | None = None, progress: Callable[[float], None] | None = None) -> np.ndarray:
+    """y (n_y, n') of one run with `controller` in the controller stage; n' < n if the state stopped being finite."""
+    lay, dt = defn.layout, defn.dt
+    K = np.arange(n, dtype=float)
+    refs = np.array(defn.reference.map(n)(ca.DM(K).T)) if n else np.zeros((4, 0))
+    meas_all = np.zeros((n, lay.n_noise)) if noise is None else noise
+    # The stages around the controller: the sensors before it; the clip, the true error and
+    # the plant after it, in one call.
+    xs, nzs, ths, taus, mems, ks, refs_s = (ca.SX.sym(nm, m) for nm, m in (
+        ("x", lay.n_x), ("noise", lay.n_noise), ("theta", lay.n_theta), ("tau", 2), ("mem", lay.n_mem), ("k", 1), ("ref", 4)))
+    after = ca.Function("after", [xs, taus, mems, ks, refs_s, ths],
+                        [defn.clip(taus, ths), defn.truth_error(xs, refs_s, mems), defn.plant(xs, defn.clip(taus, ths), ks, ths)])
+    x = np.asarray(x0, float)
+    Y = np.empty((lay.n_y, n))
+    for k in range(n):
+        mem = controller.mem()
+        meas = np.array(defn.sensors(x, meas_all[k])).ravel()
+        tau, diag = controller.step(meas, refs[:, k], dt)
+        applied, e, x_next = after(x, tau, mem, K[k], refs[:, k], theta)
+        Y[:, k] = np.r_[x, tau, np.array(applied).ravel(), np.array(e).ravel(), diag[2:], mem[: lay.n_w]]
+        x = np.array(x_next).ravel()
+        if progress and k % 1000 == 0:
+            progress(k / n)
+        if not np.all(np.isfinite(x)):
+            return Y[:, : k + 1]
+    return Y

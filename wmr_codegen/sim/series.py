@@ -1,0 +1,45 @@
+"""The time series of one closed-loop run, whichever executor produced it."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from wmr_codegen.controller.core import N_DIAG, Controller
+
+
+@dataclass
+class SimResult:
+    """Time series of one run; column k is the sample at t[k]."""
+
+    t: np.ndarray
+    x: np.ndarray  # 5 x n plant state
+    tau: np.ndarray  # 2 x n commanded torque
+    tau_applied: np.ndarray  # 2 x n after the plant's actuator limit
+    diag: np.ndarray  # 9 x n, see controller.core.DIAG_NAMES
+    gains: np.ndarray  # 3 x n: Gamma_hat, gamma_hat, |W_hat|_F
+    mode: str
+    wall_s: float
+    t_reached: float
+    status: str = "ok"  # ok | stopped
+    message: str = ""
+    meta: dict = field(default_factory=dict)
+
+
+def _gains(mem_or_adapt: np.ndarray, n_sigma: int) -> np.ndarray:
+    W = mem_or_adapt[2 : 2 + 2 * n_sigma]
+    return np.vstack([mem_or_adapt[0], mem_or_adapt[1], np.sqrt(np.sum(W**2, axis=0))])
+
+
+def _sampled_result(Y: np.ndarray, times, controller: Controller, wall: float, mode: str, meta: dict) -> SimResult:
+    x, tau, applied = Y[0:5], Y[5:7], Y[7:9]
+    diag = Y[9 : 9 + N_DIAG]
+    gains = _gains(Y[9 + N_DIAG :], controller.config.n_sigma)
+    finite = np.all(np.isfinite(Y), axis=0)
+    status, msg, reached = "ok", "", float(times[-1])
+    if not finite.all():
+        k = int(np.argmin(finite))
+        status, msg, reached = "stopped", f"non-finite state at t = {times[k]:.4f} s", float(times[max(k - 1, 0)])
+        keep = slice(0, k)
+        x, tau, applied, diag, gains, times = x[:, keep], tau[:, keep], applied[:, keep], diag[:, keep], gains[:, keep], times[keep]
+    return SimResult(times, x, tau, applied, diag, gains, mode, wall, reached, status, msg, meta)
