@@ -10,12 +10,13 @@ the sweep get it.
 Signals of one sample k (t_k = k dt):
 
   x       plant state [x_M, y_M, theta, phi_R', phi_L'] (the truth)
-  noise   the sensor stage's random draws at k (NOISE_ROWS values)
+  noise   the sensor stage's standard normal draws at k (NOISE_ROWS values)
   meas    what the controller sees: sensors(x, noise)
   ref     [x_D, y_D, x_D', y_D'] of the scenario at t_k
   mem     the controller's memory (adaptive states of (15), (20), (23), ...)
   tau     the commanded torque; applied = clip(tau, tau_max)
-  theta   run-time inputs: [plant parameters (Table 1 keys), slip scale, tau_dist (2), tau_max, steady_state_from]
+  theta   run-time inputs: [plant parameters (Table 1 keys), slip scale, tau_dist (2), tau_max,
+          steady_state_from, noise standard deviations (position, heading, wheel speed)]
 
 and the lane state s = [x, mem, acc], with acc the in-loop figures of
 summary.json (loop.accumulator). The recorded y is
@@ -37,7 +38,8 @@ from wmr_codegen.sim.scenario import Scenario
 
 NOISE_ROWS = 5  # white noise on x_M, y_M, theta, phi_R', phi_L'
 N_X = 5
-THETA_TAIL = ("slip_scale", "tau_dist_R", "tau_dist_L", "tau_max", "steady_state_from")
+THETA_TAIL = ("slip_scale", "tau_dist_R", "tau_dist_L", "tau_max", "steady_state_from",
+              "noise_position", "noise_heading", "noise_wheel_speed")
 
 
 @dataclass(frozen=True)
@@ -83,8 +85,11 @@ class LoopDefinition:
 
         # -- the stages ----------------------------------------------------------------------
         self.reference = ca.Function("reference", [k], [sc.ref(t)], ["k"], ["ref"])
-        # Sensors: today the exact state plus white noise (noise = 0 is the ideal sensor).
-        self.sensors = ca.Function("sensors", [x, noise], [x + noise], ["x", "noise"], ["meas"])
+        # Sensors: today the exact state plus white noise, the draws scaled by theta's standard
+        # deviations (zero deviations are the ideal sensor).
+        p0 = n_par + 5
+        scale = ca.vertcat(th[p0], th[p0], th[p0 + 1], th[p0 + 2], th[p0 + 2])
+        self.sensors = ca.Function("sensors", [x, noise, th], [x + noise * scale], ["x", "noise", "theta"], ["meas"])
         self.clip = ca.Function("clip", [tau, th], [ca.if_else(th[n_par + 3] > 0, ca.fmin(ca.fmax(tau, -th[n_par + 3]), th[n_par + 3]), tau)],
                                 ["tau", "theta"], ["applied"])
 
@@ -107,7 +112,7 @@ class LoopDefinition:
         noise, th = ca.SX.sym("noise", NOISE_ROWS), ca.SX.sym("theta", n_par + len(THETA_TAIL))
         x, mem, acc = s[:N_X], s[N_X : N_X + n_mem], s[N_X + n_mem :]
         ref = self.reference(k)
-        meas = self.sensors(x, noise)
+        meas = self.sensors(x, noise, th)
         tau, mem_next, diag = ctl.step(meas, ref, mem, self.dt)
         applied = self.clip(tau, th)
         x_next = self.plant(x, applied, k, th)

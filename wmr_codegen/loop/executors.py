@@ -79,7 +79,7 @@ class SXExecutor:
         self.defn = defn
         self._horizons: dict[int, ca.Function] = {}
 
-    def run(self, theta: np.ndarray, state: np.ndarray, n: int, noise: np.ndarray | None = None,
+    def run(self, theta: np.ndarray, state: np.ndarray, n: int, noise: np.ndarray | library.Draws | None = None,
             record: bool = False, threads: int = 1) -> tuple[np.ndarray, np.ndarray | None]:
         """The LaneLibrary.run contract, run by run."""
         if n not in self._horizons:
@@ -90,7 +90,14 @@ class SXExecutor:
         out_s, out_y = np.empty_like(state, dtype=float), (np.empty((n, lay.n_y, R)) if record else None)
         for r in range(R):
             q = self.defn.derived(theta[:, r])
-            nz = np.zeros((lay.n_noise, n)) if noise is None else noise[:, :, r].T
+            if noise is None:
+                nz = np.zeros((lay.n_noise, n))
+            elif callable(noise):
+                nz = np.empty((n, lay.n_noise))
+                noise(r, nz)
+                nz = nz.T
+            else:
+                nz = noise[r].T
             S, Y = F(state[:, r], K, nz, theta[:, r], q)
             out_s[:, r] = np.array(S[:, -1]).ravel() if n else state[:, r]
             if record:
@@ -108,7 +115,10 @@ class ControllerStage(Protocol):
 
 def run_stages(defn: LoopDefinition, controller: ControllerStage, theta: np.ndarray, x0: np.ndarray, n: int,
                noise: np.ndarray | None = None, progress: Callable[[float], None] | None = None) -> np.ndarray:
-    """y (n_y, n') of one run with `controller` in the controller stage; n' < n if the state stopped being finite."""
+    """y (n_y, n') of one run with `controller` in the controller stage; n' < n if the state stopped being finite.
+
+    noise: the sensor draws (n, n_noise), scaled by theta's standard deviations.
+    """
     lay, dt = defn.layout, defn.dt
     K = np.arange(n, dtype=float)
     refs = np.array(defn.reference.map(n)(ca.DM(K).T)) if n else np.zeros((4, 0))
@@ -123,7 +133,7 @@ def run_stages(defn: LoopDefinition, controller: ControllerStage, theta: np.ndar
     Y = np.empty((lay.n_y, n))
     for k in range(n):
         mem = controller.mem()
-        meas = np.array(defn.sensors(x, meas_all[k])).ravel()
+        meas = np.array(defn.sensors(x, meas_all[k], theta)).ravel()
         tau, diag = controller.step(meas, refs[:, k], dt)
         applied, e, x_next = after(x, tau, mem, K[k], refs[:, k], theta)
         Y[:, k] = np.r_[x, tau, np.array(applied).ravel(), np.array(e).ravel(), diag[2:], mem[: lay.n_w]]

@@ -133,6 +133,9 @@ def build(inputs: dict, cc: str, source: Callable[[], tuple[str, dict]]) -> Entr
     return Entry(lib, json.loads(json.dumps(meta)), time.perf_counter() - t0, True)
 
 
+Draws = Callable[[int, np.ndarray], None]
+
+
 class LaneLibrary:
     """`wmr_loop_run` of a compiled loop, called through ctypes on numpy buffers (GIL released)."""
 
@@ -145,24 +148,32 @@ class LaneLibrary:
         self.lanes = int(self._lib.wmr_loop_lanes())
         self.n_s, self.n_theta, self.n_noise, self.n_y = n_s, n_theta, n_noise, n_y
 
-    def run(self, theta: np.ndarray, state: np.ndarray, n: int, noise: np.ndarray | None = None,
+    def run(self, theta: np.ndarray, state: np.ndarray, n: int, noise: np.ndarray | Draws | None = None,
             record: bool = False, threads: int = 1) -> tuple[np.ndarray, np.ndarray | None]:
         """Runs (the columns of theta and state) over n samples: final state, and y (n, n_y, R) if record.
 
-        The columns are padded to a whole number of lanes with copies of the last run;
-        a lane's result does not depend on its neighbours.
+        noise: (R, n, n_noise) standard normal draws, or a function draws(j, out) that
+        fills run j's (called in the thread that runs it: numpy releases the GIL while it
+        draws), or None. The runs are padded to a whole number of lanes with copies of
+        the last; a lane's result does not depend on its neighbours.
         """
         R = theta.shape[1]
         width = -(-R // self.lanes) * self.lanes
         pad = lambda a: np.ascontiguousarray(np.concatenate([a, np.repeat(a[..., -1:], width - R, axis=-1)], axis=-1) if width > R else a, dtype=float)  # noqa: E731
         th, st = pad(theta), pad(state).copy()
-        nz = None if noise is None else pad(noise)
+        if noise is None or callable(noise):
+            nz = None if noise is None else np.empty((width, n, self.n_noise))
+        else:
+            nz = np.ascontiguousarray(noise[np.minimum(np.arange(width), R - 1)], dtype=float)
         y = np.empty((n, self.n_y, width)) if record else None
         blocks = width // self.lanes
         per = -(-blocks // max(1, min(threads, blocks))) * self.lanes
         spans = [(r0, min(r0 + per, width)) for r0 in range(0, width, per)]
 
         def call(span: tuple[int, int]) -> None:
+            if callable(noise):
+                for j in range(*span):
+                    noise(min(j, R - 1), nz[j])
             ptr = lambda a: None if a is None else a.ctypes.data  # noqa: E731
             if self._run(n, 0, width, span[0], span[1], ptr(th), ptr(st), ptr(nz), ptr(y)) != 0:
                 raise RuntimeError(f"{self.path.name}: wmr_loop_run refused its arguments")

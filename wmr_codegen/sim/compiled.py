@@ -158,7 +158,8 @@ class ClosedLoop:
         sc = self.scenario
         dist = sc.tau_dist if run.tau_dist is None else run.tau_dist
         tau_max = sc.tau_max if run.tau_max is None else run.tau_max
-        return np.array([*(params[k] for k in self.param_keys), run.slip_scale, *dist, tau_max, sc.steady_state_from], dtype=float)
+        return np.array([*(params[k] for k in self.param_keys), run.slip_scale, *dist, tau_max, sc.steady_state_from, *run.noise],
+                        dtype=float)
 
     def state0(self, run: RunInputs) -> np.ndarray:
         """The lane state at k = 0: pose, wheel speeds, the controller's memory, fresh figures."""
@@ -166,17 +167,20 @@ class ClosedLoop:
         return initial_state(pose, self.scenario, self.controller.mem0)
 
     def noise(self, run: RunInputs) -> np.ndarray:
+        """The 5 x n noise the run's sensors add (noise_matrix)."""
         return noise_matrix(run.noise, run.seed, self.n)
 
     # -- runs ----------------------------------------------------------------------------
     def _run(self, runs: list[RunInputs], record: bool, threads: int, lanes: int):
         TH = np.column_stack([self.theta(r) for r in runs])
         S = np.column_stack([self.state0(r) for r in runs])
-        noisy = any(any(r.noise) for r in runs)
-        # (n, 5, R): the runs innermost, as the lane library reads them.
-        NZ = np.stack([self.noise(r).T for r in runs], axis=-1) if noisy else None
         ex = self._sx if self.backend == "sx" else self._executor(lanes)
-        return TH, ex.run(TH, S, self.n, NZ, record=record, threads=threads)
+        draws = None
+        if any(any(r.noise) for r in runs):
+            def draws(j: int, out: np.ndarray) -> None:
+                """Run j's standard normal draws, (n, 5) in row order; theta scales them."""
+                np.random.default_rng(runs[j].seed).standard_normal((self.n, NOISE_ROWS), out=out)
+        return TH, ex.run(TH, S, self.n, draws, record=record, threads=threads)
 
     def run_full(self, run: RunInputs = RunInputs()) -> SimResult:
         """Every sample of one run, as runner.simulate_sampled returns it (the scalar build)."""

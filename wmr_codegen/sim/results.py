@@ -1,8 +1,6 @@
 """What a run writes: summary.json, timeseries.csv and figures."""
 from __future__ import annotations
 
-import csv
-import io
 import json
 from pathlib import Path
 
@@ -53,15 +51,16 @@ def summarize(res: SimResult, scenario: Scenario) -> dict:
 
 
 def timeseries_csv(res: SimResult, every: int = 1) -> str:
-    """One row per sample (or per `every` samples): time, state, torques, diagnostics, gains."""
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["t", "x_M", "y_M", "theta", "phidot_R", "phidot_L", "tau_R", "tau_L", "tau_applied_R", "tau_applied_L",
-                *DIAG_NAMES, "Gamma_hat", "gamma_hat", "W_hat_fro"])
+    """One row per sample (or per `every` samples): time, state, torques, diagnostics, gains.
+
+    Every value as "%.9g": one C-level format per row over a list (40 000 rows in a
+    fraction of a second; the csv module with a format call per value took 1.6 s).
+    """
+    head = ["t", "x_M", "y_M", "theta", "phidot_R", "phidot_L", "tau_R", "tau_L", "tau_applied_R", "tau_applied_L",
+            *DIAG_NAMES, "Gamma_hat", "gamma_hat", "W_hat_fro"]
     data = np.vstack([res.t, res.x, res.tau, res.tau_applied, res.diag, res.gains])[:, ::every]
-    for col in data.T:
-        w.writerow([f"{v:.9g}" for v in col])
-    return buf.getvalue()
+    row = ",".join(["%.9g"] * data.shape[0]) + "\n"
+    return ",".join(head) + "\n" + "".join([row % tuple(r) for r in data.T.tolist()])
 
 
 def target_path(scenario: Scenario, t: np.ndarray) -> np.ndarray:

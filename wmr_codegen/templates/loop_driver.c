@@ -2,7 +2,8 @@
  * ${title}, ${lanes} run(s) per call of the sample function, runs innermost.
  * Buffers are numpy row-major arrays with the runs as the last axis (stride runs):
  *   theta (n_theta, stride), state (n_s, stride) in/out,
- *   noise (n, n_noise, stride) or NULL, y (n, n_y, stride) or NULL.
+ *   noise (stride, n, n_noise) (each run's standard normal draws in a row) or NULL,
+ *   y (n, n_y, stride) or NULL.
  * Nothing is allocated; every call keeps its work on its own stack (reentrant). */
 #include <math.h>
 #include <string.h>
@@ -14,6 +15,11 @@ ${prelude}
 #define N_NOISE ${n_noise}
 #define N_Y ${n_y}
 #define LANES ${lanes}
+#if LANES == 1
+#define WMR_LANE(v, l) (v)
+#else
+#define WMR_LANE(v, l) ((v)[l])
+#endif
 
 ${derived}
 ${sample}
@@ -29,7 +35,7 @@ int wmr_loop_run(long n, long k0, long stride, long r0, long r1, const double *t
     if (n < 0 || stride < 1 || r0 < 0 || r1 > stride || r0 > r1 || (r1 - r0) % LANES != 0) return 1;
     for (r = r0; r < r1; r += LANES) {
         V th[N_THETA], q[N_Q > 0 ? N_Q : 1], s[2][N_S], nz[N_NOISE], yk[N_Y];
-        int cur = 0;
+        int cur = 0, l;
         for (j = 0; j < N_THETA; ++j) th[j] = wmr_load(theta + (long)j * stride + r);
         for (j = 0; j < N_S; ++j) s[0][j] = wmr_load(state + (long)j * stride + r);
         memset(nz, 0, sizeof nz);
@@ -37,7 +43,8 @@ int wmr_loop_run(long n, long k0, long stride, long r0, long r1, const double *t
         for (k = 0; k < n; ++k) {
             const double kk = (double)(k0 + k);
             if (noise)
-                for (j = 0; j < N_NOISE; ++j) nz[j] = wmr_load(noise + (k * N_NOISE + j) * stride + r);
+                for (l = 0; l < LANES; ++l)
+                    for (j = 0; j < N_NOISE; ++j) WMR_LANE(nz[j], l) = noise[((r + l) * n + k) * N_NOISE + j];
             wmr_cl_sample(s[cur], &kk, nz, th, q, s[1 - cur], yk);
             if (y)
                 for (j = 0; j < N_Y; ++j) wmr_store(y + (k * N_Y + j) * stride + r, yk[j]);
