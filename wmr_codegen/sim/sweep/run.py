@@ -250,7 +250,10 @@ def _run_dask(pending: list[ChunkTask], finished, workers: int | None, scheduler
             by_key[f.key] = t
             futures.append(f)
         for f in as_completed(futures):
-            finished(by_key[f.key], f.result())
+            result = f.result()
+            futures.remove(f)
+            f.release()  # the cluster forgets it: a worker lost later must not make it compute this chunk again
+            finished(by_key[f.key], result)
     except BaseException:
         client.cancel(futures)  # an interrupt: what is saved stays saved, the rest is not run
         raise
