@@ -186,7 +186,9 @@ def compiled_loop_figures(model, scenario, quick: bool, say) -> dict:
     is one run returning the in-loop metrics (what a sweep does),
     compiled_full_run_ms one run returning every sample (what simulate does),
     sx_run_ms the same full run in CasADi's virtual machine (best of 3 each).
-    sweep_runs_per_s runs varied inputs in chunks on 2 threads (see sim/sweep.py).
+    sweep_runs_per_s runs varied inputs in chunks of 50 on 2 threads, with lanes (see sim/sweep/).
+    lane_speedup is the scalar build's time per run over the lane build's, one thread
+    each, on the same runs (loop.lanes_c).
     """
     import os
 
@@ -226,7 +228,7 @@ def compiled_loop_figures(model, scenario, quick: bool, say) -> dict:
             return min(ts) * 1e3
 
         say("compiled run (metrics in the loop, every sample)")
-        out["compiled_run_ms"] = best(lambda: loop.run_metrics([run]))
+        out["compiled_run_ms"] = best(lambda: loop.run_metrics([run], lanes=1))
         out["compiled_full_run_ms"] = best(lambda: loop.run_full(run))
         say("SX virtual machine run, same loop")
         sx = ClosedLoop(model, controller, sc, backend="sx")
@@ -235,12 +237,21 @@ def compiled_loop_figures(model, scenario, quick: bool, say) -> dict:
         out["sx_over_compiled_ratio"] = out["sx_run_ms"] / out["compiled_run_ms"]
         out["compiled_realtime_factor"] = scenario.duration / (out["compiled_run_ms"] / 1e3)
         n_runs = 32 if quick else 200
-        say(f"sweep rate, {n_runs} runs on 2 threads")
         rng = np.random.default_rng(0)
         runs = [RunInputs(params={"m_c": 30.0 * f}, slip_scale=s, tau_max=30.0) for f, s in zip(rng.uniform(0.7, 1.3, n_runs), rng.uniform(0, 2, n_runs))]
+        if loop.backend == "compiled":
+            # Lanes against the scalar build, one thread each, the same runs, in this run of bench.
+            k = 2 * loop.lanes
+            say(f"lanes: {k} runs, {loop.lanes} per vector ({loop.vmath}), against the scalar build")
+            loop.run_metrics(runs[:k])  # builds (or loads) the lane library outside the timing
+            out["lanes"], out["lanes_vmath"] = loop.lanes, loop.vmath
+            out["scalar_run_ms"] = best(lambda: loop.run_metrics(runs[:k], lanes=1)) / k
+            out["lane_run_ms"] = best(lambda: loop.run_metrics(runs[:k])) / k
+            out["lane_speedup"] = out["scalar_run_ms"] / out["lane_run_ms"]
+        say(f"sweep rate, {n_runs} runs on 2 threads")
         t0 = time.perf_counter()
-        for i in range(0, n_runs, 16):
-            loop.run_metrics(runs[i : i + 16], threads=2)
+        for i in range(0, n_runs, 50):
+            loop.run_metrics(runs[i : i + 50], threads=2)
         wall = time.perf_counter() - t0
         out["sweep_runs"] = n_runs
         out["sweep_runs_per_s"] = n_runs / wall
@@ -348,4 +359,5 @@ def compiled_rows(b: dict) -> list[tuple[str, str]]:
          f"({b['sx_over_compiled_ratio']:.1f}x the compiled metrics run)"),
         ("solve_ivp baseline over the compiled run", f"{b['solve_ivp_over_compiled_ratio']:.0f}x"),
         (f"sweep, {b['sweep_runs']} runs of {h:g} s, 2 threads", f"{b['sweep_runs_per_s']:.1f} runs/s  (1000 runs: {b['sweep_1000_runs_s_projected']:.1f} s)"),
-    ]
+    ] + ([(f"lanes: {b['lanes']} runs per vector ({b['lanes_vmath']})", f"{b['lane_run_ms']:.1f} ms a run against {b['scalar_run_ms']:.1f} ms scalar, "
+           f"one thread: lane_speedup {b['lane_speedup']:.2f} (goal >= 4)")] if "lanes" in b else [])
