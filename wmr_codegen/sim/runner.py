@@ -2,10 +2,10 @@
 
 Three modes:
 - sampled (default): the controller step runs at `rate` with a zero-order hold
-  and the plant is integrated between samples by fixed-step RK4. The whole
-  horizon is one CasADi call (`mapaccum`), no Python loop per step.
-- sil: the same sampled loop, but the controller is the compiled C from an
-  export directory (double or float32), called through ctypes every sample.
+  and the plant is integrated between samples by fixed-step RK4: the one loop
+  definition of wmr_codegen.loop, on its compiled executor (or the SX VM).
+- sil: the same definition's stages, but the controller is the compiled C from
+  an export directory (double or float32), called through ctypes every sample.
 - continuous: the continuous-time law and adaptation under a CasADi
   integrator (cvodes, idas, rk, collocation), chunk by chunk, so that a
   stalling solver is stopped, reported, and what it computed is kept.
@@ -53,12 +53,12 @@ def plant_step_function(model: Model, scenario: Scenario, dt: float, substeps: i
 
 
 def simulate_sampled(
-    model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0, substeps: int = 1
+    model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0, substeps: int = 1, backend: str = "auto"
 ) -> SimResult:
-    """Sampled-data closed loop: the loop definition (wmr_codegen.loop) in CasADi's SX virtual machine."""
+    """Sampled-data closed loop: the loop definition (wmr_codegen.loop), compiled (or in the SX virtual machine)."""
     from wmr_codegen.sim.compiled import ClosedLoop, RunInputs, _neutral
 
-    loop = ClosedLoop(model, controller, _neutral(scenario), rate=rate, substeps=substeps, backend="sx")
+    loop = ClosedLoop(model, controller, _neutral(scenario), rate=rate, substeps=substeps, backend=backend)
     run = RunInputs(tau_max=scenario.tau_max, tau_dist=scenario.tau_dist, initial_pose=scenario.initial_pose)
     res = loop.run_full(run)
     res.meta.pop("backend", None)
