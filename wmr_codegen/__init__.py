@@ -6,9 +6,8 @@ the twin of `wmr-codegen sweep`, returning a pandas DataFrame).
 """
 from __future__ import annotations
 
-__version__ = "0.1.0"
-
 from wmr_codegen.model import Model
+from wmr_codegen.version import __version__
 
 
 def simulate(*args, **kwargs):

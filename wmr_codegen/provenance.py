@@ -10,7 +10,7 @@ import json
 from collections.abc import Mapping
 from importlib import metadata
 
-from wmr_codegen import __version__
+from wmr_codegen.version import __version__
 
 
 def tool_versions() -> dict[str, str]:
