@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from wmr_codegen.cexport import SOURCES
+from wmr_codegen.cfiles import SOURCES
 
 STRICT_FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic"]
 FLOAT_FLAGS = ["-DWMR_USE_FLOAT", "-Wdouble-promotion", "-Wfloat-conversion"]

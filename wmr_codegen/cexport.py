@@ -21,10 +21,10 @@ from string import Template
 
 import casadi as ca
 
+from wmr_codegen.cfiles import SOURCES
 from wmr_codegen.controller.core import DIAG_NAMES, N_DIAG, Controller
 
 STEP_NAMES = {"double": "wmr_step_d", "float": "wmr_step_f"}
-SOURCES = {"double": "wmr_step_double.c", "float": "wmr_step_float.c"}
 
 _MATH = (
     "sin cos tan asin acos atan atan2 sinh cosh tanh exp log log10 sqrt pow fabs fmax fmin "
