@@ -1,0 +1,77 @@
+"""The `wmr-codegen` parser, built from the command modules, and main(): run one command."""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from collections.abc import Sequence
+
+from wmr_codegen import interrupt
+from wmr_codegen.cli import bench, generate, pil, reproduce, simulate, sweep
+from wmr_codegen.cli.common import EXIT_BAD_INPUT, Parser
+from wmr_codegen.errors import InputError
+from wmr_codegen.interrupt import Terminated
+
+# Each command module has add_parser(sub) and run(args) -> exit code. The order is the
+# order of `wmr-codegen --help`.
+COMMANDS = {
+    "generate": generate,
+    "bench": bench,
+    "simulate": simulate,
+    "sweep": sweep,
+    "reproduce": reproduce,
+    "pil": pil,
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from wmr_codegen.version import __version__
+
+    parser = Parser(
+        prog="wmr-codegen",
+        description=(
+            "Derive, verify and generate code for a differential-drive robot with wheel slip "
+            "and its robust adaptive tracking controller."
+        ),
+    )
+    parser.add_argument("--version", action="version", version=f"wmr-codegen {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module in COMMANDS.values():
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command. Bad input: one line on stderr, exit 2. SIGINT and SIGTERM
+    unwind like an exception (exit 130 and 143), so temporary directories go and
+    earlier output stays."""
+    with interrupt.terminate_as_interrupt():
+        try:
+            parser = build_parser()
+            args = parser.parse_args(argv)
+            code = COMMANDS[args.command].run(args)
+            interrupt.check()  # a signal whose exception a C extension swallowed
+            return code
+        except InputError as exc:
+            print(f"wmr-codegen: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        except SystemExit:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - sorted out below, or raised again
+            signum = exc.signum if isinstance(exc, Terminated) else interrupt.received()
+            if signum is None and isinstance(exc, KeyboardInterrupt):
+                signum = signal.SIGINT
+            if signum is not None:
+                what = "interrupted" if signum == signal.SIGINT else f"terminated ({signal.Signals(signum).name})"
+                print(f"\nwmr-codegen: {what}", file=sys.stderr)
+                return 128 + signum
+            if isinstance(exc, MemoryError):
+                print("wmr-codegen: error: out of memory", file=sys.stderr)
+                return 1
+            from wmr_codegen.cbuild import CompileError
+
+            if isinstance(exc, CompileError):
+                # The machine, not the input: no compiler, or the export does not build.
+                print(f"wmr-codegen: error: the C controller could not be built: {exc}", file=sys.stderr)
+                return 1
+            raise

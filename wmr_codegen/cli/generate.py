@@ -1,0 +1,71 @@
+"""`wmr-codegen generate`: derive the model and write generated/ (or check that it is current)."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from wmr_codegen.cli.common import EXIT_STALE
+from wmr_codegen.errors import InputError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "generate",
+        help="derive the model and write generated/ (CasADi functions, report, manifest)",
+        description=(
+            "Derive M, B and the slip torque of (5) by Euler-Lagrange from a parameter file, "
+            "and write the CasADi functions, a model report and a manifest into DIR. "
+            "The output is byte-identical on a rerun; it is built in a temporary "
+            "directory and moved into place only when complete."
+        ),
+        epilog=(
+            "examples:\n"
+            "  wmr-codegen generate                         # Table 1 -> ./generated\n"
+            "  wmr-codegen generate --params my.toml --out build/my_robot\n"
+            "  wmr-codegen generate --check                 # exit 1 and a diff if stale"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--params", metavar="FILE", type=Path, help="parameter TOML (default: packaged Table 1)")
+    p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML for the C export (default: packaged controller_smooth.toml; the paper's values are controller_paper.toml)")
+    p.add_argument("--out", metavar="DIR", type=Path, default=Path("generated"), help="output directory (default: ./generated)")
+    p.add_argument("--check", action="store_true", help="do not write; exit 1 with a diff if DIR is stale")
+    p.add_argument("--quiet", action="store_true", help="print nothing on success")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from wmr_codegen.controller.config import load_config
+    from wmr_codegen.fsutil import GENERATE_KIND, check_output_dir
+    from wmr_codegen.generate import render_all, stale_report, write_rendered
+    from wmr_codegen.params import default_params_path, load_params
+
+    params = load_params(args.params)
+    config = load_config(args.config)
+    if not args.check:
+        check_output_dir(args.out, GENERATE_KIND)  # before the derivation, not after it
+    rendered = render_all(params, config, source=str(args.params or default_params_path()))
+    if args.check:
+        try:
+            diff = stale_report(rendered, args.out)
+        except OSError as exc:
+            raise InputError(str(args.out), None, f"cannot be read ({exc.strerror or exc})") from None
+        if diff:
+            print("\n".join(diff))
+            cmd = "wmr-codegen generate" + (f" --params {args.params}" if args.params else "") + (
+                f" --config {args.config}" if args.config else ""
+            ) + (
+                f" --out {args.out}" if args.out != Path("generated") else ""
+            )
+            print(f"\n{args.out} is stale. Update it with:\n  {cmd}", file=sys.stderr)
+            return EXIT_STALE
+        if not args.quiet:
+            print(f"{args.out} is up to date ({len(rendered.files)} files)")
+        return 0
+    write_rendered(rendered, args.out)
+    if not args.quiet:
+        print(f"wrote {len(rendered.files)} files to {args.out}")
+        for stage, sec in rendered.seconds.items():
+            print(f"  {stage:<40s} {sec:7.2f} s")
+    return 0

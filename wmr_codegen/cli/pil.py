@@ -1,0 +1,67 @@
+"""`wmr-codegen pil`: processor in the loop, the float32 controller on an emulated Cortex-M4F."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from wmr_codegen.errors import InputError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "pil",
+        help="processor in the loop: the float32 controller on an emulated Cortex-M4F, in closed loop",
+        description=(
+            "Cross-compile the float32 controller and a target program, run them on QEMU's "
+            "mps2-an386 (Cortex-M4F) in closed loop with the plant on the host (one binary frame "
+            "each way per sample), and compare with the host float build and CasADi in double. "
+            "Writes DIR/pil/summary.json, DIR/report.md and DIR/timeseries.csv. Needs the Debian "
+            "packages qemu-system-arm, gcc-arm-none-eabi and libnewlib-arm-none-eabi."
+        ),
+        epilog="example:\n  wmr-codegen pil --scenario example1 --duration 2 --out runs/pil",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--scenario", default="example1", metavar="NAME|FILE", help="example1, example2 or a scenario TOML (default: example1)")
+    p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML (default: packaged)")
+    p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
+    p.add_argument("--opt", choices=("O2", "Os"), default="O2",
+                   help="target optimisation: O2 (default: fewer instructions, less stack) or Os (less text)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    import math
+
+    from wmr_codegen.model import Model
+    from wmr_codegen.controller.config import load_config
+    from wmr_codegen.controller.core import build_controller
+    from wmr_codegen.pil.run import run_pil
+    from wmr_codegen.pil.toolchain import require_tools
+    from wmr_codegen.sim.scenario import load_scenario
+
+    if args.duration is not None and not (math.isfinite(args.duration) and 1e-3 <= args.duration <= 3600):
+        raise InputError("command line", "--duration", f"must be between 0.001 and 3600 s (got {args.duration})")
+    from wmr_codegen.fsutil import is_ours
+
+    require_tools()
+    if not is_ours(args.out):  # say so before a long run, not after it
+        raise InputError(str(args.out), None, "exists and is not a wmr-codegen output directory; refusing to replace it")
+    scenario = load_scenario(args.scenario)
+    if args.duration:
+        scenario = scenario.replace(duration=args.duration, steady_state_from=min(scenario.steady_state_from, args.duration / 2))
+    model = Model.load()
+    controller = build_controller(model, load_config(args.config))
+    try:
+        s = run_pil(model, controller, scenario, args.out, progress=lambda msg: print(f"pil: {msg} ...", file=sys.stderr), opt=f"-{args.opt}")
+    except RuntimeError as exc:  # the target refused a step, QEMU died, or a build failed
+        print(f"wmr-codegen: pil stopped: {str(exc).splitlines()[0][:300]}", file=sys.stderr)
+        return 1
+    print(f"target vs host float: max rel torque diff {s['max_rel_diff_vs_host_float']:.3g} "
+          f"(abs {s['max_abs_diff_vs_host_float']:.3g} N m); vs CasADi double: abs {s['max_abs_diff_vs_casadi']:.3g} N m")
+    print(f"instructions per step: mean {s['instructions_per_step_mean']:.0f}, max {s['instructions_per_step_max']:.0f}; "
+          f"stack {s['stack_bytes_measured']} B measured, {s['stack_bytes_static']} B static; "
+          f"controller text {s['controller_text_bytes']} B")
+    print(f"wrote {args.out / 'pil' / 'summary.json'} and {args.out / 'report.md'}")
+    return 0 if s["status"] == "ok" else 1

@@ -1,0 +1,153 @@
+"""`wmr-codegen simulate`: one closed loop; summary.json, timeseries.csv and figures."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from wmr_codegen.cli.common import floats
+from wmr_codegen.errors import InputError
+
+# What `simulate` prints of summary.json: the error, and the torque judged as a motor would.
+SUMMARY_KEYS_SHOWN = (
+    "status", "message", "controller_impl", "steady_state_max_abs_e", "steady_state_peak_abs_tau",
+    "steady_state_saturated_fraction", "tau_variation", "gain_drift", "clipped_fraction",
+    "clipped_sign_changes_per_s", "peak_tau_commanded", "zeta1_min", "wall_s",
+)
+DEFAULT_RATE = 1000.0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "simulate",
+        help="run one closed loop and write summary.json, timeseries.csv and figures",
+        description=(
+            "Simulate the WMR of (5) under wheel slip with one controller. The sampled mode runs "
+            "the controller step at --rate with a zero-order hold (the whole horizon is one CasADi "
+            "call); --controller-impl c or c-float runs the compiled C export in the loop instead; "
+            "the continuous mode uses a CasADi integrator and stops, with a reason, if it stalls."
+        ),
+        epilog=(
+            "examples:\n"
+            "  wmr-codegen simulate --scenario example1 --out runs/ex1\n"
+            "  wmr-codegen simulate --scenario example2 --controller linear --tau-max 30 --out runs/ex2-lin\n"
+            "  wmr-codegen simulate --scenario example1 --controller-impl c-float --out runs/sil\n"
+            "  wmr-codegen simulate --mode continuous --integrator cvodes --out runs/cont"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--scenario", default="example1", metavar="NAME|FILE", help="example1, example2 or a scenario TOML (default: example1)")
+    p.add_argument("--controller", choices=("proposed", "linear", "world"), help="control law (default: the config's, proposed)")
+    p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML (default: packaged controller_smooth.toml, chatter-free under a limit; the paper's values are controller_paper.toml)")
+    p.add_argument("--mode", choices=("sampled", "continuous"), default="sampled")
+    p.add_argument("--integrator", choices=("cvodes", "idas", "rk", "collocation"), help="for --mode continuous (default cvodes)")
+    p.add_argument("--controller-impl", choices=("casadi", "c", "c-float"), default="casadi", help="sampled mode: who computes the step")
+    p.add_argument("--rate", type=float, metavar="HZ", help=f"controller rate (default {DEFAULT_RATE:g})")
+    p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
+    p.add_argument("--tau-max", type=float, metavar="NM", help="actuator limit in the plant, per wheel (0 = none)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--every", type=int, default=1, metavar="N",
+                   help="write every Nth sample to timeseries.csv (default 1: every sample; summary.json and the figures always use every sample)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    g = p.add_argument_group("the plant and the run (sampled mode, casadi controller: the compiled parametric loop)")
+    g.add_argument("--model", metavar="DIR", type=Path, help="a directory 'generate --params F --out DIR' wrote: plant and controller of that robot")
+    g.add_argument("--params", metavar="FILE", type=Path, help="the plant's parameter table (Table 1 keys); the controller keeps the model's")
+    g.add_argument("--slip-scale", type=float, metavar="K", help="factor on every slip signal of (31) (default 1)")
+    g.add_argument("--noise", metavar="P,H,V", help="measurement noise std: position (m), heading (rad), wheel speeds (rad/s)")
+    g.add_argument("--seed", type=int, metavar="N", help="seed of the measurement noise (default 0)")
+    g.add_argument("--initial-pose", metavar="X,Y,THETA", help="override the scenario's initial pose (m, m, rad)")
+    g.add_argument("--tau-dist", metavar="R,L", help="override the scenario's disturbance torque (N m)")
+    g.add_argument("--backend", choices=("auto", "compiled", "sx"), default="auto",
+                   help="compiled C (cached) or CasADi's SX virtual machine; auto falls back to sx without a C compiler")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from wmr_codegen.model import Model
+    from wmr_codegen.controller.config import load_config
+    from wmr_codegen.controller.core import N_DIAG, build_controller
+    from wmr_codegen.fsutil import check_output_dir, write_directory_atomically
+    from wmr_codegen.sim import limits
+    from wmr_codegen.sim.results import write_run
+    from wmr_codegen.sim.runner import simulate_continuous
+    from wmr_codegen.sim.scenario import load_scenario
+
+    rate = limits.finite_option(args.rate, "--rate", positive=True)
+    duration = limits.finite_option(args.duration, "--duration", positive=True)
+    tau_max = limits.finite_option(args.tau_max, "--tau-max", nonnegative=True)
+    check_output_dir(args.out, "simulate")
+    if args.every < 1:
+        raise InputError("command line", "--every", f"must be a whole number of at least 1 (got {args.every})")
+    # Options that the chosen mode would silently ignore are refused instead.
+    if args.mode == "continuous":
+        for option, given in (("--controller-impl", args.controller_impl != "casadi"), ("--rate", args.rate is not None)):
+            if given:
+                raise InputError("command line", option, "applies to --mode sampled only (the continuous mode runs the CasADi law)")
+    elif args.integrator is not None:
+        raise InputError("command line", "--integrator", "applies to --mode continuous only")
+    noise = floats(args.noise, 3, "--noise")
+    pose, dist = floats(args.initial_pose, 3, "--initial-pose"), floats(args.tau_dist, 2, "--tau-dist")
+    if noise is not None and min(noise) < 0:
+        raise InputError("command line", "--noise", f"standard deviations must not be negative (got {args.noise!r})")
+    knobs = [name for name, v in (("--params", args.params), ("--slip-scale", args.slip_scale), ("--noise", noise),
+                                  ("--seed", args.seed), ("--initial-pose", pose), ("--tau-dist", dist)) if v is not None]
+    if knobs and (args.mode != "sampled" or args.controller_impl != "casadi"):
+        raise InputError("command line", knobs[0], "needs --mode sampled with --controller-impl casadi (the parametric loop)")
+    scenario = load_scenario(args.scenario)
+    if duration is not None:
+        scenario = scenario.replace(duration=duration, steady_state_from=min(scenario.steady_state_from, duration / 2))
+    if tau_max is not None:
+        scenario = scenario.replace(tau_max=tau_max)
+    config = load_config(args.config)
+    if args.controller:
+        config = config.replace(law=args.controller)
+    duration_from = limits.Source("command line", "--duration") if duration is not None else limits.Source(scenario.source, "duration")
+    rate_from = limits.Source("command line", "--rate") if rate is not None else limits.Source("default", "--rate")
+    rate = DEFAULT_RATE if rate is None else rate
+    samples = limits.check_sample_count(scenario.duration, rate, args.mode, duration_from, rate_from)
+    model = Model.load(args.model)
+    controller = build_controller(model, config)
+    # The C runs keep a CasADi run beside the C one, to compare them; the sampled
+    # runs go through CasADi's mapaccum, whose memory grows with the step's work vector.
+    runs = 2 if args.mode == "sampled" and args.controller_impl != "casadi" else 1
+    work = controller.step.sz_w() if args.mode == "sampled" else 0
+    limits.check_memory(
+        runs * samples, config.n_sigma, controller.n_mem, N_DIAG, limits.blame(duration_from, rate_from), step_work=work
+    )
+    from wmr_codegen.interrupt import check
+
+    def progress(f: float) -> None:
+        check()  # between steps: a safe point to act on a swallowed signal
+        print(f"\rsimulating ... {100 * f:5.1f} %", end="", file=sys.stderr)
+
+    if args.mode == "continuous":
+        res = simulate_continuous(model, controller, scenario, integrator=args.integrator or "cvodes", output_dt=limits.CONTINUOUS_OUTPUT_DT, progress=progress)
+    elif args.controller_impl == "casadi":
+        from wmr_codegen.params import load_params
+        from wmr_codegen.sim.compiled import RunInputs, run_one
+
+        run = RunInputs(params=load_params(args.params) if args.params else None,
+                        slip_scale=1.0 if args.slip_scale is None else args.slip_scale, noise=noise or (0.0, 0.0, 0.0),
+                        seed=args.seed or 0, initial_pose=pose, tau_dist=dist)
+        one = run_one(model, controller, scenario, run, rate=rate, backend=args.backend)
+        res, scenario = one.result, one.scenario
+    else:
+        from wmr_codegen.sim.sil import simulate_c
+
+        res = simulate_c(model, controller, scenario, args.controller_impl, rate=rate, progress=progress)
+    print("", file=sys.stderr)
+    res.meta["c"] = model.params["c"]
+    title = f"{scenario.name}, {config.law}, {res.mode}"
+
+    def fill(tmp_dir: Path) -> None:
+        summary = write_run(res, scenario, tmp_dir, title, plots=not args.no_plots, every=args.every)
+        inputs = {"scenario": scenario.source or scenario.name, "config": str(args.config or "packaged controller_smooth.toml"),
+                  "controller": config.law, "mode": args.mode, "controller_impl": res.meta.get("controller_impl", "casadi"),
+                  "params": None if args.params is None else str(args.params), "model": None if args.model is None else str(args.model)}
+        (tmp_dir / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "simulate", "inputs": inputs}, indent=2) + "\n")
+        print(json.dumps({k: summary[k] for k in SUMMARY_KEYS_SHOWN}, indent=2))
+
+    write_directory_atomically(args.out, fill, kind="simulate")
+    return 0 if res.status == "ok" else 1
