@@ -7,6 +7,7 @@ from pathlib import Path
 
 from wmr_codegen.cli.common import floats
 from wmr_codegen.errors import InputError
+from wmr_codegen.sim.single import DEFAULT_RATE
 
 # What `simulate` prints of summary.json: the error, and the torque judged as a motor would.
 SUMMARY_KEYS_SHOWN = (
@@ -14,7 +15,6 @@ SUMMARY_KEYS_SHOWN = (
     "steady_state_saturated_fraction", "tau_variation", "gain_drift", "clipped_fraction",
     "clipped_sign_changes_per_s", "peak_tau_commanded", "zeta1_min", "wall_s",
 )
-DEFAULT_RATE = 1000.0
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -65,14 +65,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     import json
 
-    from wmr_codegen.model import Model
-    from wmr_codegen.controller.config import load_config
-    from wmr_codegen.controller.core import N_DIAG, build_controller
     from wmr_codegen.fsutil import check_output_dir, write_directory_atomically
+    from wmr_codegen.interrupt import check
     from wmr_codegen.sim import limits
     from wmr_codegen.sim.results import write_run
-    from wmr_codegen.sim.runner import simulate_continuous
-    from wmr_codegen.sim.scenario import load_scenario
+    from wmr_codegen.sim.single import run_single
 
     rate = limits.finite_option(args.rate, "--rate", positive=True)
     duration = limits.finite_option(args.duration, "--duration", positive=True)
@@ -95,50 +92,17 @@ def run(args: argparse.Namespace) -> int:
                                   ("--seed", args.seed), ("--initial-pose", pose), ("--tau-dist", dist)) if v is not None]
     if knobs and (args.mode != "sampled" or args.controller_impl != "casadi"):
         raise InputError("command line", knobs[0], "needs --mode sampled with --controller-impl casadi (the parametric loop)")
-    scenario = load_scenario(args.scenario)
-    if duration is not None:
-        scenario = scenario.replace(duration=duration, steady_state_from=min(scenario.steady_state_from, duration / 2))
-    if tau_max is not None:
-        scenario = scenario.replace(tau_max=tau_max)
-    config = load_config(args.config)
-    if args.controller:
-        config = config.replace(law=args.controller)
-    duration_from = limits.Source("command line", "--duration") if duration is not None else limits.Source(scenario.source, "duration")
-    rate_from = limits.Source("command line", "--rate") if rate is not None else limits.Source("default", "--rate")
-    rate = DEFAULT_RATE if rate is None else rate
-    samples = limits.check_sample_count(scenario.duration, rate, args.mode, duration_from, rate_from)
-    model = Model.load(args.model)
-    controller = build_controller(model, config)
-    # The C runs keep a CasADi run beside the C one, to compare them; the sampled
-    # runs go through CasADi's mapaccum, whose memory grows with the step's work vector.
-    runs = 2 if args.mode == "sampled" and args.controller_impl != "casadi" else 1
-    work = controller.step.sz_w() if args.mode == "sampled" else 0
-    limits.check_memory(
-        runs * samples, config.n_sigma, controller.n_mem, N_DIAG, limits.blame(duration_from, rate_from), step_work=work
-    )
-    from wmr_codegen.interrupt import check
 
     def progress(f: float) -> None:
         check()  # between steps: a safe point to act on a swallowed signal
         print(f"\rsimulating ... {100 * f:5.1f} %", end="", file=sys.stderr)
 
-    if args.mode == "continuous":
-        res = simulate_continuous(model, controller, scenario, integrator=args.integrator or "cvodes", output_dt=limits.CONTINUOUS_OUTPUT_DT, progress=progress)
-    elif args.controller_impl == "casadi":
-        from wmr_codegen.params import load_params
-        from wmr_codegen.sim.compiled import RunInputs, run_one
-
-        run = RunInputs(params=load_params(args.params) if args.params else None,
-                        slip_scale=1.0 if args.slip_scale is None else args.slip_scale, noise=noise or (0.0, 0.0, 0.0),
-                        seed=args.seed or 0, initial_pose=pose, tau_dist=dist)
-        one = run_one(model, controller, scenario, run, rate=rate, backend=args.backend)
-        res, scenario = one.result, one.scenario
-    else:
-        from wmr_codegen.sim.sil import simulate_c
-
-        res = simulate_c(model, controller, scenario, args.controller_impl, rate=rate, progress=progress)
+    one = run_single(args.scenario, law=args.controller, config=args.config, mode=args.mode, integrator=args.integrator,
+                     controller_impl=args.controller_impl, rate=rate, duration=duration, tau_max=tau_max, model=args.model,
+                     params=args.params, slip_scale=args.slip_scale, noise=noise, seed=args.seed, initial_pose=pose,
+                     tau_dist=dist, backend=args.backend, progress=progress)
     print("", file=sys.stderr)
-    res.meta["c"] = model.params["c"]
+    res, scenario, config = one.result, one.scenario, one.config
     title = f"{scenario.name}, {config.law}, {res.mode}"
 
     def fill(tmp_dir: Path) -> None:

@@ -1,0 +1,103 @@
+"""One closed loop as `wmr-codegen simulate` runs it: the scenario and the configuration with
+their overrides, the size limits, and the executor that the mode and implementation ask for.
+
+The command line checks its options and writes the run directory; everything between is
+here. The limits' errors name the options a user gives (--duration, --rate), since only
+the command line calls this.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from wmr_codegen.sim import limits
+
+if TYPE_CHECKING:  # the heavy modules are imported when a run starts, not with the command line
+    from wmr_codegen.controller.config import ControllerConfig
+    from wmr_codegen.sim.runner import SimResult
+    from wmr_codegen.sim.scenario import Scenario
+
+DEFAULT_RATE = 1000.0
+
+
+@dataclass
+class Single:
+    """The run's samples, the scenario as the run saw it, and the configuration it ran."""
+
+    result: SimResult
+    scenario: Scenario
+    config: ControllerConfig
+
+
+def run_single(
+    scenario: str | Path,
+    *,
+    law: str | None = None,
+    config: Path | None = None,
+    mode: str = "sampled",
+    integrator: str | None = None,
+    controller_impl: str = "casadi",
+    rate: float | None = None,
+    duration: float | None = None,
+    tau_max: float | None = None,
+    model: Path | None = None,
+    params: Path | None = None,
+    slip_scale: float | None = None,
+    noise: tuple[float, float, float] | None = None,
+    seed: int | None = None,
+    initial_pose: tuple[float, float, float] | None = None,
+    tau_dist: tuple[float, float] | None = None,
+    backend: str = "auto",
+    progress: Callable[[float], None] | None = None,
+) -> Single:
+    """Load, size-check and run one closed loop. None is "not given": the scenario's value,
+    the configuration's law, DEFAULT_RATE, the packaged model. params to tau_dist are inputs of
+    the compiled parametric loop (mode sampled, controller_impl casadi); the caller refuses them
+    elsewhere. The continuous mode and the C implementations report through `progress`."""
+    from wmr_codegen.controller.config import load_config
+    from wmr_codegen.controller.core import N_DIAG, build_controller
+    from wmr_codegen.model import Model
+    from wmr_codegen.sim.scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    if duration is not None:
+        sc = sc.replace(duration=duration, steady_state_from=min(sc.steady_state_from, duration / 2))
+    if tau_max is not None:
+        sc = sc.replace(tau_max=tau_max)
+    cfg = load_config(config)
+    if law:
+        cfg = cfg.replace(law=law)
+    duration_from = limits.Source("command line", "--duration") if duration is not None else limits.Source(sc.source, "duration")
+    rate_from = limits.Source("command line", "--rate") if rate is not None else limits.Source("default", "--rate")
+    rate = DEFAULT_RATE if rate is None else rate
+    samples = limits.check_sample_count(sc.duration, rate, mode, duration_from, rate_from)
+    m = Model.load(model)
+    controller = build_controller(m, cfg)
+    # The C runs keep a CasADi run beside the C one, to compare them; the sampled
+    # runs go through CasADi's mapaccum, whose memory grows with the step's work vector.
+    runs = 2 if mode == "sampled" and controller_impl != "casadi" else 1
+    work = controller.step.sz_w() if mode == "sampled" else 0
+    limits.check_memory(
+        runs * samples, cfg.n_sigma, controller.n_mem, N_DIAG, limits.blame(duration_from, rate_from), step_work=work
+    )
+    if mode == "continuous":
+        from wmr_codegen.sim.runner import simulate_continuous
+
+        res = simulate_continuous(m, controller, sc, integrator=integrator or "cvodes", output_dt=limits.CONTINUOUS_OUTPUT_DT, progress=progress)
+    elif controller_impl == "casadi":
+        from wmr_codegen.params import load_params
+        from wmr_codegen.sim.compiled import RunInputs, run_one
+
+        run = RunInputs(params=load_params(params) if params else None,
+                        slip_scale=1.0 if slip_scale is None else slip_scale, noise=noise or (0.0, 0.0, 0.0),
+                        seed=seed or 0, initial_pose=initial_pose, tau_dist=tau_dist)
+        one = run_one(m, controller, sc, run, rate=rate, backend=backend)
+        res, sc = one.result, one.scenario
+    else:
+        from wmr_codegen.sim.sil import simulate_c
+
+        res = simulate_c(m, controller, sc, controller_impl, rate=rate, progress=progress)
+    res.meta["c"] = m.params["c"]
+    return Single(res, sc, cfg)
