@@ -32,3 +32,13 @@ def derived():
 @pytest.fixture(scope="session")
 def repo() -> Path:
     return REPO
+
+
+@pytest.fixture(scope="module")
+def box():
+    """The sandbox of the property tests (tests/_properties.py), one per test module."""
+    from _properties import Sandbox
+
+    b = Sandbox()
+    yield b
+    b.remove()
