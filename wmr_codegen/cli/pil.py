@@ -34,9 +34,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     import math
 
-    from wmr_codegen.model import Model
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import build_controller
+    from wmr_codegen.model import Model
     from wmr_codegen.pil.run import run_pil
     from wmr_codegen.pil.toolchain import require_tools
     from wmr_codegen.sim.scenario import load_scenario
