@@ -14,9 +14,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = REPO / "wmr_codegen"
 HEAVY = ("matplotlib", "pandas", "scipy", "pyarrow", "dask", "sympy")
-# Files the lead engineer is rewriting and that may not be edited here; each still has
-# `from wmr_codegen import Model` inside a function (use wmr_codegen.model). Empty it with the rewrite.
-UNEDITABLE = {"wmr_codegen/bench.py"}
+UNEDITABLE: set[str] = set()  # files exempt from the one-way check: none
 
 
 def _heavy_after(modules: str) -> list[str]:

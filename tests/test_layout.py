@@ -7,14 +7,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 FOLDERS = ("wmr_codegen", "derive", "tests")
 MAX_LINES = 400
-# The lead engineer is rewriting these four (issue 13, items 1 to 4) and will empty this set;
-# until then nobody else edits them, so they may stay long.
-ALLOWED = {
-    "wmr_codegen/sim/compiled.py",
-    "wmr_codegen/sim/runner.py",
-    "wmr_codegen/sim/sweep/run.py",
-    "wmr_codegen/bench.py",
-}
+ALLOWED: set[str] = set()  # files that may be longer: none
 
 
 def _line_counts() -> dict[str, int]:

@@ -261,7 +261,7 @@ def compiled_loop_figures(model, scenario, quick: bool, say) -> dict:
 
 def run_bench(quick: bool = False, progress=None) -> dict:
     """Measure everything; `quick` shortens the runner figures to a 4 s horizon."""
-    from wmr_codegen import Model
+    from wmr_codegen.model import Model
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import build_controller
     from wmr_codegen.model import packaged_generated_dir
