@@ -13,6 +13,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -54,7 +55,9 @@ def compile_shared(c_dir: Path, precision: str, out_dir: Path | None = None) -> 
     reuses a stale build.
     """
     c_dir = Path(c_dir)
-    sources = [c_dir / "wmr_controller.c", c_dir / SOURCES[precision]]
+    # The SIL adapter puts the controller behind the loop's controller port (loop.port).
+    adapter = Path(str(resources.files("wmr_codegen").joinpath("templates", "sil_adapter.c")))
+    sources = [c_dir / "wmr_controller.c", c_dir / SOURCES[precision], adapter]
     digest = hashlib.sha256(b"".join(p.read_bytes() for p in [*sources, c_dir / "wmr_controller.h"]))
     out_dir = Path(out_dir) if out_dir else Path(tempfile.gettempdir()) / "wmr-codegen-builds"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -63,7 +66,7 @@ def compile_shared(c_dir: Path, precision: str, out_dir: Path | None = None) -> 
         return lib
     flags = STRICT_FLAGS + (FLOAT_FLAGS if precision == "float" else [])
     tmp = lib.with_suffix(f".tmp{np.random.default_rng().integers(1 << 30)}.so")
-    cmd = [compiler(), *flags, "-shared", "-fPIC", "-o", str(tmp), *map(str, sources), "-lm"]
+    cmd = [compiler(), *flags, "-shared", "-fPIC", "-I", str(c_dir), "-o", str(tmp), *map(str, sources), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise CompileError(f"{' '.join(cmd)}\n{proc.stderr}")
@@ -110,6 +113,10 @@ class CController:
     def set_mem(self, mem: np.ndarray) -> None:
         arr = (self.real * self.n_mem).from_buffer(self._state)
         arr[:] = [float(x) for x in mem]
+
+    def port(self) -> tuple[int, int]:
+        """(address of wmr_sil_controller, address of the state): the controller behind the loop's port."""
+        return ctypes.cast(self.lib.wmr_sil_controller, ctypes.c_void_p).value, ctypes.addressof(self._state)
 
     def step(self, meas, ref, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """One sample: returns (tau, diag) and advances the memory."""

@@ -133,6 +133,22 @@ class LoopDefinition:
                                   ["s", "k", "noise", "theta", "q"], ["s_next", "y"])
         self.layout = Layout(N_X, n_mem, n_acc, NOISE_ROWS, th.numel(), q.numel(), y.numel(), self.n_w, tuple(self.param_keys))
 
+    def controller_port(self) -> tuple[ca.Function, ca.Function]:
+        """The stages around the controller, for an executor that brings its own controller.
+
+        before(x, noise, k, theta) -> (meas, ref), after(x, tau, mem, k, ref, theta) ->
+        (applied, e_true, x_next): the sensors and the reference ahead of it, the clip, the
+        true error and the plant behind it (the SIL and PIL executors).
+        """
+        lay = self.layout
+        x, noise, k = ca.SX.sym("x", N_X), ca.SX.sym("noise", NOISE_ROWS), ca.SX.sym("k")
+        th, tau, mem, ref = ca.SX.sym("theta", lay.n_theta), ca.SX.sym("tau", 2), ca.SX.sym("mem", lay.n_mem), ca.SX.sym("ref", 4)
+        before = ca.Function("wmr_cl_before", [x, noise, k, th], [self.sensors(x, noise, th), self.reference(k)])
+        applied = self.clip(tau, th)
+        after = ca.Function("wmr_cl_after", [x, tau, mem, k, ref, th],
+                            [applied, self.truth_error(x, ref, mem), self.plant(x, applied, k, th)])
+        return before, after
+
     def initial_state(self, pose: tuple[float, float, float]) -> np.ndarray:
         """s at k = 0 for an initial pose: the scenario's wheel speeds, the controller's memory, fresh figures."""
         return initial_state(pose, self.scenario, self.controller.mem0)

@@ -3,8 +3,8 @@
 - `SXExecutor`: CasADi's SX virtual machine, `sample` under `mapaccum` (no compiler needed);
 - `compiled_entry`: the lane library of `sample` (loop.lanes_c, templates/loop_driver.c),
   from the input-keyed cache (loop.library) or built into it;
-- `run_stages`: the stages one sample at a time from Python, with another controller in the
-  controller's place: the exported C (SIL) or the target over the PIL link.
+- `loop.port`: the stages around the controller compiled, with another controller in
+  the controller's place: the exported C (SIL) or the target over the PIL link.
 
 All of them take the same run-time inputs (theta, the initial lane state, the
 sensor draws) and give the same y layout, so a result does not depend on the
@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import json
 from collections.abc import Callable
-from typing import Protocol
 
 import casadi as ca
 import numpy as np
@@ -103,43 +102,3 @@ class SXExecutor:
             if record:
                 out_y[:, :, r] = np.array(Y).T
         return out_s, out_y
-
-
-class ControllerStage(Protocol):
-    """What takes the controller's place in `run_stages`: the C API (cbuild) or the PIL target."""
-
-    def mem(self) -> np.ndarray: ...
-
-    def step(self, meas: np.ndarray, ref: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]: ...
-
-
-def run_stages(defn: LoopDefinition, controller: ControllerStage, theta: np.ndarray, x0: np.ndarray, n: int,
-               noise: np.ndarray | None = None, progress: Callable[[float], None] | None = None) -> np.ndarray:
-    """y (n_y, n') of one run with `controller` in the controller stage; n' < n if the state stopped being finite.
-
-    noise: the sensor draws (n, n_noise), scaled by theta's standard deviations.
-    """
-    lay, dt = defn.layout, defn.dt
-    K = np.arange(n, dtype=float)
-    refs = np.array(defn.reference.map(n)(ca.DM(K).T)) if n else np.zeros((4, 0))
-    meas_all = np.zeros((n, lay.n_noise)) if noise is None else noise
-    # The stages around the controller: the sensors before it; the clip, the true error and
-    # the plant after it, in one call.
-    xs, nzs, ths, taus, mems, ks, refs_s = (ca.SX.sym(nm, m) for nm, m in (
-        ("x", lay.n_x), ("noise", lay.n_noise), ("theta", lay.n_theta), ("tau", 2), ("mem", lay.n_mem), ("k", 1), ("ref", 4)))
-    after = ca.Function("after", [xs, taus, mems, ks, refs_s, ths],
-                        [defn.clip(taus, ths), defn.truth_error(xs, refs_s, mems), defn.plant(xs, defn.clip(taus, ths), ks, ths)])
-    x = np.asarray(x0, float)
-    Y = np.empty((lay.n_y, n))
-    for k in range(n):
-        mem = controller.mem()
-        meas = np.array(defn.sensors(x, meas_all[k], theta)).ravel()
-        tau, diag = controller.step(meas, refs[:, k], dt)
-        applied, e, x_next = after(x, tau, mem, K[k], refs[:, k], theta)
-        Y[:, k] = np.r_[x, tau, np.array(applied).ravel(), np.array(e).ravel(), diag[2:], mem[: lay.n_w]]
-        x = np.array(x_next).ravel()
-        if progress and k % 1000 == 0:
-            progress(k / n)
-        if not np.all(np.isfinite(x)):
-            return Y[:, : k + 1]
-    return Y

@@ -15,8 +15,10 @@ a value type V:
 
 Both modes define every operation by the same formula (comparisons give 1.0 or
 0.0, fmin(a, b) = (b < a || a != a) ? b : a, ...), so the lane build equals the
-scalar build exactly, and both equal CasADi's virtual machine to rounding
-(they differ from it only in the sign of a zero fmin/fmax result).
+scalar build exactly. Both equal CasADi's virtual machine to rounding: they
+differ from it in the sign of a zero fmin/fmax result, and where several
+divisions share a denominator d, which both builds compute as products with
+1/d (one rounding more, within an ulp of each quotient).
 
 Inputs named in `shared` are the same for every lane (the sample index):
 instructions that depend on them and on constants only (the reference
@@ -149,14 +151,21 @@ def prelude(lanes: int, vmath: str = "libm") -> str:
         "static inline V wmr_bc(double s) { V r; int l; for (l = 0; l < WMR_LANES; ++l) r[l] = s; return r; }",
     ]
     vector = _LIBMVEC_FNS if vmath == "libmvec" else {}
-    if vector and lanes not in LIBMVEC:
-        raise ValueError(f"libmvec has no {lanes}-lane variants (only {sorted(LIBMVEC)})")
+    width = max((w for w in LIBMVEC if lanes % w == 0), default=0)
+    if vector and not width:
+        raise ValueError(f"libmvec has no variants for {lanes} lanes (a multiple of {sorted(LIBMVEC)})")
+    if vector:
+        lines.append(f"typedef double VH __attribute__((vector_size({8 * width})));")
     for f, args in vector.items():
-        sym = f"_ZGV{LIBMVEC[lanes]}N{lanes}{args}_{f}"
-        params = ", ".join(["V"] * len(args))
-        lines.append(f"extern V {sym}({params});")
-        names = ", ".join("ab"[: len(args)])
-        lines.append(f"static inline V wmr_v_{f}({', '.join('V ' + c for c in 'ab'[: len(args)])}) {{ return {sym}({names}); }}")
+        # Wider than the widest variant: the vector in pieces of `width` lanes.
+        sym = f"_ZGV{LIBMVEC[width]}N{width}{args}_{f}"
+        lines.append(f"extern VH {sym}({', '.join(['VH'] * len(args))});")
+        params = ", ".join(f"V {c}" for c in "ab"[: len(args)])
+        decl = " ".join(f"VH {c}h;" for c in "ab"[: len(args)])
+        loads = " ".join(f"memcpy(&{c}h, (const double *)&{c} + i, sizeof {c}h);" for c in "ab"[: len(args)])
+        call = ", ".join(f"{c}h" for c in "ab"[: len(args)])
+        lines.append(f"static inline V wmr_v_{f}({params}) {{ V r; int i; for (i = 0; i < {lanes}; i += {width}) {{ {decl} VH rh; "
+                     f"{loads} rh = {sym}({call}); memcpy((double *)&r + i, &rh, sizeof rh); }} return r; }}")
     for f in fns:
         if f in vector:
             continue
@@ -175,6 +184,19 @@ class Emitted:
     code: str
     n_lane: int  # instructions evaluated per lane
     n_shared: int  # instructions evaluated once for all lanes
+
+
+def _denominator_uses(f: ca.Function) -> dict[str, int]:
+    """How many divisions divide by each value (named by the instruction that made it)."""
+    slot: dict[int, str] = {}
+    uses: dict[str, int] = {}
+    for k in range(f.n_instructions()):
+        op, ins, outs = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_DIV:
+            uses[slot[ins[1]]] = uses.get(slot[ins[1]], 0) + 1
+        if op != ca.OP_OUTPUT:
+            slot[outs[0]] = f"w{k}"
+    return uses
 
 
 def emit_function(f: ca.Function, name: str, lanes: int, shared: frozenset[int] = frozenset()) -> Emitted:
@@ -200,6 +222,10 @@ def emit_function(f: ca.Function, name: str, lanes: int, shared: frozenset[int] 
             body.append(f"  const V b{var} = wmr_bc({var});")
         return bcast[var]
 
+    # Divisions by one denominator become one reciprocal and products: a vector division
+    # costs 16 cycles of throughput, and the plant's M^-1 divides 115 times by 26 values.
+    den_uses = _denominator_uses(f)
+    recip: dict[str, str] = {}
     for k in range(f.n_instructions()):
         op, ins, outs = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
         var = f"w{k}"
@@ -216,6 +242,13 @@ def emit_function(f: ca.Function, name: str, lanes: int, shared: frozenset[int] 
             body.append(f"  out{outs[0]}[{outs[1]}] = {lane_value(src, is_lane)};")
         else:
             args = [slot[w] for w in ins]
+            if op == ca.OP_DIV and den_uses.get(args[1][0], 0) > 1:
+                den, den_lane = args[1]
+                if den not in recip:
+                    recip[den] = f"r{den}"
+                    typ = "V" if den_lane and vec else "double"
+                    body.append(f"  const {typ} r{den} = {(_vector_expr if den_lane and vec else _scalar_expr)(ca.OP_INV, den, den)};")
+                op, args = ca.OP_MUL, [args[0], (recip[den], den_lane)]
             is_lane = any(lane for _, lane in args)
             if is_lane:
                 a, b = (lane_value(v, lane) for v, lane in (args + args)[:2])

@@ -76,20 +76,25 @@ def simulate_sil(
     progress: Progress | None = None,
     stepper=None,
 ) -> SimResult:
-    """Software in the loop: the loop definition's stages with the compiled C controller in its place.
+    """Software in the loop: the loop definition's stages, compiled, with the C controller behind their port.
 
     `stepper`, when given, replaces the library compiled from c_dir: any object with
     mem() and step(meas, ref, dt) -> (tau, diag), such as the PIL target (wmr_codegen.pil).
     """
-    from wmr_codegen.cbuild import load_controller
-    from wmr_codegen.loop.executors import run_stages
+    from wmr_codegen.cbuild import find_compiler, load_controller
+    from wmr_codegen.loop.executors import key_inputs
+    from wmr_codegen.loop.port import port_library
     from wmr_codegen.sim.compiled import ClosedLoop, RunInputs, _neutral
 
     lib = stepper if stepper is not None else load_controller(c_dir, precision, controller.n_mem, N_DIAG)
-    loop = ClosedLoop(model, controller, _neutral(scenario), rate=rate, substeps=substeps, backend="sx")
+    neutral = _neutral(scenario)
+    loop = ClosedLoop(model, controller, neutral, rate=rate, substeps=substeps, backend="sx")
+    cc = find_compiler()
+    inputs = key_inputs(model, controller.config, neutral, rate, substeps, 1, "native", cc)
+    stages = port_library(inputs, cc, lambda: loop.definition, scenario.name)
     run = RunInputs(tau_max=scenario.tau_max, tau_dist=scenario.tau_dist)
     t0 = time.perf_counter()
-    Y = run_stages(loop.definition, lib, loop.theta(run), scenario.initial_state(), loop.n, progress=progress)
+    Y = stages.run(loop.theta(run), np.asarray(scenario.initial_state(), float), loop.n, loop.dt, lib, progress=progress)
     wall = time.perf_counter() - t0
     return _sampled_result(Y, loop.times[: Y.shape[1]], controller, wall, f"sil-{precision}",
                            {"rate": rate, "substeps": substeps, "controller_impl": "c" if precision == "double" else "c-float"})

@@ -1,0 +1,117 @@
+"""The SIL and PIL executor: the loop's stages compiled around a controller port.
+
+The stages ahead of the controller (sensors, reference) and behind it (clip,
+true error, plant) are those of the loop definition (`controller_port`),
+emitted as scalar C (loop.lanes_c) into a library cached like the lane
+library. Its driver (templates/sil_driver.c) calls the controller through a
+function pointer each sample: the exported C controller's own adapter
+(templates/sil_adapter.c, built by cbuild), so that a SIL run costs
+milliseconds, or a host callback for a controller that lives elsewhere (the
+PIL target), which may be as slow as its link.
+"""
+from __future__ import annotations
+
+import ctypes
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from wmr_codegen.controller.core import N_DIAG
+from wmr_codegen.loop import lanes_c, library
+from wmr_codegen.loop.definition import LoopDefinition
+
+_DP = ctypes.POINTER(ctypes.c_double)
+PORT = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, _DP, _DP, ctypes.c_double, _DP, _DP, _DP)
+CALLBACK_FAILED = 99  # the status a host callback returns when it raised
+
+
+class Stepper(Protocol):
+    """A controller behind the port from Python: the PIL target, or anything with these two."""
+
+    def mem(self) -> np.ndarray: ...
+
+    def step(self, meas: np.ndarray, ref: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def render_c(defn: LoopDefinition, title: str) -> tuple[str, dict]:
+    from wmr_codegen.cexport import render_template
+    from wmr_codegen.provenance import tool_versions
+
+    before, after = defn.controller_port()
+    lay = defn.layout
+    text = render_template(
+        "sil_driver.c", version=tool_versions()["wmr-codegen"], title=title, n_x=lay.n_x, n_mem=lay.n_mem, n_w=lay.n_w,
+        n_theta=lay.n_theta, n_noise=lay.n_noise, n_diag=N_DIAG, n_y=lay.n_y,
+        before=lanes_c.emit_function(before, "wmr_cl_before", 1, shared=frozenset({2})).code,
+        after=lanes_c.emit_function(after, "wmr_cl_after", 1, shared=frozenset({3})).code,
+    )
+    return text, {"layout": lay.to_dict(), "mem0": defn.controller.mem0.tolist()}
+
+
+class PortLibrary:
+    """`wmr_sil_run` of a compiled stages library."""
+
+    def __init__(self, path, n_y: int, n_mem: int):
+        self.path, self.n_y, self.n_mem = path, n_y, n_mem
+        self._lib = ctypes.CDLL(str(path))
+        self._run = self._lib.wmr_sil_run
+        self._run.restype = ctypes.c_long
+        self._run.argtypes = [ctypes.c_long, ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+                              ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+
+    def run(self, theta: np.ndarray, x0: np.ndarray, n: int, dt: float, controller, noise: np.ndarray | None = None,
+            progress: Callable[[float], None] | None = None) -> np.ndarray:
+        """y (n_y, n') of one run; n' < n if the state stopped being finite.
+
+        controller: an object with port() -> (function address, user pointer) (the
+        C controller, cbuild.CController), or a Stepper called back from C.
+        noise: the sensor draws (n, n_noise), scaled by theta's standard deviations.
+        """
+        th = np.ascontiguousarray(theta, dtype=float)
+        x = np.ascontiguousarray(x0, dtype=float)
+        nz = None if noise is None else np.ascontiguousarray(noise, dtype=float)
+        y = np.empty((n, self.n_y))
+        errors: list[BaseException] = []
+        if hasattr(controller, "port"):
+            fn, user, keep = *controller.port(), None
+        else:
+            keep = PORT(_callback(controller, self.n_mem, n, progress, errors))
+            fn, user = ctypes.cast(keep, ctypes.c_void_p), None
+        got = self._run(n, dt, th.ctypes.data, x.ctypes.data, None if nz is None else nz.ctypes.data, fn, user, y.ctypes.data)
+        if errors:
+            raise errors[0]
+        if got < 0:
+            raise RuntimeError(f"wmr_controller_step returned {-got}")
+        return y[:got].T
+
+
+def _callback(stepper: Stepper, n_mem: int, n: int, progress, errors: list) -> Callable:
+    count = [0]
+
+    def call(_user, meas, ref, dt, tau, diag, mem) -> int:
+        try:
+            m = stepper.mem()
+            for i in range(n_mem):
+                mem[i] = float(m[i])
+            t, d = stepper.step(np.ctypeslib.as_array(meas, (5,)).copy(), np.ctypeslib.as_array(ref, (4,)).copy(), dt)
+            tau[0], tau[1] = float(t[0]), float(t[1])
+            for i in range(N_DIAG):
+                diag[i] = float(d[i])
+            if progress and count[0] % 1000 == 0:
+                progress(count[0] / n)
+            count[0] += 1
+            return 0
+        except BaseException as exc:  # noqa: BLE001 (re-raised after the C driver returns)
+            errors.append(exc)
+            return CALLBACK_FAILED
+
+    return call
+
+
+def port_library(inputs: dict, cc: str, definition: Callable[[], LoopDefinition], title: str) -> PortLibrary:
+    """The cached stages library for the loop's inputs, or a new one built from definition()."""
+    inputs = {**inputs, "variant": "controller port", "lanes": 1, "flags": library.flags(1, inputs["isa"]), "libs": ["-lm"]}
+    entry = library.lookup(inputs) or library.build(inputs, cc, lambda: render_c(definition(), title))
+    lay = entry.meta["layout"]
+    return PortLibrary(entry.library, lay["n_y"], lay["n_mem"])
