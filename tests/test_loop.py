@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import json
 import os
 import shutil
@@ -126,13 +127,26 @@ def test_exact_lanes_equal_the_scalar_build_bit_for_bit_whatever_the_batch(model
 
 
 @pytest.mark.skipif(find_compiler() is None, reason="needs a C compiler")
-def test_libmvec_lanes_equal_the_scalar_build_to_1e_9_on_every_figure(model, smooth, short):
-    loop = ClosedLoop(model, smooth, short, lanes=8, vmath="libmvec")
-    runs = _runs()
-    for a, b in zip(loop.run_metrics(runs, lanes=1), loop.run_metrics(runs, threads=2)):
-        x, y = _as_array(a), _as_array(b)
-        both = np.isnan(x) & np.isnan(y)
-        assert np.all(both | (np.abs(x - y) <= 1e-9 * np.maximum(1.0, np.abs(x))))
+@pytest.mark.parametrize("sensors", ["ideal", "lab"])
+def test_libmvec_lanes_equal_their_scalar_build_bit_for_bit_and_libm_to_1e_9(model, smooth, short, sensors):
+    """The scalar build calls the lanes' vector functions on a broadcast value: the same numbers.
+
+    With the quantised encoders of the lab suite the loop is not continuous in its inputs, so
+    only bit-equal builds give a sweep row that a lone rerun reproduces.
+    """
+    from wmr_codegen.sensors.suite import load_suite
+
+    suite = load_suite(sensors)
+    loop = ClosedLoop(model, smooth, short, lanes=8, vmath="libmvec", sensors=suite)
+    runs = [dataclasses.replace(r, noise=(0.0, 0.0, 0.0)) for r in _runs()] if not suite.ideal else _runs()
+    scalar = loop.run_metrics(runs, lanes=1)
+    assert loop.run_metrics(runs, threads=2) == scalar
+    if suite.ideal:  # against libm: within 1e-9 on every figure
+        exact = ClosedLoop(model, smooth, short, lanes=8, vmath="libm").run_metrics(runs, lanes=1)
+        for a, b in zip(exact, scalar):
+            x, y = _as_array(a), _as_array(b)
+            both = np.isnan(x) & np.isnan(y)
+            assert np.all(both | (np.abs(x - y) <= 1e-9 * np.maximum(1.0, np.abs(x))))
 
 
 @pytest.mark.skipif(find_compiler() is None, reason="needs a C compiler")

@@ -10,15 +10,16 @@ the sweep get it.
 Signals of one sample k (t_k = k dt):
 
   x       plant state [x_M, y_M, theta, phi_R', phi_L'] (the truth)
-  noise   the sensor stage's standard normal draws at k (NOISE_ROWS values)
-  meas    what the controller sees: sensors(x, noise)
+  noise   the sensor stage's standard normal draws at k (sensors.stage)
+  sens    the sensor stage's state (none for the ideal suite)
+  meas    what the controller sees: sensors(x, sens, noise, k, theta)
   ref     [x_D, y_D, x_D', y_D'] of the scenario at t_k
   mem     the controller's memory (adaptive states of (15), (20), (23), ...)
   tau     the commanded torque; applied = clip(tau, tau_max)
   theta   run-time inputs: [plant parameters (Table 1 keys), slip scale, tau_dist (2), tau_max,
-          steady_state_from, noise standard deviations (position, heading, wheel speed)]
+          steady_state_from, the sensor stage's numbers (sensors.stage.theta_names)]
 
-and the lane state s = [x, mem, acc], with acc the in-loop figures of
+and the lane state s = [x, mem, sens, acc], with acc the in-loop figures of
 summary.json (loop.accumulator). The recorded y is
 [x, tau, applied, e_true, diag[2:], mem[:n_w]]: e_true is the tracking error of
 the plant's true pose, not of the measurement.
@@ -33,13 +34,15 @@ import numpy as np
 from wmr_codegen.controller.core import N_DIAG, Controller, desired_velocity_function
 from wmr_codegen.loop import accumulator
 from wmr_codegen.model import Model
+from wmr_codegen.sensors import stage as sensor_stage
+from wmr_codegen.sensors.suite import SensorSuite
 from wmr_codegen.sim.plant import parametric_functions, rk4_step
 from wmr_codegen.sim.scenario import Scenario
 
-NOISE_ROWS = 5  # white noise on x_M, y_M, theta, phi_R', phi_L'
+NOISE_ROWS = sensor_stage.IDEAL_DRAWS  # the ideal suite's white noise on x_M, y_M, theta, phi_R', phi_L'
 N_X = 5
-THETA_TAIL = ("slip_scale", "tau_dist_R", "tau_dist_L", "tau_max", "steady_state_from",
-              "noise_position", "noise_heading", "noise_wheel_speed")
+THETA_TAIL = ("slip_scale", "tau_dist_R", "tau_dist_L", "tau_max", "steady_state_from")
+IDEAL = SensorSuite("ideal")
 
 
 @dataclass(frozen=True)
@@ -48,6 +51,7 @@ class Layout:
 
     n_x: int
     n_mem: int
+    n_sens: int
     n_acc: int
     n_noise: int
     n_theta: int
@@ -58,7 +62,7 @@ class Layout:
 
     @property
     def n_s(self) -> int:
-        return self.n_x + self.n_mem + self.n_acc
+        return self.n_x + self.n_mem + self.n_sens + self.n_acc
 
     def to_dict(self) -> dict:
         return {**self.__dict__, "param_keys": list(self.param_keys)}
@@ -71,25 +75,33 @@ class Layout:
 class LoopDefinition:
     """The stages of one (model, controller, scenario signals, rate) and their composition."""
 
-    def __init__(self, model: Model, controller: Controller, scenario: Scenario, rate: float, substeps: int = 1):
-        self.model, self.controller, self.scenario = model, controller, scenario
+    def __init__(self, model: Model, controller: Controller, scenario: Scenario, rate: float, substeps: int = 1,
+                 sensors: SensorSuite = IDEAL):
+        self.model, self.controller, self.scenario, self.suite = model, controller, scenario, sensors
         self.rate, self.dt, self.substeps = float(rate), 1.0 / float(rate), substeps
         fns, self.param_keys = parametric_functions(model)
         n_par = len(self.param_keys)
         self.n_par = n_par
         self.n_w = 2 + 2 * controller.config.n_sigma
         dt, sc = self.dt, scenario
+        self.n_theta = n_par + len(THETA_TAIL) + len(sensor_stage.theta_names(sensors))
+        self.n_sens, self.n_draws = sensor_stage.n_state(sensors, self.rate), sensor_stage.n_draws(sensors)
         x, tau, k = ca.SX.sym("x", N_X), ca.SX.sym("tau", 2), ca.SX.sym("k")
-        noise, th = ca.SX.sym("noise", NOISE_ROWS), ca.SX.sym("theta", n_par + len(THETA_TAIL))
+        noise, th = ca.SX.sym("noise", self.n_draws), ca.SX.sym("theta", self.n_theta)
+        sens = ca.SX.sym("sens", self.n_sens)
         t = k * dt  # equals numpy's arange(n) * dt bit for bit
 
         # -- the stages ----------------------------------------------------------------------
         self.reference = ca.Function("reference", [k], [sc.ref(t)], ["k"], ["ref"])
-        # Sensors: today the exact state plus white noise, the draws scaled by theta's standard
-        # deviations (zero deviations are the ideal sensor).
-        p0 = n_par + 5
-        scale = ca.vertcat(th[p0], th[p0], th[p0 + 1], th[p0 + 2], th[p0 + 2])
-        self.sensors = ca.Function("sensors", [x, noise, th], [x + noise * scale], ["x", "noise", "theta"], ["meas"])
+        # Sensors: the ideal suite's exact state plus white noise, or encoders, gyro and fixes
+        # (sensors.stage); the gyro measures the plant's true yaw rate, its slip included.
+        slip_k = th[n_par] * sc.slip_values(t), th[n_par] * sc.slip_values(t, 1)
+        yaw_rate = fns["xdot"](th[:n_par], x, ca.SX.zeros(2), *slip_k, ca.SX.zeros(2))[2]
+        meas, sens_mid = sensor_stage.stage(sensors, self.rate, x, sens, noise, k, th[n_par + len(THETA_TAIL) :], yaw_rate)
+        self.sensors = ca.Function("sensors", [x, sens, noise, k, th], [meas, sens_mid], ["x", "sens", "noise", "k", "theta"],
+                                   ["meas", "sens_mid"])
+        x_next_s = ca.SX.sym("x_next", N_X)
+        self.advance = ca.Function("sensors_advance", [sens, x, x_next_s], [sensor_stage.advance(sensors, self.rate, sens, x, x_next_s)])
         self.clip = ca.Function("clip", [tau, th], [ca.if_else(th[n_par + 3] > 0, ca.fmin(ca.fmax(tau, -th[n_par + 3]), th[n_par + 3]), tau)],
                                 ["tau", "theta"], ["applied"])
 
@@ -107,12 +119,13 @@ class LoopDefinition:
     def _compose(self) -> None:
         """sample(s, k, noise, theta, q) -> (s_next, y): the stages in order, and the figures."""
         ctl, n_par = self.controller, self.n_par
-        n_mem, n_acc = ctl.n_mem, accumulator.N_ACC
-        s, k = ca.SX.sym("s", N_X + n_mem + n_acc), ca.SX.sym("k")
-        noise, th = ca.SX.sym("noise", NOISE_ROWS), ca.SX.sym("theta", n_par + len(THETA_TAIL))
-        x, mem, acc = s[:N_X], s[N_X : N_X + n_mem], s[N_X + n_mem :]
+        n_mem, n_sens, n_acc = ctl.n_mem, self.n_sens, accumulator.N_ACC
+        s, k = ca.SX.sym("s", N_X + n_mem + n_sens + n_acc), ca.SX.sym("k")
+        noise, th = ca.SX.sym("noise", self.n_draws), ca.SX.sym("theta", self.n_theta)
+        x, mem = s[:N_X], s[N_X : N_X + n_mem]
+        sens, acc = s[N_X + n_mem : N_X + n_mem + n_sens], s[N_X + n_mem + n_sens :]
         ref = self.reference(k)
-        meas = self.sensors(x, noise, th)
+        meas, sens_mid = self.sensors(x, sens, noise, k, th)
         tau, mem_next, diag = ctl.step(meas, ref, mem, self.dt)
         applied = self.clip(tau, th)
         x_next = self.plant(x, applied, k, th)
@@ -122,7 +135,7 @@ class LoopDefinition:
         gains = ca.vertcat(mem[0], mem[1], ca.sqrt(ca.sumsqr(W)))
         acc_next = accumulator.update(acc, k * self.dt, accumulator.all_finite(y), tau, applied, diag[0:2], diag[4:6],
                                       diag[8], gains, th[n_par + 3], th[n_par + 4])
-        s_next = ca.vertcat(x_next, mem_next, acc_next)
+        s_next = ca.vertcat(x_next, mem_next, self.advance(sens_mid, x, x_next), acc_next)
         # What depends on theta alone (the plant's parameter arithmetic) is computed once per
         # run, not once per sample; shared subexpressions once per sample.
         (s_next, y), q_syms, q_exprs = ca.extract_parametric([s_next, y], th)
@@ -131,31 +144,36 @@ class LoopDefinition:
         s_next, y = ca.cse([s_next, y])
         self.sample = ca.Function("wmr_cl_sample", [s, k, noise, th, q], [s_next, y],
                                   ["s", "k", "noise", "theta", "q"], ["s_next", "y"])
-        self.layout = Layout(N_X, n_mem, n_acc, NOISE_ROWS, th.numel(), q.numel(), y.numel(), self.n_w, tuple(self.param_keys))
+        self.layout = Layout(N_X, n_mem, n_sens, n_acc, self.n_draws, th.numel(), q.numel(), y.numel(), self.n_w, tuple(self.param_keys))
 
     def controller_port(self) -> tuple[ca.Function, ca.Function]:
         """The stages around the controller, for an executor that brings its own controller.
 
-        before(x, noise, k, theta) -> (meas, ref), after(x, tau, mem, k, ref, theta) ->
-        (applied, e_true, x_next): the sensors and the reference ahead of it, the clip, the
-        true error and the plant behind it (the SIL and PIL executors).
+        before(x, sens, noise, k, theta) -> (meas, ref, sens'), after(x, tau, mem, sens', k, ref,
+        theta) -> (applied, e_true, x_next, sens_next): the sensors and the reference ahead of
+        it, the clip, the true error, the plant and the sensors' own advance behind it (the SIL
+        and PIL executors).
         """
         lay = self.layout
-        x, noise, k = ca.SX.sym("x", N_X), ca.SX.sym("noise", NOISE_ROWS), ca.SX.sym("k")
+        x, noise, k = ca.SX.sym("x", N_X), ca.SX.sym("noise", lay.n_noise), ca.SX.sym("k")
         th, tau, mem, ref = ca.SX.sym("theta", lay.n_theta), ca.SX.sym("tau", 2), ca.SX.sym("mem", lay.n_mem), ca.SX.sym("ref", 4)
-        before = ca.Function("wmr_cl_before", [x, noise, k, th], [self.sensors(x, noise, th), self.reference(k)])
+        sens = ca.SX.sym("sens", lay.n_sens)
+        meas, sens_mid = self.sensors(x, sens, noise, k, th)
+        before = ca.Function("wmr_cl_before", [x, sens, noise, k, th], [meas, self.reference(k), sens_mid])
         applied = self.clip(tau, th)
-        after = ca.Function("wmr_cl_after", [x, tau, mem, k, ref, th],
-                            [applied, self.truth_error(x, ref, mem), self.plant(x, applied, k, th)])
+        x_next = self.plant(x, applied, k, th)
+        after = ca.Function("wmr_cl_after", [x, tau, mem, sens, k, ref, th],
+                            [applied, self.truth_error(x, ref, mem), x_next, self.advance(sens, x, x_next)])
         return before, after
 
     def initial_state(self, pose: tuple[float, float, float]) -> np.ndarray:
         """s at k = 0 for an initial pose: the scenario's wheel speeds, the controller's memory, fresh figures."""
-        return initial_state(pose, self.scenario, self.controller.mem0)
+        return initial_state(pose, self.scenario, self.controller.mem0, self.suite, self.rate)
 
 
-def initial_state(pose, scenario: Scenario, mem0: np.ndarray) -> np.ndarray:
-    return np.r_[np.asarray(pose, float), scenario.initial_wheel_speeds, mem0, accumulator.ACC0]
+def initial_state(pose, scenario: Scenario, mem0: np.ndarray, suite: SensorSuite = IDEAL, rate: float = 1000.0) -> np.ndarray:
+    return np.r_[np.asarray(pose, float), scenario.initial_wheel_speeds, mem0, sensor_stage.initial_state(suite, rate, pose),
+                 accumulator.ACC0]
 
 
 N_Y_FIXED = N_X + 4 + N_DIAG  # x, tau, applied, diag: then mem[:n_w]

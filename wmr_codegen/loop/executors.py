@@ -27,7 +27,7 @@ from wmr_codegen.sim.scenario import Scenario
 
 
 def key_inputs(model: Model, config: ControllerConfig, scenario: Scenario, rate: float, substeps: int,
-               lanes: int, isa: str, cc: str, vmath: str = "libm") -> dict:
+               lanes: int, isa: str, cc: str, vmath: str = "libm", sensors=None, vmath_width: int | None = None) -> dict:
     """Everything the compiled loop is a function of (the cache key), without building a graph."""
     from wmr_codegen.sim.plant import MODULE
     import hashlib
@@ -41,21 +41,23 @@ def key_inputs(model: Model, config: ControllerConfig, scenario: Scenario, rate:
         "config": json.loads(json.dumps(config.to_dict(), sort_keys=True)),
         "signals": {"target": [dataclasses.asdict(s) for s in scenario.target], "slip": [dataclasses.asdict(s) for s in scenario.slip]},
         "rate": float(rate), "substeps": int(substeps), "lanes": int(lanes), "isa": isa,
-        "vmath": vmath, "casadi": ca.__version__, "compiler": library.compiler_identity(cc),
-        "flags": library.flags(lanes, isa), "libs": ["-lmvec", "-lm"] if vmath == "libmvec" else ["-lm"],
+        "sensors": {"kind": "ideal"} if sensors is None or sensors.ideal else
+        {**sensors.structure(), "latency_samples": sensors.latency_samples(rate)},
+        "vmath": vmath, "vmath_width": int(lanes if vmath_width is None else vmath_width), "casadi": ca.__version__, "compiler": library.compiler_identity(cc),
+        "flags": library.flags(lanes, isa, vmath), "libs": ["-lmvec", "-lm"] if vmath == "libmvec" else ["-lm"],
     }
 
 
-def render_c(defn: LoopDefinition, lanes: int, title: str, vmath: str = "libm") -> tuple[str, dict]:
+def render_c(defn: LoopDefinition, lanes: int, title: str, vmath: str = "libm", width: int = 8) -> tuple[str, dict]:
     """The lane library's C and the sidecar facts an executor needs without the graph."""
     from wmr_codegen.cexport import render_template
     from wmr_codegen.provenance import tool_versions
 
     lay = defn.layout
-    sample = lanes_c.emit_function(defn.sample, "wmr_cl_sample", lanes, shared=frozenset({1}))
-    derived = lanes_c.emit_function(defn.derived, "wmr_cl_derived", lanes)
+    sample = lanes_c.emit_function(defn.sample, "wmr_cl_sample", lanes, shared=frozenset({1}), vmath=vmath)
+    derived = lanes_c.emit_function(defn.derived, "wmr_cl_derived", lanes, vmath=vmath)
     text = render_template(
-        "loop_driver.c", version=tool_versions()["wmr-codegen"], title=title, lanes=lanes, prelude=lanes_c.prelude(lanes, vmath),
+        "loop_driver.c", version=tool_versions()["wmr-codegen"], title=title, lanes=lanes, prelude=lanes_c.prelude(lanes, vmath, width),
         n_s=lay.n_s, n_theta=lay.n_theta, n_q=lay.n_q, n_noise=lay.n_noise, n_y=lay.n_y, derived=derived.code, sample=sample.code,
     )
     facts = {"layout": lay.to_dict(), "mem0": defn.controller.mem0.tolist(),
@@ -67,7 +69,7 @@ def compiled_entry(inputs: dict, cc: str, definition: Callable[[], LoopDefinitio
     """The cached library for `inputs`, or a new one built from definition() (called only on a miss)."""
     entry = library.lookup(inputs)
     if entry is None:
-        entry = library.build(inputs, cc, lambda: render_c(definition(), inputs["lanes"], title, inputs["vmath"]))
+        entry = library.build(inputs, cc, lambda: render_c(definition(), inputs["lanes"], title, inputs["vmath"], inputs["vmath_width"]))
     return entry
 
 

@@ -127,15 +127,26 @@ LIBMVEC = {2: "b", 4: "d", 8: "e"}
 _LIBMVEC_FNS = {"sin": "v", "cos": "v", "exp": "v", "pow": "vv"}
 
 
-def prelude(lanes: int, vmath: str = "libm") -> str:
+def prelude(lanes: int, vmath: str = "libm", width: int = 8) -> str:
     """Types and helpers of the lane code (one copy per translation unit).
 
     vmath "libm": elementary functions are lane loops over the scalar libm, so every
     lane equals the scalar build bit for bit; "libmvec": sin, cos, exp and pow are
     glibc's vector functions (x86-64 only; within 4 ULP of libm, docs/DECISIONS.md).
+    The scalar build with "libmvec" calls the `width`-lane variant on a broadcast value
+    and keeps lane 0, so that it equals the lane build of that width bit for bit too.
     """
     if lanes == 1:
-        return "typedef double V;\n"
+        if vmath != "libmvec":
+            return "typedef double V;\n"
+        lines = ["typedef double V;", f"typedef double VH __attribute__((vector_size({8 * width})));"]
+        for f, args in _LIBMVEC_FNS.items():
+            sym = f"_ZGV{LIBMVEC[width]}N{width}{args}_{f}"
+            lines.append(f"extern VH {sym}({', '.join(['VH'] * len(args))});")
+            params = ", ".join(f"double {c}" for c in "ab"[: len(args)])
+            fill = " ".join(f"VH {c}h; int i{c}; for (i{c} = 0; i{c} < {width}; ++i{c}) {c}h[i{c}] = {c};" for c in "ab"[: len(args)])
+            lines.append(f"static inline double wmr_s_{f}({params}) {{ {fill} return {sym}({', '.join(c + 'h' for c in 'ab'[: len(args)])})[0]; }}")
+        return "\n".join(lines) + "\n"
     ones = ", ".join(["1.0"] * lanes)
     mask = ", ".join(["0x7fffffffffffffffLL"] * lanes)
     fns = sorted(set(_UNARY_LIBM.values()))
@@ -199,16 +210,28 @@ def _denominator_uses(f: ca.Function) -> dict[str, int]:
     return uses
 
 
-def emit_function(f: ca.Function, name: str, lanes: int, shared: frozenset[int] = frozenset()) -> Emitted:
+def emit_function(f: ca.Function, name: str, lanes: int, shared: frozenset[int] = frozenset(),
+                  vmath: str = "libm") -> Emitted:
     """`static void NAME(const V *in0, ..., V *out0, ...)`: the SX algorithm of f on lanes.
 
     Input i is a pointer to f.nnz_in(i) values of type V, except a shared input,
-    which is a pointer to doubles (the same for every lane). Outputs are V.
+    which is a pointer to doubles (the same for every lane). Outputs are V. With
+    vmath "libmvec" the scalar build's per-lane elementary functions are prelude's
+    wmr_s_* (the vector variant on a broadcast value); shared values always use libm.
     """
     if not f.is_a("SXFunction"):
         f = f.expand()
     vec = lanes > 1
-    expr = _vector_expr if vec else _scalar_expr
+    if vec:
+        expr = _vector_expr
+    elif vmath == "libmvec":
+        def expr(op: int, a: str, b: str) -> str:
+            name_ = _UNARY_LIBM.get(op) or _BINARY_LIBM.get(op)
+            if name_ in _LIBMVEC_FNS:
+                return f"wmr_s_{name_}({a})" if op in _UNARY_LIBM else f"wmr_s_{name_}({a}, {b})"
+            return _scalar_expr(op, a, b)
+    else:
+        expr = _scalar_expr
     slot: dict[int, tuple[str, bool]] = {}  # work slot -> (variable, is_lane)
     bcast: dict[str, str] = {}
     body: list[str] = []

@@ -37,7 +37,8 @@ COMMON_FLAGS = ["-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno
 ISA_FLAGS = {"native": ["-march=native"], "portable": []}
 # The package sources whose text shapes the loop's graph: a change to any of them is a new key.
 _CODE = ("controller/config.py", "controller/core.py", "controller/laws.py", "loop/accumulator.py", "loop/definition.py",
-         "loop/lanes_c.py", "sim/plant.py", "sim/scenario.py", "templates/loop_driver.c")
+         "loop/lanes_c.py", "sensors/stage.py", "sim/plant.py", "sim/scenario.py", "templates/loop_driver.c",
+         "templates/sil_driver.c")
 
 
 def cache_dir() -> Path:
@@ -71,8 +72,9 @@ def compiler_identity(cc: str) -> str:
     return f"{Path(cc).name}: {(out.splitlines() or [''])[0].strip()}"
 
 
-def flags(lanes: int, isa: str) -> list[str]:
-    return [*COMMON_FLAGS, "-std=c99" if lanes == 1 else "-std=gnu99", *ISA_FLAGS[isa]]
+def flags(lanes: int, isa: str, vmath: str = "libm") -> list[str]:
+    """Plain C99 for the scalar build over libm; GNU C where vector types appear."""
+    return [*COMMON_FLAGS, "-std=c99" if lanes == 1 and vmath == "libm" else "-std=gnu99", *ISA_FLAGS[isa]]
 
 
 def key_of(inputs: dict) -> str:

@@ -41,10 +41,10 @@ def render_c(defn: LoopDefinition, title: str) -> tuple[str, dict]:
     before, after = defn.controller_port()
     lay = defn.layout
     text = render_template(
-        "sil_driver.c", version=tool_versions()["wmr-codegen"], title=title, n_x=lay.n_x, n_mem=lay.n_mem, n_w=lay.n_w,
+        "sil_driver.c", version=tool_versions()["wmr-codegen"], title=title, n_x=lay.n_x, n_mem=lay.n_mem, n_sens=lay.n_sens, n_w=lay.n_w,
         n_theta=lay.n_theta, n_noise=lay.n_noise, n_diag=N_DIAG, n_y=lay.n_y,
-        before=lanes_c.emit_function(before, "wmr_cl_before", 1, shared=frozenset({2})).code,
-        after=lanes_c.emit_function(after, "wmr_cl_after", 1, shared=frozenset({3})).code,
+        before=lanes_c.emit_function(before, "wmr_cl_before", 1, shared=frozenset({3})).code,
+        after=lanes_c.emit_function(after, "wmr_cl_after", 1, shared=frozenset({4})).code,
     )
     return text, {"layout": lay.to_dict(), "mem0": defn.controller.mem0.tolist()}
 
@@ -57,11 +57,10 @@ class PortLibrary:
         self._lib = ctypes.CDLL(str(path))
         self._run = self._lib.wmr_sil_run
         self._run.restype = ctypes.c_long
-        self._run.argtypes = [ctypes.c_long, ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
-                              ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        self._run.argtypes = [ctypes.c_long, ctypes.c_double, *[ctypes.c_void_p] * 7]
 
-    def run(self, theta: np.ndarray, x0: np.ndarray, n: int, dt: float, controller, noise: np.ndarray | None = None,
-            progress: Callable[[float], None] | None = None) -> np.ndarray:
+    def run(self, theta: np.ndarray, x0: np.ndarray, sens0: np.ndarray, n: int, dt: float, controller,
+            noise: np.ndarray | None = None, progress: Callable[[float], None] | None = None) -> np.ndarray:
         """y (n_y, n') of one run; n' < n if the state stopped being finite.
 
         controller: an object with port() -> (function address, user pointer) (the
@@ -70,6 +69,7 @@ class PortLibrary:
         """
         th = np.ascontiguousarray(theta, dtype=float)
         x = np.ascontiguousarray(x0, dtype=float)
+        s0 = np.ascontiguousarray(np.r_[sens0, 0.0], dtype=float)  # never empty
         nz = None if noise is None else np.ascontiguousarray(noise, dtype=float)
         y = np.empty((n, self.n_y))
         errors: list[BaseException] = []
@@ -78,7 +78,8 @@ class PortLibrary:
         else:
             keep = PORT(_callback(controller, self.n_mem, n, progress, errors))
             fn, user = ctypes.cast(keep, ctypes.c_void_p), None
-        got = self._run(n, dt, th.ctypes.data, x.ctypes.data, None if nz is None else nz.ctypes.data, fn, user, y.ctypes.data)
+        got = self._run(n, dt, th.ctypes.data, x.ctypes.data, s0.ctypes.data, None if nz is None else nz.ctypes.data, fn, user,
+                        y.ctypes.data)
         if errors:
             raise errors[0]
         if got < 0:

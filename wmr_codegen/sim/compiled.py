@@ -30,7 +30,9 @@ import numpy as np
 
 from wmr_codegen.controller.core import Controller
 from wmr_codegen.loop import accumulator, executors
-from wmr_codegen.loop.definition import NOISE_ROWS, LoopDefinition, initial_state
+from wmr_codegen.loop.definition import IDEAL, NOISE_ROWS, LoopDefinition, initial_state
+from wmr_codegen.sensors import stage as sensor_stage
+from wmr_codegen.sensors.suite import SensorSuite
 from wmr_codegen.loop.library import LaneLibrary, cache_dir  # noqa: F401 (cache_dir is part of this API)
 from wmr_codegen.model import Model
 from wmr_codegen.cbuild import find_compiler
@@ -88,10 +90,10 @@ class ClosedLoop:
 
     def __init__(self, model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0,
                  substeps: int = 1, backend: str = "auto", lanes: int | None = None, isa: str = "native",
-                 vmath: str | None = None):
+                 vmath: str | None = None, sensors: SensorSuite = IDEAL):
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS} (got {backend!r})")
-        self.model, self.controller, self.scenario = model, controller, scenario
+        self.model, self.controller, self.scenario, self.sensors = model, controller, scenario, sensors
         self.rate, self.dt, self.substeps = rate, 1.0 / rate, substeps
         self.n = int(round(scenario.duration * rate))
         self.times = np.arange(self.n) * self.dt
@@ -120,14 +122,15 @@ class ClosedLoop:
     def definition(self) -> LoopDefinition:
         """The CasADi graph of the sample: built only when an executor needs it (a cache miss, or SX)."""
         if self._definition is None:
-            self._definition = LoopDefinition(self.model, self.controller, self.scenario, self.rate, self.substeps)
+            self._definition = LoopDefinition(self.model, self.controller, self.scenario, self.rate, self.substeps, self.sensors)
         return self._definition
 
     def _executor(self, lanes: int) -> LaneLibrary:
         if lanes not in self._executors:
-            vmath = "libm" if lanes == 1 else self.vmath
+            # The scalar build calls the lane build's vector functions too, so that a run gives
+            # the same numbers alone (simulate) as in a sweep's lanes.
             inputs = executors.key_inputs(self.model, self.controller.config, self.scenario, self.rate, self.substeps,
-                                          lanes, self.isa, self._cc, vmath)
+                                          lanes, self.isa, self._cc, self.vmath, self.sensors, vmath_width=self.lanes)
             entry = executors.compiled_entry(inputs, self._cc, lambda: self.definition, self.scenario.name)
             from wmr_codegen.loop.definition import Layout
 
@@ -158,13 +161,16 @@ class ClosedLoop:
         sc = self.scenario
         dist = sc.tau_dist if run.tau_dist is None else run.tau_dist
         tau_max = sc.tau_max if run.tau_max is None else run.tau_max
-        return np.array([*(params[k] for k in self.param_keys), run.slip_scale, *dist, tau_max, sc.steady_state_from, *run.noise],
+        if any(run.noise) and not self.sensors.ideal:
+            raise ValueError(f"white noise applies to the ideal sensors only; the {self.sensors.name!r} suite models its own")
+        stage = sensor_stage.theta_values(self.sensors, self.rate, run.noise)
+        return np.array([*(params[k] for k in self.param_keys), run.slip_scale, *dist, tau_max, sc.steady_state_from, *stage],
                         dtype=float)
 
     def state0(self, run: RunInputs) -> np.ndarray:
         """The lane state at k = 0: pose, wheel speeds, the controller's memory, fresh figures."""
         pose = self.scenario.initial_pose if run.initial_pose is None else run.initial_pose
-        return initial_state(pose, self.scenario, self.controller.mem0)
+        return initial_state(pose, self.scenario, self.controller.mem0, self.sensors, self.rate)
 
     def noise(self, run: RunInputs) -> np.ndarray:
         """The 5 x n noise the run's sensors add (noise_matrix)."""
@@ -176,10 +182,12 @@ class ClosedLoop:
         S = np.column_stack([self.state0(r) for r in runs])
         ex = self._sx if self.backend == "sx" else self._executor(lanes)
         draws = None
-        if any(any(r.noise) for r in runs):
+        if not self.sensors.ideal or any(any(r.noise) for r in runs):
+            rows = self.layout.n_noise
+
             def draws(j: int, out: np.ndarray) -> None:
-                """Run j's standard normal draws, (n, 5) in row order; theta scales them."""
-                np.random.default_rng(runs[j].seed).standard_normal((self.n, NOISE_ROWS), out=out)
+                """Run j's standard normal draws, (n, rows) in row order; theta scales them."""
+                np.random.default_rng(runs[j].seed).standard_normal((self.n, rows), out=out)
         return TH, ex.run(TH, S, self.n, draws, record=record, threads=threads)
 
     def run_full(self, run: RunInputs = RunInputs()) -> SimResult:
@@ -200,7 +208,7 @@ class ClosedLoop:
         if not runs:
             return []
         TH, (S, _) = self._run(runs, False, threads, self.lanes if lanes is None else lanes)
-        off = self.layout.n_x + self.layout.n_mem
+        off = self.layout.n_x + self.layout.n_mem + self.layout.n_sens
         return [self.figures(S[off:, j], TH[:, j]) for j in range(len(runs))]
 
     def figures(self, acc: np.ndarray, theta: np.ndarray) -> dict:

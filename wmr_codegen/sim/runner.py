@@ -75,26 +75,34 @@ def simulate_sil(
     substeps: int = 1,
     progress: Progress | None = None,
     stepper=None,
+    sensors=None,
+    seed: int = 0,
 ) -> SimResult:
     """Software in the loop: the loop definition's stages, compiled, with the C controller behind their port.
 
     `stepper`, when given, replaces the library compiled from c_dir: any object with
     mem() and step(meas, ref, dt) -> (tau, diag), such as the PIL target (wmr_codegen.pil).
+    sensors: a sensors.suite.SensorSuite (default ideal); seed: of its draws.
     """
     from wmr_codegen.cbuild import find_compiler, load_controller
     from wmr_codegen.loop.executors import key_inputs
     from wmr_codegen.loop.port import port_library
+    from wmr_codegen.loop.definition import IDEAL
+    from wmr_codegen.sensors import stage
     from wmr_codegen.sim.compiled import ClosedLoop, RunInputs, _neutral
 
+    suite = IDEAL if sensors is None else sensors
     lib = stepper if stepper is not None else load_controller(c_dir, precision, controller.n_mem, N_DIAG)
     neutral = _neutral(scenario)
-    loop = ClosedLoop(model, controller, neutral, rate=rate, substeps=substeps, backend="sx")
+    loop = ClosedLoop(model, controller, neutral, rate=rate, substeps=substeps, backend="sx", sensors=suite)
     cc = find_compiler()
-    inputs = key_inputs(model, controller.config, neutral, rate, substeps, 1, "native", cc)
+    inputs = key_inputs(model, controller.config, neutral, rate, substeps, 1, "native", cc, sensors=suite)
     stages = port_library(inputs, cc, lambda: loop.definition, scenario.name)
-    run = RunInputs(tau_max=scenario.tau_max, tau_dist=scenario.tau_dist)
+    run = RunInputs(tau_max=scenario.tau_max, tau_dist=scenario.tau_dist, seed=seed)
+    draws = None if suite.ideal else np.random.default_rng(seed).standard_normal((loop.n, loop.layout.n_noise))
     t0 = time.perf_counter()
-    Y = stages.run(loop.theta(run), np.asarray(scenario.initial_state(), float), loop.n, loop.dt, lib, progress=progress)
+    Y = stages.run(loop.theta(run), np.asarray(scenario.initial_state(), float),
+                   stage.initial_state(suite, rate, scenario.initial_pose), loop.n, loop.dt, lib, draws, progress=progress)
     wall = time.perf_counter() - t0
     return _sampled_result(Y, loop.times[: Y.shape[1]], controller, wall, f"sil-{precision}",
                            {"rate": rate, "substeps": substeps, "controller_impl": "c" if precision == "double" else "c-float"})

@@ -1,0 +1,1 @@
+"""What the robot measures: sensor suites (suite) and the loop's sensor stage (stage)."""

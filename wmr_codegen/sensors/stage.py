@@ -1,0 +1,108 @@
+"""The sensor stage of the loop definition: the plant's truth in, what the firmware sees out.
+
+Two kinds (sensors.suite):
+- ideal: meas = x + white noise (deviations in theta; zero is the exact state);
+- raw: encoders, gyro and delayed, noisy, lossy pose fixes from the truth, then what a
+  firmware without an estimator makes of them ("hold"): the last fix's position (and
+  heading, or the gyro's integral without heading fixes) and wheel speeds differenced from
+  consecutive encoder angles. The estimator issue replaces "hold" by a derived EKF.
+
+The raw stage carries a state (per lane, in the loop's lane state):
+  phi (2)       true wheel angles, integrated from phi' by the trapezoid over each sample
+                (the plant has no angle state; the error is O(dt^3 phi'''), far below a count)
+  q_prev (2)    the previous encoder angles (quantised)
+  bias (1)      the gyro's bias (a random walk)
+  line (3 L)    the true poses of the last L samples: a fix reports the pose of L samples ago
+  held (3)      the last valid fix (and, without heading fixes, the gyro heading)
+Its draws (standard normal, one row a sample): gyro noise, bias walk, fix x, y, heading and
+the dropout draw (a fix is lost when that draw is below Phi^-1(dropout)).
+Run-time inputs (theta): the encoder step 2 pi / cpr, the gyro's per-sample deviation
+density / sqrt(dt), the walk's density sqrt(dt), the fix period in samples, the fix
+deviations and the dropout threshold. The latency (in samples) and whether fixes carry a
+heading are compiled in.
+"""
+from __future__ import annotations
+
+import math
+from statistics import NormalDist
+
+import casadi as ca
+import numpy as np
+
+from wmr_codegen.sensors.suite import SensorSuite
+
+IDEAL_DRAWS = 5  # white noise on x_M, y_M, theta, phi_R', phi_L'
+RAW_DRAWS = 6
+RAW_THETA = ("encoder_step", "gyro_sd", "bias_walk_sd", "fix_period", "fix_position_sd", "fix_heading_sd", "dropout_threshold")
+IDEAL_THETA = ("noise_position", "noise_heading", "noise_wheel_speed")
+
+
+def n_draws(suite: SensorSuite) -> int:
+    return IDEAL_DRAWS if suite.ideal else RAW_DRAWS
+
+
+def theta_names(suite: SensorSuite) -> tuple[str, ...]:
+    return IDEAL_THETA if suite.ideal else RAW_THETA
+
+
+def n_state(suite: SensorSuite, rate: float) -> int:
+    return 0 if suite.ideal else 2 + 2 + 1 + 3 * suite.latency_samples(rate) + 3
+
+
+def theta_values(suite: SensorSuite, rate: float, noise: tuple[float, float, float]) -> list[float]:
+    """The stage's run-time inputs for one run (noise: the ideal suite's white noise deviations)."""
+    if suite.ideal:
+        return [float(v) for v in noise]
+    dt = 1.0 / rate
+    # A threshold far below any draw when nothing is lost (-inf would make 0 * inf elsewhere).
+    drop = NormalDist().inv_cdf(suite.fix_dropout) if suite.fix_dropout > 0 else -1e300
+    return [2 * math.pi / suite.counts_per_rev, suite.gyro_noise_density / math.sqrt(dt), suite.gyro_bias_walk * math.sqrt(dt),
+            float(suite.fix_period_samples(rate)), suite.fix_position_sigma, suite.fix_heading_sigma, drop]
+
+
+def initial_state(suite: SensorSuite, rate: float, pose) -> np.ndarray:
+    """The stage's state at k = 0: the robot at rest at its initial pose, the gyro at its bias."""
+    if suite.ideal:
+        return np.zeros(0)
+    L = suite.latency_samples(rate)
+    pose = np.asarray(pose, float)
+    return np.r_[0.0, 0.0, 0.0, 0.0, suite.gyro_bias, np.tile(pose, L), pose]
+
+
+def stage(suite: SensorSuite, rate: float, x: ca.SX, sens: ca.SX, draws: ca.SX, k: ca.SX, p: ca.SX,
+          yaw_rate: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """(meas, sens after the measurement) at sample k; p: the stage's theta entries.
+
+    yaw_rate: the plant's true theta' at k (its slip included), what the gyro measures.
+    """
+    if suite.ideal:
+        scale = ca.vertcat(p[0], p[0], p[1], p[2], p[2])
+        return x + draws * scale, sens
+    dt, L = 1.0 / rate, suite.latency_samples(rate)
+    phi, q_prev, bias = sens[0:2], sens[2:4], sens[4]
+    line, held = sens[5 : 5 + 3 * L], sens[5 + 3 * L : 8 + 3 * L]
+    step, gyro_sd, walk_sd, period, pos_sd, head_sd, drop = (p[i] for i in range(len(RAW_THETA)))
+    q = step * ca.floor(phi / step)  # what the encoders count
+    gyro = yaw_rate + bias + gyro_sd * draws[0]
+    delayed = line[3 * (L - 1) : 3 * L] if L > 0 else x[:3]
+    fix = delayed + ca.vertcat(pos_sd * draws[2], pos_sd * draws[3], head_sd * draws[4])
+    due = ca.fmod(k, period) == 0
+    valid = ca.logic_and(due, draws[5] >= drop)
+    if suite.fix_heading_sigma > 0:
+        heading = ca.if_else(valid, fix[2], held[2])
+    else:
+        heading = held[2] + gyro * dt  # the gyro's integral: the fixes carry no heading
+    held_next = ca.vertcat(ca.if_else(valid, fix[0], held[0]), ca.if_else(valid, fix[1], held[1]), heading)
+    speeds = ca.if_else(k > 0, (q - q_prev) / dt, ca.SX.zeros(2))  # nothing to difference at the first sample
+    meas = ca.vertcat(held_next, speeds)
+    line_next = ca.vertcat(x[:3], line[: 3 * (L - 1)]) if L > 0 else line
+    sens_next = ca.vertcat(phi, q, bias + walk_sd * draws[1], line_next, held_next)
+    return meas, sens_next
+
+
+def advance(suite: SensorSuite, rate: float, sens: ca.SX, x: ca.SX, x_next: ca.SX) -> ca.SX:
+    """The true wheel angles over the sample (trapezoid of phi'), after the plant's step."""
+    if suite.ideal:
+        return sens
+    dt = 1.0 / rate
+    return ca.vertcat(sens[0:2] + dt / 2 * (x[3:5] + x_next[3:5]), sens[2:])

@@ -1,0 +1,108 @@
+"""Sensor suites: what the robot's firmware measures, as a TOML file (issue 14, item 1).
+
+kind = "ideal": the plant's state, exactly (the paper's assumption and the default).
+kind = "raw": what a robot has instead:
+- wheel encoders: quantised wheel angles, `counts_per_rev` counts a revolution;
+- a gyro: the true yaw rate plus a constant bias, a bias random walk and white noise of
+  a given density (per sample: density / sqrt(dt));
+- absolute pose fixes: every 1/rate s, the pose of `latency` s ago with Gaussian noise on
+  the position (and on the heading, unless heading_sigma = 0), each lost with probability
+  `dropout`.
+Every number is SI. Packaged suites: ideal, lab (motion capture) and field (lidar or RTK).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from wmr_codegen.errors import InputError
+from wmr_codegen.tomlio import check_keys, number, read_toml, table
+
+BUILTIN = ("ideal", "lab", "field")
+# Physical bounds, far beyond any robot, that keep every derived figure finite.
+MAX_CPR = 1 << 24
+MAX_RATE = 1e6  # Hz
+MAX_LATENCY = 1.0  # s: the fix delay line holds latency x rate samples
+MAX_SIGMA = 1e3
+
+
+@dataclass(frozen=True)
+class SensorSuite:
+    """One suite; the raw fields are ignored when kind is "ideal"."""
+
+    name: str
+    kind: str = "ideal"
+    counts_per_rev: int = 0
+    gyro_noise_density: float = 0.0  # rad/s/sqrt(Hz)
+    gyro_bias: float = 0.0  # rad/s
+    gyro_bias_walk: float = 0.0  # rad/s/sqrt(s)
+    fix_rate: float = 0.0  # Hz
+    fix_position_sigma: float = 0.0  # m
+    fix_heading_sigma: float = 0.0  # rad, 0 = no heading in the fixes
+    fix_latency: float = 0.0  # s
+    fix_dropout: float = 0.0  # probability
+    source: str = ""
+
+    @property
+    def ideal(self) -> bool:
+        return self.kind == "ideal"
+
+    def latency_samples(self, rate: float) -> int:
+        """The fix latency in whole samples (compiled into the loop as its delay line)."""
+        return int(round(self.fix_latency * rate))
+
+    def fix_period_samples(self, rate: float) -> int:
+        """Samples between two fixes (at least 1)."""
+        return max(1, int(round(rate / self.fix_rate)))
+
+    def structure(self) -> dict:
+        """What the compiled loop depends on (the rest are run-time inputs)."""
+        return {"kind": self.kind, "fix_latency": self.fix_latency, "heading_fix": self.fix_heading_sigma > 0}
+
+
+def data_path(name: str) -> Path:
+    return Path(__file__).resolve().parents[1] / "data" / "sensors" / f"{name}.toml"
+
+
+def load_suite(name_or_path: str | Path | None = None) -> SensorSuite:
+    """A packaged suite by name (ideal, lab, field) or a TOML file; None is ideal."""
+    text = "ideal" if name_or_path is None else str(name_or_path)
+    path = data_path(text) if text in BUILTIN else Path(text)
+    f = str(path)
+    t = read_toml(path)
+    check_keys(t, ("kind", "encoders", "gyro", "fixes"), f, required=("kind",))
+    kind = t["kind"]
+    if kind not in ("ideal", "raw"):
+        raise InputError(f, "kind", f"must be 'ideal' or 'raw' (got {kind!r})")
+    name = path.stem
+    if kind == "ideal":
+        extra = [k for k in t if k != "kind"]
+        if extra:
+            raise InputError(f, extra[0], "an ideal suite has no sensors to describe (remove it, or set kind = 'raw')")
+        return SensorSuite(name, source=f)
+    check_keys(t, ("kind", "encoders", "gyro", "fixes"), f, required=("encoders", "gyro", "fixes"))
+    enc = table(t["encoders"], f, "encoders", ("counts_per_rev",))
+    check_keys(enc, ("counts_per_rev",), f, prefix="encoders.", required=("counts_per_rev",))
+    gyro = table(t["gyro"], f, "gyro", ("noise_density", "bias", "bias_walk"))
+    check_keys(gyro, ("noise_density", "bias", "bias_walk"), f, prefix="gyro.", required=("noise_density",))
+    fixes = table(t["fixes"], f, "fixes", ("rate", "position_sigma", "heading_sigma", "latency", "dropout"))
+    check_keys(fixes, ("rate", "position_sigma", "heading_sigma", "latency", "dropout"), f, prefix="fixes.",
+               required=("rate", "position_sigma"))
+    cpr = enc["counts_per_rev"]
+    if isinstance(cpr, bool) or not isinstance(cpr, int) or not 1 <= cpr <= MAX_CPR:
+        raise InputError(f, "encoders.counts_per_rev", f"must be a whole number from 1 to {MAX_CPR} (got {cpr!r})")
+    dropout = number(fixes.get("dropout", 0.0), f, "fixes.dropout", nonnegative=True)
+    if dropout >= 1:
+        raise InputError(f, "fixes.dropout", f"must be below 1: a suite whose every fix is lost has no fixes (got {dropout!r})")
+    return SensorSuite(
+        name, "raw", cpr,
+        gyro_noise_density=number(gyro["noise_density"], f, "gyro.noise_density", nonnegative=True, bound=MAX_SIGMA),
+        gyro_bias=number(gyro.get("bias", 0.0), f, "gyro.bias", bound=MAX_SIGMA),
+        gyro_bias_walk=number(gyro.get("bias_walk", 0.0), f, "gyro.bias_walk", nonnegative=True, bound=MAX_SIGMA),
+        fix_rate=number(fixes["rate"], f, "fixes.rate", positive=True, bound=MAX_RATE),
+        fix_position_sigma=number(fixes["position_sigma"], f, "fixes.position_sigma", nonnegative=True, bound=MAX_SIGMA),
+        fix_heading_sigma=number(fixes.get("heading_sigma", 0.0), f, "fixes.heading_sigma", nonnegative=True, bound=math.pi),
+        fix_latency=number(fixes.get("latency", 0.0), f, "fixes.latency", nonnegative=True, bound=MAX_LATENCY),
+        fix_dropout=dropout, source=f,
+    )
