@@ -23,8 +23,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="run one closed loop and write summary.json, timeseries.csv and figures",
         description=(
             "Simulate the WMR of (5) under wheel slip with one controller. The sampled mode runs "
-            "the controller step at --rate with a zero-order hold (the whole horizon is one CasADi "
-            "call); --controller-impl c or c-float runs the compiled C export in the loop instead; "
+            "the controller step at --rate with a zero-order hold (the loop's definition, compiled once and "
+            "cached); --controller-impl c or c-float runs the compiled C export in the loop instead; "
+            "--sensors gives the firmware encoders, a gyro and pose fixes instead of the exact state; "
             "the continuous mode uses a CasADi integrator and stops, with a reason, if it stalls."
         ),
         epilog=(
@@ -45,6 +46,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, metavar="HZ", help=f"controller rate (default {DEFAULT_RATE:g})")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
     p.add_argument("--tau-max", type=float, metavar="NM", help="actuator limit in the plant, per wheel (0 = none)")
+    p.add_argument("--sensors", default=None, metavar="ideal|lab|field|FILE",
+                   help="what the firmware measures (default ideal: the exact state). lab: motion capture at 200 Hz, "
+                        "4096-count encoders, a MEMS gyro; field: 20 Hz lidar/RTK fixes without heading, 1024-count "
+                        "encoders; or a sensors TOML (see wmr_codegen/data/sensors/)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     p.add_argument("--every", type=int, default=1, metavar="N",
                    help="write every Nth sample to timeseries.csv (default 1: every sample; summary.json and the figures always use every sample)")
@@ -53,7 +58,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     g.add_argument("--model", metavar="DIR", type=Path, help="a directory 'generate --params F --out DIR' wrote: plant and controller of that robot")
     g.add_argument("--params", metavar="FILE", type=Path, help="the plant's parameter table (Table 1 keys); the controller keeps the model's")
     g.add_argument("--slip-scale", type=float, metavar="K", help="factor on every slip signal of (31) (default 1)")
-    g.add_argument("--noise", metavar="P,H,V", help="measurement noise std: position (m), heading (rad), wheel speeds (rad/s)")
+    g.add_argument("--noise", metavar="P,H,V", help="white measurement noise std on the ideal sensors: position (m), heading (rad), wheel speeds (rad/s)")
     g.add_argument("--seed", type=int, metavar="N", help="seed of the measurement noise (default 0)")
     g.add_argument("--initial-pose", metavar="X,Y,THETA", help="override the scenario's initial pose (m, m, rad)")
     g.add_argument("--tau-dist", metavar="R,L", help="override the scenario's disturbance torque (N m)")
@@ -89,9 +94,16 @@ def run(args: argparse.Namespace) -> int:
     if noise is not None and min(noise) < 0:
         raise InputError("command line", "--noise", f"standard deviations must not be negative (got {args.noise!r})")
     knobs = [name for name, v in (("--params", args.params), ("--slip-scale", args.slip_scale), ("--noise", noise),
-                                  ("--seed", args.seed), ("--initial-pose", pose), ("--tau-dist", dist)) if v is not None]
+                                  ("--initial-pose", pose), ("--tau-dist", dist)) if v is not None]
     if knobs and (args.mode != "sampled" or args.controller_impl != "casadi"):
         raise InputError("command line", knobs[0], "needs --mode sampled with --controller-impl casadi (the parametric loop)")
+    raw = args.sensors not in (None, "ideal")
+    if raw and args.mode != "sampled":
+        raise InputError("command line", "--sensors", "applies to --mode sampled only (the continuous mode has no samples to measure)")
+    if raw and noise is not None:
+        raise InputError("command line", "--noise", "white noise applies to the ideal sensors only; the suite models its own")
+    if args.seed is not None and not raw and (args.mode != "sampled" or args.controller_impl != "casadi"):
+        raise InputError("command line", "--seed", "needs --mode sampled with --controller-impl casadi, or --sensors other than ideal")
 
     def progress(f: float) -> None:
         check()  # between steps: a safe point to act on a swallowed signal
@@ -100,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
     one = run_single(args.scenario, law=args.controller, config=args.config, mode=args.mode, integrator=args.integrator,
                      controller_impl=args.controller_impl, rate=rate, duration=duration, tau_max=tau_max, model=args.model,
                      params=args.params, slip_scale=args.slip_scale, noise=noise, seed=args.seed, initial_pose=pose,
-                     tau_dist=dist, backend=args.backend, progress=progress)
+                     tau_dist=dist, backend=args.backend, sensors=args.sensors, progress=progress)
     print("", file=sys.stderr)
     res, scenario, config = one.result, one.scenario, one.config
     title = f"{scenario.name}, {config.law}, {res.mode}"
@@ -109,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
         summary = write_run(res, scenario, tmp_dir, title, plots=not args.no_plots, every=args.every)
         inputs = {"scenario": scenario.source or scenario.name, "config": str(args.config or "packaged controller_smooth.toml"),
                   "controller": config.law, "mode": args.mode, "controller_impl": res.meta.get("controller_impl", "casadi"),
-                  "params": None if args.params is None else str(args.params), "model": None if args.model is None else str(args.model)}
+                  "params": None if args.params is None else str(args.params), "model": None if args.model is None else str(args.model),
+                  "sensors": res.meta.get("sensors", "ideal")}
         (tmp_dir / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "simulate", "inputs": inputs}, indent=2) + "\n")
         print(json.dumps({k: summary[k] for k in SUMMARY_KEYS_SHOWN}, indent=2))
 

@@ -34,6 +34,7 @@ from wmr_codegen.loop.definition import IDEAL, NOISE_ROWS, LoopDefinition, initi
 from wmr_codegen.sensors import stage as sensor_stage
 from wmr_codegen.sensors.suite import SensorSuite
 from wmr_codegen.loop.library import LaneLibrary, cache_dir  # noqa: F401 (cache_dir is part of this API)
+from wmr_codegen.errors import InputError
 from wmr_codegen.model import Model
 from wmr_codegen.cbuild import find_compiler
 from wmr_codegen.sim.series import SimResult, _sampled_result
@@ -235,14 +236,15 @@ def _neutral(scenario: Scenario) -> Scenario:
     return scenario.replace(tau_max=0.0, tau_dist=(0.0, 0.0), initial_pose=(0.0, 0.0, 0.0), source="")
 
 
-def closed_loop(model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0, backend: str = "auto") -> ClosedLoop:
+def closed_loop(model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0, backend: str = "auto",
+                sensors: SensorSuite = IDEAL) -> ClosedLoop:
     """A ClosedLoop for (model, controller configuration, scenario signals, rate), built once per process."""
     import json
 
     key = (str(model.source), tuple(sorted(model.params.items())), json.dumps(controller.config.to_dict(), sort_keys=True),
-           _neutral(scenario), float(rate), backend)
+           _neutral(scenario), float(rate), backend, sensors)
     if key not in _LOOPS:
-        _LOOPS[key] = ClosedLoop(model, controller, _neutral(scenario), rate=rate, backend=backend)
+        _LOOPS[key] = ClosedLoop(model, controller, _neutral(scenario), rate=rate, backend=backend, sensors=sensors)
     return _LOOPS[key]
 
 
@@ -265,16 +267,17 @@ def resolved_inputs(scenario: Scenario, run: RunInputs) -> RunInputs:
 
 
 def run_one(model: Model, controller: Controller, scenario: Scenario, run: RunInputs = RunInputs(),
-            rate: float = 1000.0, backend: str = "auto") -> Run:
+            rate: float = 1000.0, backend: str = "auto", sensors: SensorSuite = IDEAL) -> Run:
     """One closed loop with every sample, on the compiled (or SX) parametric loop."""
     from wmr_codegen.sim.results import summarize
 
-    loop = closed_loop(model, controller, scenario, rate, backend)
+    loop = closed_loop(model, controller, scenario, rate, backend, sensors)
     run = resolved_inputs(scenario, run)
     sc = effective_scenario(scenario, run)
     res = loop.run_full(run)
     res.meta.update({"slip_scale": run.slip_scale, "seed": run.seed, "noise_position": run.noise[0],
-                     "noise_heading": run.noise[1], "noise_wheel_speed": run.noise[2], "c": model.params["c"]})
+                     "noise_heading": run.noise[1], "noise_wheel_speed": run.noise[2], "c": model.params["c"],
+                     "sensors": sensors.name})
     return Run(res, summarize(res, sc), sc, run, loop)
 
 
@@ -303,6 +306,7 @@ def simulate(
     duration: float | None = None,
     rate: float = 1000.0,
     backend: str = "auto",
+    sensors: str | Path | SensorSuite | None = None,
 ) -> Run:
     """The Python twin of `wmr-codegen simulate` (sampled mode): one closed loop, every sample.
 
@@ -312,7 +316,8 @@ def simulate(
     parameter table (a dict of Table 1 keys, or a TOML file); the controller
     keeps the model's. slip_scale multiplies the slips of (31); noise is the
     standard deviation of the measurement noise on position (m), heading (rad)
-    and wheel speeds (rad/s), drawn from `seed`. Returns a Run: `.result`
+    and wheel speeds (rad/s), drawn from `seed`; sensors: ideal (default), lab, field
+    or a sensors TOML (their draws come from `seed` too). Returns a Run: `.result`
     (every sample) and `.summary` (the figures of summary.json).
     """
     from wmr_codegen.controller.config import load_config
@@ -344,4 +349,9 @@ def simulate(
     run = RunInputs(params=dict(plant) if plant else None, slip_scale=float(slip_scale), noise=tuple(float(v) for v in noise),
                     seed=int(seed), tau_max=tau_max, initial_pose=None if initial_pose is None else tuple(initial_pose),
                     tau_dist=None if tau_dist is None else tuple(tau_dist))
-    return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend)
+    from wmr_codegen.sensors.suite import load_suite
+
+    suite = sensors if isinstance(sensors, SensorSuite) else load_suite(sensors)
+    if any(noise) and not suite.ideal:
+        raise InputError("wmr_codegen.simulate", "noise", f"white noise applies to the ideal sensors only; {suite.name!r} models its own")
+    return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend, sensors=suite)

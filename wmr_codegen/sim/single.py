@@ -50,6 +50,7 @@ def run_single(
     initial_pose: tuple[float, float, float] | None = None,
     tau_dist: tuple[float, float] | None = None,
     backend: str = "auto",
+    sensors: str | Path | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> Single:
     """Load, size-check and run one closed loop. None is "not given": the scenario's value,
@@ -59,9 +60,11 @@ def run_single(
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import N_DIAG, build_controller
     from wmr_codegen.model import Model
+    from wmr_codegen.sensors.suite import load_suite
     from wmr_codegen.sim.scenario import load_scenario
 
     sc = load_scenario(scenario)
+    suite = load_suite(sensors)
     if duration is not None:
         sc = sc.replace(duration=duration, steady_state_from=min(sc.steady_state_from, duration / 2))
     if tau_max is not None:
@@ -93,11 +96,12 @@ def run_single(
         run = RunInputs(params=load_params(params) if params else None,
                         slip_scale=1.0 if slip_scale is None else slip_scale, noise=noise or (0.0, 0.0, 0.0),
                         seed=seed or 0, initial_pose=initial_pose, tau_dist=tau_dist)
-        one = run_one(m, controller, sc, run, rate=rate, backend=backend)
+        one = run_one(m, controller, sc, run, rate=rate, backend=backend, sensors=suite)
         res, sc = one.result, one.scenario
     else:
         from wmr_codegen.sim.sil import simulate_c
 
-        res = simulate_c(m, controller, sc, controller_impl, rate=rate, progress=progress)
+        res = simulate_c(m, controller, sc, controller_impl, rate=rate, progress=progress, sensors=suite, seed=seed or 0)
     res.meta["c"] = m.params["c"]
+    res.meta["sensors"] = suite.name
     return Single(res, sc, cfg)
