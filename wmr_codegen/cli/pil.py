@@ -27,6 +27,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
     p.add_argument("--opt", choices=("O2", "Os"), default="O2",
                    help="target optimisation: O2 (default: fewer instructions, less stack) or Os (less text)")
+    p.add_argument("--sensors", default=None, metavar="ideal|lab|field|FILE",
+                   help="what the firmware measures (default ideal; see 'wmr-codegen simulate --help')")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the sensors' draws (default 0)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     return p
 
@@ -39,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from wmr_codegen.model import Model
     from wmr_codegen.pil.run import run_pil
     from wmr_codegen.pil.toolchain import require_tools
+    from wmr_codegen.sensors.suite import load_suite
     from wmr_codegen.sim.scenario import load_scenario
 
     if args.duration is not None and not (math.isfinite(args.duration) and 1e-3 <= args.duration <= 3600):
@@ -48,13 +52,17 @@ def run(args: argparse.Namespace) -> int:
     require_tools()
     if not is_ours(args.out):  # say so before a long run, not after it
         raise InputError(str(args.out), None, "exists and is not a wmr-codegen output directory; refusing to replace it")
+    if args.seed < 0:
+        raise InputError("command line", "--seed", f"must not be negative (got {args.seed})")
     scenario = load_scenario(args.scenario)
+    suite = load_suite(args.sensors)
     if args.duration:
         scenario = scenario.replace(duration=args.duration, steady_state_from=min(scenario.steady_state_from, args.duration / 2))
     model = Model.load()
     controller = build_controller(model, load_config(args.config))
     try:
-        s = run_pil(model, controller, scenario, args.out, progress=lambda msg: print(f"pil: {msg} ...", file=sys.stderr), opt=f"-{args.opt}")
+        s = run_pil(model, controller, scenario, args.out, progress=lambda msg: print(f"pil: {msg} ...", file=sys.stderr),
+                    opt=f"-{args.opt}", sensors=suite, seed=args.seed)
     except RuntimeError as exc:  # the target refused a step, QEMU died, or a build failed
         print(f"wmr-codegen: pil stopped: {str(exc).splitlines()[0][:300]}", file=sys.stderr)
         return 1

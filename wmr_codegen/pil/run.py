@@ -16,7 +16,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import casadi as ca
 import numpy as np
 
 from wmr_codegen.pil.build import build_target, export_c
@@ -50,8 +49,7 @@ def rel_diff_elementwise(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b) / np.maximum(1.0, np.abs(b))))
 
 
-def host_float_replay(controller: Controller, c_dir: Path, res: SimResult, target: PilTarget, refs: np.ndarray,
-                      dt: float) -> np.ndarray:
+def host_float_replay(controller: Controller, c_dir: Path, res: SimResult, target: PilTarget, dt: float) -> np.ndarray:
     """The host float build (cbuild) on exactly what the target saw: isolates libm and compiler differences."""
     from wmr_codegen.cbuild import load_controller
     from wmr_codegen.controller.core import N_DIAG
@@ -60,21 +58,21 @@ def host_float_replay(controller: Controller, c_dir: Path, res: SimResult, targe
     out = np.empty((2, res.t.size))
     for k in range(res.t.size):
         lib.set_mem(target.mem_before[k])
-        out[:, k] = lib.step(res.x[:, k], refs[:, k], dt)[0]
+        out[:, k] = lib.step(target.inputs[k][:5], target.inputs[k][5:], dt)[0]
     return out
 
 
-def casadi_replay(controller: Controller, res: SimResult, target: PilTarget, refs: np.ndarray, dt: float) -> np.ndarray:
+def casadi_replay(controller: Controller, res: SimResult, target: PilTarget, dt: float) -> np.ndarray:
     """CasADi's double step on exactly what the target saw: its inputs and its memory before each step."""
     n = res.t.size
-    meas = res.x[:, :n]
+    seen = np.array(target.inputs[:n]).T
     mem = np.array(target.mem_before[:n]).T
-    tau, _, _ = controller.step.map(n)(meas, refs[:, :n], mem, dt)
+    tau, _, _ = controller.step.map(n)(seen[:5], seen[5:], mem, dt)
     return np.array(tau)
 
 
 def pil_closed_loop(model: Model, controller: Controller, scenario: Scenario, tmp: Path, rate: float = 1000.0,
-                    say: Callable[[str], None] = lambda msg: None, opt: str = "-O2",
+                    say: Callable[[str], None] = lambda msg: None, opt: str = "-O2", sensors=None, seed: int = 0,
                     ) -> tuple[SimResult, PilTarget, TargetImage, Path]:
     """Export, cross-compile and run the closed loop on the target; (result, target, image, c_dir)."""
     from wmr_codegen.controller.core import N_DIAG
@@ -88,7 +86,7 @@ def pil_closed_loop(model: Model, controller: Controller, scenario: Scenario, tm
     target = PilTarget(image.elf, tmp / "run", controller.n_mem, N_DIAG)
     t0 = time.perf_counter()
     try:
-        pil = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate, stepper=target)
+        pil = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate, stepper=target, sensors=sensors, seed=seed)
     finally:
         target.exit_status = target.close()
     pil.mode, pil.wall_s = "pil-cortex-m4f", time.perf_counter() - t0
@@ -105,29 +103,34 @@ def measure_on_target(model: Model, controller: Controller, scenario: Scenario) 
 
 
 def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: Path, rate: float = 1000.0,
-            progress: Callable[[str], None] | None = None, opt: str = "-O2") -> dict:
-    """Run the PIL closed loop and its two references; write summary.json, report.md, timeseries.csv."""
-    from wmr_codegen.sim.results import timeseries_csv
-    from wmr_codegen.sim.runner import simulate_sampled, simulate_sil
+            progress: Callable[[str], None] | None = None, opt: str = "-O2", sensors=None, seed: int = 0) -> dict:
+    """Run the PIL closed loop and its two references; write summary.json, report.md, timeseries.csv.
 
+    sensors: a sensors.suite.SensorSuite (default ideal); the references run on the same draws (seed).
+    """
+    from wmr_codegen.loop.definition import IDEAL
+    from wmr_codegen.sim.compiled import RunInputs, run_one
+    from wmr_codegen.sim.results import timeseries_csv
+    from wmr_codegen.sim.runner import simulate_sil
+
+    suite = IDEAL if sensors is None else sensors
     say = progress or (lambda msg: None)
     dt = 1.0 / rate
     with tempfile.TemporaryDirectory(prefix="wmr-pil-") as tmp_name:
-        pil, target, image, c_dir = pil_closed_loop(model, controller, scenario, Path(tmp_name), rate, say, opt)
+        pil, target, image, c_dir = pil_closed_loop(model, controller, scenario, Path(tmp_name), rate, say, opt, suite, seed)
         exit_status = target.exit_status
         say("host float SIL and CasADi double, same closed loop")
-        host = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate)
-        dbl = simulate_sampled(model, controller, scenario, rate=rate)
-        t_sym = ca.SX.sym("t")
-        refs = np.array(ca.Function("ref", [t_sym], [scenario.ref(t_sym)]).map(pil.t.size)(ca.DM(pil.t).T))
-        tau_host_same = host_float_replay(controller, c_dir, pil, target, refs, dt)
-    tau_casadi = casadi_replay(controller, pil, target, refs, dt)
+        host = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate, sensors=suite, seed=seed)
+        dbl = run_one(model, controller, scenario, RunInputs(seed=seed), rate=rate, sensors=suite).result
+        tau_host_same = host_float_replay(controller, c_dir, pil, target, dt)
+    tau_casadi = casadi_replay(controller, pil, target, dt)
     n = min(pil.t.size, host.t.size, dbl.t.size)
     instr = target.instructions()[: pil.t.size]
     qemu = subprocess.run(["qemu-system-arm", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
     summary = {
         "scenario": scenario.name,
         "law": controller.config.law,
+        "sensors": suite.name,
         "duration_s": scenario.duration,
         "rate_hz": rate,
         "steps": int(pil.t.size),

@@ -47,6 +47,7 @@ class PilTarget:
         self.ticks: list[int] = []
         self.stack: list[int] = []
         self.mem_before: list[np.ndarray] = []
+        self.inputs: list[np.ndarray] = []  # [meas (5), ref (4)] of each step: what the target saw
         try:
             self._hello()
         except BaseException:
@@ -99,6 +100,7 @@ class PilTarget:
             raise RuntimeError(f"wmr_controller_step returned {status} on the target")
         vals = np.array(fields[3:], dtype=float)
         self.mem_before.append(self._mem)
+        self.inputs.append(np.r_[np.asarray(meas, float), np.asarray(ref, float)])
         self.ticks.append(ticks)
         self.stack.append(stack)
         self._mem = vals[2 + self.n_diag :]
