@@ -48,78 +48,43 @@ class UnsupportedOperation(ValueError):
     """The SX function uses an operation this emitter does not translate."""
 
 
+# Each operation by one formula in the two modes: (plain C99 on doubles, GCC vectors whose
+# comparisons give all-ones lanes). Operands are {a} and {b}.
+_FORMULAS: dict[int, tuple[str, str]] = {
+    **{op: (f"{{a}} {sym} {{b}}", f"{{a}} {sym} {{b}}") for op, sym in _ARITH.items()},
+    **{op: (f"({{a}} {sym} {{b}}) ? 1.0 : 0.0", f"WMR_TRUTH({{a}} {sym} {{b}})") for op, sym in _COMPARE.items()},
+    ca.OP_NEG: ("-{a}", "-{a}"),
+    ca.OP_SQ: ("{a} * {a}", "{a} * {a}"),
+    ca.OP_TWICE: ("{a} + {a}", "{a} + {a}"),
+    ca.OP_INV: ("1.0 / {a}", "WMR_ONE / {a}"),
+    ca.OP_AND: ("({a} != 0 && {b} != 0) ? 1.0 : 0.0", "WMR_TRUTH(({a} != 0) & ({b} != 0))"),
+    ca.OP_OR: ("({a} != 0 || {b} != 0) ? 1.0 : 0.0", "WMR_TRUTH(({a} != 0) | ({b} != 0))"),
+    ca.OP_NOT: ("({a} == 0) ? 1.0 : 0.0", "WMR_TRUTH({a} == 0)"),
+    ca.OP_IF_ELSE_ZERO: ("({a} != 0) ? {b} : 0.0", "(V)((VI)({a} != 0) & (VI){b})"),
+    ca.OP_FABS: ("fabs({a})", "(V)((VI){a} & WMR_ABS_MASK)"),
+    ca.OP_FMIN: ("({b} < {a} || {a} != {a}) ? {b} : {a}", "WMR_SELECT(({b} < {a}) | ({a} != {a}), {b}, {a})"),
+    ca.OP_FMAX: ("({b} > {a} || {a} != {a}) ? {b} : {a}", "WMR_SELECT(({b} > {a}) | ({a} != {a}), {b}, {a})"),
+    ca.OP_SIGN: ("({a} < 0) ? -1.0 : (({a} > 0) ? 1.0 : {a})", "WMR_SELECT({a} < 0, -WMR_ONE, WMR_SELECT({a} > 0, WMR_ONE, {a}))"),
+    **{op: (f"{fn}({{a}})", f"wmr_v_{fn}({{a}})") for op, fn in _UNARY_LIBM.items()},
+    **{op: (f"{fn}({{a}}, {{b}})", f"wmr_v_{fn}({{a}}, {{b}})") for op, fn in _BINARY_LIBM.items()},
+}
+
+
+def _formula(op: int, mode: int) -> str:
+    try:
+        return _FORMULAS[op][mode]
+    except KeyError:
+        raise UnsupportedOperation(f"SX operation {op} has no C translation here") from None
+
+
 def _scalar_expr(op: int, a: str, b: str) -> str:
     """The plain-C99 expression of one operation on doubles a, b."""
-    if op in _ARITH:
-        return f"{a} {_ARITH[op]} {b}"
-    if op == ca.OP_NEG:
-        return f"-{a}"
-    if op == ca.OP_SQ:
-        return f"{a} * {a}"
-    if op == ca.OP_TWICE:
-        return f"{a} + {a}"
-    if op == ca.OP_INV:
-        return f"1.0 / {a}"
-    if op in _COMPARE:
-        return f"({a} {_COMPARE[op]} {b}) ? 1.0 : 0.0"
-    if op == ca.OP_AND:
-        return f"({a} != 0 && {b} != 0) ? 1.0 : 0.0"
-    if op == ca.OP_OR:
-        return f"({a} != 0 || {b} != 0) ? 1.0 : 0.0"
-    if op == ca.OP_NOT:
-        return f"({a} == 0) ? 1.0 : 0.0"
-    if op == ca.OP_IF_ELSE_ZERO:
-        return f"({a} != 0) ? {b} : 0.0"
-    if op == ca.OP_FABS:
-        return f"fabs({a})"
-    if op == ca.OP_FMIN:
-        return f"({b} < {a} || {a} != {a}) ? {b} : {a}"
-    if op == ca.OP_FMAX:
-        return f"({b} > {a} || {a} != {a}) ? {b} : {a}"
-    if op == ca.OP_SIGN:
-        return f"({a} < 0) ? -1.0 : (({a} > 0) ? 1.0 : {a})"
-    if op in _UNARY_LIBM:
-        return f"{_UNARY_LIBM[op]}({a})"
-    if op in _BINARY_LIBM:
-        return f"{_BINARY_LIBM[op]}({a}, {b})"
-    raise UnsupportedOperation(f"SX operation {op} has no C translation here")
+    return _formula(op, 0).format(a=a, b=b)
 
 
 def _vector_expr(op: int, a: str, b: str) -> str:
     """The same operation on vectors a, b (GCC vector extensions; masks are all-ones lanes)."""
-    if op in _ARITH:
-        return f"{a} {_ARITH[op]} {b}"
-    if op == ca.OP_NEG:
-        return f"-{a}"
-    if op == ca.OP_SQ:
-        return f"{a} * {a}"
-    if op == ca.OP_TWICE:
-        return f"{a} + {a}"
-    if op == ca.OP_INV:
-        return f"WMR_ONE / {a}"
-    if op in _COMPARE:
-        return f"WMR_TRUTH({a} {_COMPARE[op]} {b})"
-    if op == ca.OP_AND:
-        return f"WMR_TRUTH(({a} != 0) & ({b} != 0))"
-    if op == ca.OP_OR:
-        return f"WMR_TRUTH(({a} != 0) | ({b} != 0))"
-    if op == ca.OP_NOT:
-        return f"WMR_TRUTH({a} == 0)"
-    if op == ca.OP_IF_ELSE_ZERO:
-        return f"(V)((VI)({a} != 0) & (VI){b})"
-    if op == ca.OP_FABS:
-        return f"(V)((VI){a} & WMR_ABS_MASK)"
-    if op == ca.OP_FMIN:
-        return f"WMR_SELECT(({b} < {a}) | ({a} != {a}), {b}, {a})"
-    if op == ca.OP_FMAX:
-        return f"WMR_SELECT(({b} > {a}) | ({a} != {a}), {b}, {a})"
-    if op == ca.OP_SIGN:
-        return f"WMR_SELECT({a} < 0, -WMR_ONE, WMR_SELECT({a} > 0, WMR_ONE, {a}))"
-    if op in _UNARY_LIBM:
-        return f"wmr_v_{_UNARY_LIBM[op]}({a})"
-    if op in _BINARY_LIBM:
-        return f"wmr_v_{_BINARY_LIBM[op]}({a}, {b})"
-    raise UnsupportedOperation(f"SX operation {op} has no C translation here")
+    return _formula(op, 1).format(a=a, b=b)
 
 
 # glibc's libmvec (x86-64): vector sin, cos, exp and pow, <= 4 ULP, by lane count (SSE2, AVX2, AVX-512).
