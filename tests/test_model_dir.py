@@ -1,6 +1,7 @@
 """`simulate --model DIR` and the sweep's `model` key: plant and controller of a regenerated robot."""
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
@@ -19,9 +20,11 @@ def robot(derived, tmp_path_factory):
 
     params = {**load_params(), "m_c": 40.0, "r": 0.17, "b": 0.32}
     d = tmp_path_factory.mktemp("robot")
-    (d / "model_functions.py").write_text(
-        casadi_module_source(derived, params, header_lines(params, inputs_hash(params), "CasADi functions of the WMR model")))
-    (d / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "params": params}))
+    text = casadi_module_source(derived, params, header_lines(params, inputs_hash(params), "CasADi functions of the WMR model"))
+    (d / "model_functions.py").write_text(text)
+    # Model.load checks every file the manifest lists; generate lists them all, this one lists the model.
+    files = {"model_functions.py": hashlib.sha256(text.encode()).hexdigest()}
+    (d / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "params": params, "files": files}))
     return d, params
 
 

@@ -6,6 +6,7 @@ and the previous contents of the directory are never lost.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -17,6 +18,7 @@ from pathlib import Path
 from wmr_codegen.errors import InputError
 from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
+from wmr_codegen.tomlio import read_regular_file
 
 MANIFEST = "manifest.json"
 # The manifest's "kind" says which command wrote a directory; one command never
@@ -26,6 +28,9 @@ GENERATE_KIND = "generate"
 LEGACY_KIND = GENERATE_KIND
 # mkdtemp's sibling is ".<name>.tmp-XXXXXXXX": the name may use what is left of NAME_MAX.
 _TMP_EXTRA = len(".") + len(".tmp-") + 8
+# A manifest is a few kB; a generated file at most a few MB (hidden = 1000 gives 1 MB of C).
+MAX_MANIFEST_BYTES = 1 << 20
+MAX_LISTED_BYTES = 64 << 20
 # Kernel pseudo-filesystems: writes there are refused or mean something else.
 _PSEUDO_ROOTS = ("/proc", "/sys", "/dev")
 _PSEUDO_ALLOWED = ("/dev/shm",)
@@ -41,6 +46,48 @@ def manifest_kind(directory: Path) -> str | None:
         return None
     kind = manifest.get("kind", LEGACY_KIND)
     return kind if isinstance(kind, str) else None
+
+
+def read_generate_manifest(directory: Path) -> dict:
+    """The manifest of a directory `wmr-codegen generate` wrote; anything else is an InputError."""
+    path = Path(directory) / MANIFEST
+    raw = read_regular_file(path, MAX_MANIFEST_BYTES, "manifest")
+    try:
+        manifest = json.loads(raw)
+    except ValueError as exc:
+        raise InputError(str(path), None, f"unreadable manifest ({exc})") from None
+    if not (isinstance(manifest, dict) and manifest.get("generator") == "wmr-codegen"
+            and manifest.get("kind", LEGACY_KIND) == GENERATE_KIND):
+        raise InputError(str(path), None, "not the manifest of a directory written by 'wmr-codegen generate'")
+    return manifest
+
+
+def verified_file(directory: Path, manifest: dict, wanted: str) -> bytes:
+    """Check the SHA-256 of every file the manifest lists and return the bytes of `wanted`.
+
+    The bytes returned are the ones hashed, so a file cannot change between the
+    check and its use. A file that is missing, not listed, or differs from its
+    hash is refused with one line naming it.
+    """
+    directory = Path(directory)
+    files = manifest.get("files")
+    if not isinstance(files, dict) or wanted not in files:
+        raise InputError(str(directory / MANIFEST), "files", f"does not list {wanted} with its SHA-256; regenerate the directory")
+    out = b""
+    for name, digest in files.items():
+        parts = Path(str(name)).parts
+        if not parts or Path(str(name)).is_absolute() or ".." in parts:
+            raise InputError(str(directory / MANIFEST), f"files.{name}", "is not a path inside the directory")
+        path = directory / name
+        data = read_regular_file(path, MAX_LISTED_BYTES, "generated file")
+        if hashlib.sha256(data).hexdigest() != digest:
+            raise InputError(
+                str(path), None,
+                "differs from the SHA-256 its manifest lists (changed after 'wmr-codegen generate'); regenerate the directory",
+            )
+        if name == wanted:
+            out = data
+    return out
 
 
 def is_ours(directory: Path, kind: str | None = None) -> bool:

@@ -1,13 +1,11 @@
 """`Model`: the derived plant (1)-(5) as numeric CasADi functions.
 
-Loading needs CasADi only: the functions are built by the module that
-`wmr-codegen generate` wrote, never by SymPy at run time.
+Loading needs CasADi only: the functions are built from the module that
+`wmr-codegen generate` wrote, read as data and never run (model_reader.py),
+never by SymPy at run time.
 """
 from __future__ import annotations
 
-import itertools
-import json
-import types
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
@@ -17,10 +15,11 @@ import casadi as ca
 import numpy as np
 
 from wmr_codegen.errors import InputError
-from wmr_codegen.fsutil import MANIFEST
+from wmr_codegen.fsutil import read_generate_manifest, verified_file
+from wmr_codegen.model_reader import read_model
 
 ArrayLike = Sequence[float] | np.ndarray
-_counter = itertools.count()
+MODULE = "model_functions.py"
 
 
 def packaged_generated_dir() -> Path:
@@ -50,35 +49,40 @@ class Model:
     theta, phi_R', phi_L'].
     """
 
-    def __init__(self, functions: dict[str, ca.Function], params: dict[str, float], source: Path):
+    def __init__(self, functions: dict[str, ca.Function], params: dict[str, float], source: Path, text: str | None = None):
         self.functions = functions
         self.params = dict(params)
         self.source = source
+        self.text = text  # the model_functions.py the functions were built from, as checked
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> "Model":
-        """Load a directory written by `wmr-codegen generate`; None means packaged Table 1."""
+        """Load a directory written by `wmr-codegen generate`; None means packaged Table 1.
+
+        Nothing in the directory is run: every file its manifest lists must have
+        the SHA-256 listed, and model_functions.py is read as data
+        (wmr_codegen.model_reader). Anything else is an InputError naming the file.
+        """
         directory = packaged_generated_dir() if path is None else Path(path)
-        module_file = directory / "model_functions.py"
+        module_file = directory / MODULE
         if not module_file.is_file():
             raise InputError(str(directory), None, "no model_functions.py: not a directory written by 'wmr-codegen generate'")
+        manifest = read_generate_manifest(directory)
+        raw = verified_file(directory, manifest, MODULE)
         try:
-            manifest = json.loads((directory / MANIFEST).read_text())
-        except (OSError, ValueError) as exc:
-            raise InputError(str(directory / MANIFEST), None, f"unreadable manifest ({exc})") from None
-        model = cls.from_source(module_file.read_text(), directory)
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise InputError(str(module_file), None, f"not UTF-8 text (byte {exc.start})") from None
+        model = cls.from_source(text, directory)
         if manifest.get("params") != model.params:
             raise InputError(str(directory), None, "manifest and model_functions.py disagree on the parameters; regenerate")
         return model
 
     @classmethod
     def from_source(cls, source: str, origin: Path) -> "Model":
-        """Build from the text of a generated model_functions.py (see derive/emit.py)."""
-        module = types.ModuleType(f"_wmr_model_{next(_counter)}")
-        module.__file__ = str(origin / "model_functions.py")
-        exec(compile(source, module.__file__, "exec"), module.__dict__)
-        functions = module.build()
-        return cls(functions, module.PARAMS, origin)
+        """Build from the text of a generated model_functions.py (see derive/emit.py), without running it."""
+        program = read_model(source, str(Path(origin) / MODULE))
+        return cls(program.build(), program.params, origin, text=source)
 
     def _call(self, name: str, *args: Any) -> np.ndarray:
         out = self.functions[name].call([ca.DM(a) for a in args])[0]

@@ -26,7 +26,7 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     A UTF-8 byte-order mark is accepted.
     """
     p = Path(path)
-    raw = _read_regular_file(p)
+    raw = read_regular_file(p, MAX_TOML_BYTES, "TOML file")
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -41,7 +41,11 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     return table
 
 
-def _read_regular_file(p: Path) -> bytes:
+def read_regular_file(p: Path, max_bytes: int, what: str) -> bytes:
+    """The bytes of a regular file of at most max_bytes; anything else is an InputError naming p.
+
+    `what` names the expected kind of file in the message ("TOML file").
+    """
     # O_NONBLOCK: opening a FIFO without a writer must not hang; fstat then refuses it.
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_NOCTTY", 0)
     try:
@@ -51,20 +55,20 @@ def _read_regular_file(p: Path) -> bytes:
     try:
         st = os.fstat(fd)
         if stat.S_ISDIR(st.st_mode):
-            raise InputError(str(p), None, "is a directory, not a TOML file")
+            raise InputError(str(p), None, f"is a directory, not a {what}")
         if not stat.S_ISREG(st.st_mode):
             raise InputError(str(p), None, "not a regular file (a device, FIFO or socket); refusing to read it")
-        if st.st_size > MAX_TOML_BYTES:
-            raise InputError(str(p), None, f"larger than the limit of {MAX_TOML_BYTES} bytes (got {st.st_size})")
+        if st.st_size > max_bytes:
+            raise InputError(str(p), None, f"larger than the limit of {max_bytes} bytes (got {st.st_size})")
         chunks, size = [], 0
-        while size <= MAX_TOML_BYTES:  # the file may grow while we read it
-            chunk = os.read(fd, MAX_TOML_BYTES + 1 - size)
+        while size <= max_bytes:  # the file may grow while we read it
+            chunk = os.read(fd, max_bytes + 1 - size)
             if not chunk:
                 break
             chunks.append(chunk)
             size += len(chunk)
-        if size > MAX_TOML_BYTES:
-            raise InputError(str(p), None, f"larger than the limit of {MAX_TOML_BYTES} bytes")
+        if size > max_bytes:
+            raise InputError(str(p), None, f"larger than the limit of {max_bytes} bytes")
         return b"".join(chunks)
     except OSError as exc:
         raise InputError(str(p), None, f"cannot read ({exc.strerror or exc})") from None
