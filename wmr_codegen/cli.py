@@ -207,7 +207,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     from wmr_codegen.sim import limits
     from wmr_codegen.sim.results import write_run
     from wmr_codegen.sim.runner import simulate_continuous
-    from wmr_codegen.sim.scenario import load_scenario
+    from wmr_codegen.sim.scenario import check_reachable, load_scenario
 
     rate = limits.finite_option(args.rate, "--rate", positive=True)
     duration = limits.finite_option(args.duration, "--duration", positive=True)
@@ -226,11 +226,13 @@ def run_simulate(args: argparse.Namespace) -> int:
     pose, dist = _floats(args.initial_pose, 3, "--initial-pose"), _floats(args.tau_dist, 2, "--tau-dist")
     if noise is not None and min(noise) < 0:
         raise InputError("command line", "--noise", f"standard deviations must not be negative (got {args.noise!r})")
+    limits.seed_option(args.seed, "command line", "--seed")
     knobs = [name for name, v in (("--params", args.params), ("--slip-scale", args.slip_scale), ("--noise", noise),
                                   ("--seed", args.seed), ("--initial-pose", pose), ("--tau-dist", dist)) if v is not None]
     if knobs and (args.mode != "sampled" or args.controller_impl != "casadi"):
         raise InputError("command line", knobs[0], "needs --mode sampled with --controller-impl casadi (the parametric loop)")
     scenario = load_scenario(args.scenario)
+    own_duration = scenario.duration
     if duration is not None:
         scenario = scenario.replace(duration=duration, steady_state_from=min(scenario.steady_state_from, duration / 2))
     if tau_max is not None:
@@ -241,8 +243,9 @@ def run_simulate(args: argparse.Namespace) -> int:
     duration_from = limits.Source("command line", "--duration") if duration is not None else limits.Source(scenario.source, "duration")
     rate_from = limits.Source("command line", "--rate") if rate is not None else limits.Source("default", "--rate")
     rate = DEFAULT_RATE if rate is None else rate
-    samples = limits.check_sample_count(scenario.duration, rate, args.mode, duration_from, rate_from)
+    samples = limits.check_sample_count(scenario.duration, rate, args.mode, duration_from, rate_from, (own_duration, DEFAULT_RATE))
     model = Model.load(args.model)
+    check_reachable(scenario, model.params, config, rate if args.mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT)
     controller = build_controller(model, config)
     # The C runs keep a CasADi run beside the C one, to compare them; the sampled
     # runs go through CasADi's mapaccum, whose memory grows with the step's work vector.
@@ -260,10 +263,10 @@ def run_simulate(args: argparse.Namespace) -> int:
     if args.mode == "continuous":
         res = simulate_continuous(model, controller, scenario, integrator=args.integrator or "cvodes", output_dt=limits.CONTINUOUS_OUTPUT_DT, progress=progress)
     elif args.controller_impl == "casadi":
-        from wmr_codegen.params import load_params
         from wmr_codegen.sim.compiled import RunInputs, run_one
+        from wmr_codegen.sim.plant import plant_params
 
-        run = RunInputs(params=load_params(args.params) if args.params else None,
+        run = RunInputs(params=plant_params(args.params, model) if args.params else None,
                         slip_scale=1.0 if args.slip_scale is None else args.slip_scale, noise=noise or (0.0, 0.0, 0.0),
                         seed=args.seed or 0, initial_pose=pose, tau_dist=dist)
         one = run_one(model, controller, scenario, run, rate=rate, backend=args.backend)

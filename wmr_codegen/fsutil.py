@@ -198,7 +198,63 @@ def _check_output_dir(target: Path, kind: str | None, shown: str) -> Path:
                     shown, None,
                     f"holds a wmr-codegen '{have}' output, not a '{kind}' one; refusing to replace it (choose another directory)",
                 )
+            stranger = _unlisted_file(real)
+            if stranger is not None:
+                raise InputError(
+                    shown, None,
+                    f"holds {stranger}, which its manifest does not list (not written by wmr-codegen); refusing to "
+                    "replace it: move that file away or choose another directory",
+                )
     return real
+
+
+def _our_files(directory: Path) -> list[str]:
+    """Every file below directory (a symbolic link too), relative, but the manifest and __pycache__."""
+    out = []
+    for root, dirs, files in os.walk(directory):
+        dirs[:] = [d for d in dirs if d != "__pycache__"]  # Python writes these beside __init__.py
+        for d in dirs:
+            if os.path.islink(os.path.join(root, d)):
+                files.append(d)
+        for name in files:
+            rel = Path(os.path.relpath(os.path.join(root, name), directory)).as_posix()
+            if rel != MANIFEST:
+                out.append(rel)
+    return sorted(out)
+
+
+def _unlisted_file(directory: Path) -> str | None:
+    """The first file that a manifest listing its files does not list; None if all are listed
+    (or the manifest lists none: outputs written before the listing existed)."""
+    try:
+        files = json.loads((directory / MANIFEST).read_text()).get("files")
+    except (OSError, ValueError, AttributeError):
+        return None
+    if not isinstance(files, dict):
+        return None
+    return next((f for f in _our_files(directory) if f not in files), None)
+
+
+def _record_files(directory: Path) -> None:
+    """Add the SHA-256 of every file to our manifest in `directory`, if it does not list them
+    already: a later replacement then tells a file the user added from one we wrote."""
+    path = directory / MANIFEST
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return
+    if not isinstance(manifest, dict) or manifest.get("generator") != "wmr-codegen" or "files" in manifest:
+        return
+    manifest["files"] = {rel: _sha256(directory / rel) for rel in _our_files(directory)}
+    path.write_text(json.dumps(manifest, indent=2) + "\n")
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def write_directory_atomically(target: Path, fill: Callable[[Path], None], kind: str | None = None) -> None:
@@ -221,6 +277,7 @@ def write_directory_atomically(target: Path, fill: Callable[[Path], None], kind:
         except OSError as exc:
             raise InputError(shown, None, f"cannot be written ({_why(exc)})") from None
         fill(tmp)
+        _record_files(tmp)
         os.chmod(tmp, 0o755)
         check_signals()  # a signal swallowed while filling must not let the swap happen
         with signals_blocked():

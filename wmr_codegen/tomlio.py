@@ -1,8 +1,10 @@
 """Reading and checking TOML input with errors that name the file and the key."""
 from __future__ import annotations
 
+import json
 import math
 import os
+import re
 import stat
 import tomllib
 from collections.abc import Iterable, Mapping
@@ -36,9 +38,107 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     except RecursionError:
         raise InputError(str(p), None, f"nested more than {MAX_NESTING} levels deep") from None
     except ValueError as exc:  # TOMLDecodeError, and Python's limit on huge integer literals
+        key = conflicting_key(text, str(exc))
+        if key is not None:
+            raise InputError(str(p), key, f"conflicts with an earlier definition (not valid TOML: {exc})") from None
         raise InputError(str(p), None, f"not valid TOML ({exc})") from None
     _check_nesting(table, str(p))
     return table
+
+
+# tomllib's errors for a key defined twice, or a table or inline table added to: they give the
+# position, not the key.
+_CONFLICTS = ("Cannot overwrite a value", "Cannot declare", "Cannot mutate immutable namespace",
+              "Cannot redefine namespace", "Duplicate inline table key")
+_POSITION = re.compile(r"\((?:at line (\d+), column (\d+)|at end of document)\)$")
+_PROBE = "__wmr_codegen_probe__"
+# Statements are one line but for multi-line strings and arrays; look back this many lines at most.
+_LOOK_BACK = 64
+
+
+def conflicting_key(text: str, message: str) -> str | None:
+    """The full dotted key of the statement a tomllib conflict error stops at, or None.
+
+    Found with tomllib alone: the statement starts at the last line start before the
+    error whose prefix parses; its key is what that statement defines, under the
+    table that a probe key appended to the prefix lands in.
+    """
+    m = _POSITION.search(message)
+    if not message.startswith(_CONFLICTS) or m is None:
+        return None
+    src = text.replace("\r\n", "\n")  # as tomllib reads it
+    if m.group(1) is None:
+        pos = len(src)
+    else:
+        line, column = int(m.group(1)), int(m.group(2))
+        starts = [0] + [i + 1 for i, c in enumerate(src) if c == "\n"]
+        pos = starts[line - 1] + column - 1 if line <= len(starts) else len(src)
+    start = src.rfind("\n", 0, pos) + 1
+    for _ in range(_LOOK_BACK):
+        if _parses(src[:start]):
+            return _statement_key(src[:start], src[start:pos])
+        if start == 0:
+            return None
+        start = src.rfind("\n", 0, start - 1) + 1
+    return None
+
+
+def _parses(text: str) -> bool:
+    try:
+        tomllib.loads(text)
+    except (ValueError, RecursionError):
+        return False
+    return True
+
+
+def _statement_key(before: str, statement: str) -> str | None:
+    stmt = statement.strip()
+    if stmt.startswith("["):
+        own = _key_path(stmt.lstrip("[").strip())
+        return ".".join(own) if own else None
+    table = _probe_path(before)
+    for i, c in enumerate(stmt):
+        if c == "=":
+            own = _key_path(stmt[:i])
+            if own is not None:
+                return ".".join(table + own) if table is not None else ".".join(own)
+    return None
+
+
+def _key_path(key_text: str) -> list[str] | None:
+    """The parts of a TOML key (dotted, quoted), read by tomllib itself."""
+    try:
+        node: Any = tomllib.loads(f"{key_text} = 0")
+    except (ValueError, RecursionError):
+        return None
+    parts = []
+    while isinstance(node, dict) and len(node) == 1:
+        (k, node), = node.items()
+        parts.append(_bare(k))
+    return parts
+
+
+def _probe_path(before: str) -> list[str] | None:
+    """The table a key/value pair after `before` goes into: where a probe key lands."""
+    try:
+        doc: Any = tomllib.loads(before + f"{_PROBE} = 0\n")
+    except (ValueError, RecursionError):
+        return None
+    stack: list[tuple[Any, list[str]]] = [(doc, [])]
+    while stack:  # the probe is in exactly one table
+        node, path = stack.pop()
+        if isinstance(node, dict):
+            if _PROBE in node:
+                return path
+            stack.extend((v, path + [_bare(k)]) for k, v in node.items())
+        elif isinstance(node, list) and path:
+            stack.extend((v, path[:-1] + [f"{path[-1]}[{i}]"]) for i, v in enumerate(node))
+    return None
+
+
+def _bare(part: str) -> str:
+    """A key part as TOML writes it: bare when it can be, quoted otherwise."""
+    return part if re.fullmatch(r"[A-Za-z0-9_-]+", part) else json.dumps(part)
 
 
 def read_regular_file(p: Path, max_bytes: int, what: str) -> bytes:

@@ -9,6 +9,7 @@ The limits and their reasons are in docs/DECISIONS.md, "Input limits".
 from __future__ import annotations
 
 import math
+import operator
 import os
 from dataclasses import dataclass
 
@@ -32,6 +33,8 @@ _CSV_BYTES_PER_SAMPLE = 2 * 22 * 16 + 200
 # at 1.6e5 samples and 10 GB for hidden = 1000 at 1.6e4 samples, that is at most
 # 26 x 8 x sz_w bytes a sample; 28 leaves a margin (docs/DECISIONS.md, "Input limits").
 MAPACCUM_WORK_FACTOR = 28
+# A seed needs at most 64 bits (as rbf.seed of the controller).
+MAX_SEED = 2**64 - 1
 
 
 @dataclass(frozen=True)
@@ -53,6 +56,20 @@ def finite_option(value: float | None, option: str, *, positive: bool = False, n
     if nonnegative and not value >= 0:
         raise InputError("command line", option, f"must not be negative (got {value})")
     return value
+
+
+def seed_option(value: object, file: str, key: str) -> int | None:
+    """A seed of the sensor noise: a whole number 0 ... MAX_SEED (numpy refuses a negative
+    one, but only once there is noise to draw). None passes."""
+    if value is None:
+        return None
+    try:
+        seed = operator.index(value)  # int and numpy integers, not 2.0 or "3"
+    except TypeError:
+        seed = None
+    if isinstance(value, bool) or seed is None or not 0 <= seed <= MAX_SEED:
+        raise InputError(file, key, f"must be a whole number from 0 to 2**64 - 1 (got {value!r})")
+    return seed
 
 
 def sample_count(duration: float, rate: float, mode: str = "sampled") -> float:
@@ -102,8 +119,20 @@ def blame(duration: Source, rate: Source | None) -> Source:
     return duration
 
 
-def check_sample_count(duration: float, rate: float, mode: str, duration_from: Source, rate_from: Source) -> int:
-    """Refuse a run with no sample, or with more than MAX_SAMPLES; return the count."""
+def _in_range(n: float) -> bool:
+    return 1 <= n <= MAX_SAMPLES
+
+
+def check_sample_count(
+    duration: float, rate: float, mode: str, duration_from: Source, rate_from: Source,
+    nominal: tuple[float, float] | None = None,
+) -> int:
+    """Refuse a run with no sample, or with more than MAX_SAMPLES; return the count.
+
+    nominal = (the scenario's own duration, the default rate): the option named is
+    then the one that alone, with the other at its nominal value, is out of range
+    (a bad --rate is not blamed on a good --duration); else as `blame` says.
+    """
     n = sample_count(duration, rate, mode)
     rate_src = None if mode == "continuous" else rate_from
     what = (
@@ -111,6 +140,10 @@ def check_sample_count(duration: float, rate: float, mode: str, duration_from: S
         else f"{duration:g} s at {rate:g} Hz"
     )
     src = blame(duration_from, rate_src)
+    if nominal is not None and rate_src is not None and not _in_range(n):
+        duration_alone, rate_alone = _in_range(sample_count(duration, nominal[1])), _in_range(sample_count(nominal[0], rate))
+        if duration_alone != rate_alone:
+            src = duration_from if rate_alone else rate_from
     if n < 1:
         raise InputError(src.file, src.key, f"{what} is {duration * rate:.3g} samples; a run needs at least 1")
     if n > MAX_SAMPLES:

@@ -56,6 +56,20 @@ def parametric_functions(model: Model) -> tuple[dict[str, ca.Function], tuple[st
     return parametric_functions_from_source(model_source(model), str(Path(model.source) / MODULE))
 
 
+def plant_params(path: str | Path, model: Model) -> dict[str, float]:
+    """The plant's parameter table of `simulate --params FILE`, with the checks `generate` makes:
+    load_params, then M of (5) finite, positive definite and well conditioned in double
+    (params.check_inertia, naming the key to blame), evaluated as the plant computes it."""
+    import numpy as np
+
+    from wmr_codegen.params import check_inertia, load_params
+
+    params = load_params(path)
+    fns, keys = parametric_functions(model)
+    check_inertia(params, str(path), lambda p: np.array(fns["M"](np.array([p[k] for k in keys], dtype=float))))
+    return params
+
+
 def source_digest(model: Model) -> str:
     return hashlib.sha256(model_source(model).encode()).hexdigest()
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 from wmr_codegen.controller.config import data_path
 from wmr_codegen.errors import InputError
@@ -124,3 +125,41 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         tau_dist=_pair(plant.get("tau_dist", [0.0, 0.0]), 2, f, "plant.tau_dist"),
         source=f,
     )
+
+
+# The target's speed is sampled at the controller's instants of the steady-state window, at most this many.
+_SPEED_SAMPLES = 100_001
+
+
+def peak_target_speed(scenario: Scenario, rate: float) -> float:
+    """The target's largest speed |p_D'| (m/s) at the samples of the steady-state window."""
+    t0, t1 = scenario.steady_state_from, scenario.duration
+    t = np.linspace(t0, t1, int(min(max((t1 - t0) * rate, 1.0), _SPEED_SAMPLES - 1)) + 1)
+    vx, vy = (np.array(s.value(t, 1), dtype=float).ravel() for s in scenario.target)
+    return float(np.max(np.hypot(vx, vy)))
+
+
+def top_speed(params: dict[str, float], v_max: float) -> float:
+    """The fastest the tracked point P (c ahead of M) moves with no wheel above v_max, without slip.
+
+    |P'|^2 = theta'^2 + c^2 omega^2 with theta' = r (u + w)/2 and omega = r (u - w)/(2b) for wheel
+    speeds |u|, |w| <= v_max; it is convex, so largest at a corner: r v_max max(1, c/b).
+    """
+    return params["r"] * v_max * max(1.0, params["c"] / params["b"])
+
+
+def check_reachable(scenario: Scenario, params: dict[str, float], config, rate: float) -> None:
+    """Refuse a target that moves faster, in the steady-state window, than the controller's
+    wheel-speed bound `guard.v_max` lets the robot follow (docs/DECISIONS.md, section 8).
+    Without a bound (v_max = 0) there is nothing to compare with."""
+    if config.v_max <= 0:
+        return
+    peak, top = peak_target_speed(scenario, rate), top_speed(params, config.v_max)
+    if peak > top:
+        raise InputError(
+            scenario.source or scenario.name, "target",
+            f"moves at up to {peak:.3g} m/s in the steady-state window (t >= {scenario.steady_state_from:g} s), "
+            f"faster than the robot can follow: the wheel-speed bound v_max = {config.v_max:g} rad/s lets the "
+            f"tracked point move at {top:.3g} m/s at most (r = {params['r']:g} m, c = {params['c']:g} m, "
+            f"b = {params['b']:g} m); slow the target down or raise v_max",
+        )
