@@ -154,6 +154,11 @@ def projected_increment(cfg: ControllerConfig, adapt, increment):
     return ca.vertcat(*parts, increment[k:])
 
 
+def memory_size(cfg: ControllerConfig) -> int:
+    """Length of the memory build_controller gives the step: the adaptive states, then 3 more."""
+    return cfg.n_adapt + 3
+
+
 def build_controller(model: Model, cfg: ControllerConfig) -> Controller:
     """Assemble Fig. 6 from the laws: kinematic loop, v_d', RBF, dynamic loop, adaptation."""
     n_adapt = cfg.n_adapt

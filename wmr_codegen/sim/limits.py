@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import operator
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from wmr_codegen.errors import InputError
@@ -119,6 +120,19 @@ def blame(duration: Source, rate: Source | None) -> Source:
     return duration
 
 
+def culprit(
+    duration: float, rate: float, duration_from: Source, rate_from: Source, nominal: tuple[float, float],
+    fits: Callable[[float], bool],
+) -> Source:
+    """Which of duration and rate to blame for a sample count that does not fit: the one that
+    alone, with the other at its nominal value (nominal = (duration, rate)), still does not;
+    when both or neither alone do, as `blame` says."""
+    duration_fits, rate_fits = fits(sample_count(duration, nominal[1])), fits(sample_count(nominal[0], rate))
+    if duration_fits != rate_fits:
+        return duration_from if rate_fits else rate_from
+    return blame(duration_from, rate_from)
+
+
 def _in_range(n: float) -> bool:
     return 1 <= n <= MAX_SAMPLES
 
@@ -141,9 +155,7 @@ def check_sample_count(
     )
     src = blame(duration_from, rate_src)
     if nominal is not None and rate_src is not None and not _in_range(n):
-        duration_alone, rate_alone = _in_range(sample_count(duration, nominal[1])), _in_range(sample_count(nominal[0], rate))
-        if duration_alone != rate_alone:
-            src = duration_from if rate_alone else rate_from
+        src = culprit(duration, rate, duration_from, rate_from, nominal, _in_range)
     if n < 1:
         raise InputError(src.file, src.key, f"{what} is {duration * rate:.3g} samples; a run needs at least 1")
     if n > MAX_SAMPLES:

@@ -41,9 +41,14 @@ import numpy as np
 
 from wmr_codegen.controller.config import data_path
 from wmr_codegen.errors import InputError
+from wmr_codegen.sim.limits import seed_option
+from wmr_codegen.sim.scenario import MAX_MAGNITUDE
+from wmr_codegen.sim.sweep.checks import check_runs, check_spec
 from wmr_codegen.tomlio import check_keys, number, read_toml
 
 PACKAGED = ("robustness", "postures")
+# How far a Gaussian factor reaches: the design's coordinates are clipped to [1e-12, 1 - 1e-12].
+_GAUSS_REACH = 7.1
 # Every input a run takes, in the order of the design's dimensions (the swept ones only).
 POSE_KEYS, DIST_KEYS, NOISE_KEYS = ("x", "y", "theta"), ("R", "L"), ("position", "heading", "wheel_speed")
 
@@ -118,16 +123,21 @@ class Spec:
         return hashlib.sha256(json.dumps(self.to_json(), sort_keys=True).encode()).hexdigest()
 
     def with_runs(self, runs: int) -> "Spec":
+        """The spec with another run count (`--runs`), checked as the spec's own."""
         import dataclasses
 
-        return dataclasses.replace(self, runs=runs)
+        from wmr_codegen.sim.sweep.checks import check_runs
+
+        return dataclasses.replace(self, runs=check_runs(runs, "command line", "--runs"))
 
 
-def _dist(value: Any, file: str, key: str, *, nonnegative: bool = False) -> Dist:
+def _dist(value: Any, file: str, key: str, *, nonnegative: bool = False, positive: bool = False) -> Dist:
+    """Every value a run can draw is finite and at most MAX_MAGNITUDE, the scenario's bound
+    (a Gaussian reaches its mean +- 7.1 std: the design's coordinates are clipped to 1e-12)."""
     if isinstance(value, list):
         if len(value) != 2:
             raise InputError(file, key, f"a range is [lo, hi] (got {value!r})")
-        lo, hi = (number(v, file, key, nonnegative=nonnegative) for v in value)
+        lo, hi = (number(v, file, key, nonnegative=nonnegative, positive=positive, bound=MAX_MAGNITUDE) for v in value)
         if not lo <= hi:
             raise InputError(file, key, f"range [lo, hi] needs lo <= hi (got {value!r})")
         return Dist("uniform", lo, hi) if lo < hi else Dist("fixed", lo)
@@ -136,11 +146,14 @@ def _dist(value: Any, file: str, key: str, *, nonnegative: bool = False) -> Dist
         v = value["normal"]
         if not isinstance(v, list) or len(v) != 2:
             raise InputError(file, f"{key}.normal", f"is [mean, std] (got {v!r})")
-        mean, std = number(v[0], file, f"{key}.normal"), number(v[1], file, f"{key}.normal", nonnegative=True)
-        if nonnegative:
+        mean = number(v[0], file, f"{key}.normal", bound=MAX_MAGNITUDE)
+        std = number(v[1], file, f"{key}.normal", nonnegative=True, bound=MAX_MAGNITUDE)
+        if nonnegative or positive:
             raise InputError(file, key, "must not be negative, so a Gaussian is not allowed; give a range")
+        if abs(mean) + _GAUSS_REACH * std > MAX_MAGNITUDE:
+            raise InputError(file, f"{key}.normal", f"reaches {abs(mean) + _GAUSS_REACH * std:g}, above {MAX_MAGNITUDE:g}")
         return Dist("normal", mean, std) if std > 0 else Dist("fixed", mean)
-    return Dist("fixed", number(value, file, key, nonnegative=nonnegative))
+    return Dist("fixed", number(value, file, key, nonnegative=nonnegative, positive=positive, bound=MAX_MAGNITUDE))
 
 
 def _resolve(text: str, base: Path, packaged_dir: str, names: tuple[str, ...] | None, file: str, key: str) -> str:
@@ -172,12 +185,8 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     base = path.resolve().parent
     check_keys(t, ("scenario", "runs", "seed", "model", "duration", "rate", "chunk", "controller", "vary", "success"), f,
                required=("scenario", "runs", "controller"))
-    runs = t["runs"]
-    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-        raise InputError(f, "runs", f"must be a whole number of at least 1 (got {runs!r})")
-    seed = t.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise InputError(f, "seed", f"must be a non-negative whole number (got {seed!r})")
+    runs = check_runs(t["runs"], f, "runs")
+    seed = seed_option(t.get("seed", 0), f, "seed")
     chunk = t.get("chunk", 50)
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise InputError(f, "chunk", f"must be a whole number of at least 1 (got {chunk!r})")
@@ -213,7 +222,8 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
         check_keys(params, param_keys, f, prefix="vary.params.")
     for k in params if param_keys is None else param_keys:
         if k in params:
-            d = _dist(params[k], f, f"vary.params.{k}", nonnegative=True)
+            # a factor: positive, so that the parameter keeps its sign (a may be zero or negative)
+            d = _dist(params[k], f, f"vary.params.{k}", positive=k != "a")
             factors[f"{k}_factor"] = d
     factors["slip_scale"] = _dist(vary.get("slip_scale", 1.0), f, "vary.slip_scale")
     for group, keys in (("initial_pose", POSE_KEYS), ("tau_dist", DIST_KEYS), ("noise", NOISE_KEYS)):
@@ -233,7 +243,9 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     success = {k: number(v, f, f"success.{k}", positive=k != "max_saturated_fraction", nonnegative=True) for k, v in success.items()}
     duration = number(t["duration"], f, "duration", positive=True) if "duration" in t else None
     rate = number(t.get("rate", 1000.0), f, "rate", positive=True)
-    return Spec(path.stem, f, scenario, runs, seed, tuple(controllers), factors, success, model, duration, rate, chunk)
+    spec = Spec(path.stem, f, scenario, runs, seed, tuple(controllers), factors, success, model, duration, rate, chunk)
+    check_spec(spec, duration is not None, param_keys)
+    return spec
 
 
 def design(spec: Spec) -> dict[str, np.ndarray]:
