@@ -132,3 +132,10 @@ def table1_with(key: str, value: str | None, extra: str = "") -> str:
         else:
             lines.append(ln)
     return "\n".join(lines) + "\n" + extra
+
+
+def bad_parameter(key: str) -> st.SearchStrategy[str]:
+    box_bad = floats_outside(1e-12, 1e12, zero_ok=(key == "a"))
+    if key == "a":
+        return st.one_of(box_bad, NON_FINITE, NOT_A_NUMBER)
+    return st.one_of(box_bad, negatives(), st.just("0"), st.just("-0.0"), NON_FINITE, NOT_A_NUMBER)

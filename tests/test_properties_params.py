@@ -8,19 +8,12 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from _badinput import textbook_M_float
-from _properties import NON_FINITE, NOT_A_NUMBER, floats_outside, negatives, refused, table1_with, toml_float
+from _properties import NON_FINITE, NOT_A_NUMBER, bad_parameter, floats_outside, negatives, refused, table1_with, toml_float
 from wmr_codegen.errors import InputError
 from wmr_codegen.params import MAX_CONDITION, PARAMETER_KEYS, check_inertia, load_params
 
 
 # Family 1: parameters ------------------------------------------------------------------
-
-def bad_parameter(key: str) -> st.SearchStrategy[str]:
-    box_bad = floats_outside(1e-12, 1e12, zero_ok=(key == "a"))
-    if key == "a":
-        return st.one_of(box_bad, NON_FINITE, NOT_A_NUMBER)
-    return st.one_of(box_bad, negatives(), st.just("0"), st.just("-0.0"), NON_FINITE, NOT_A_NUMBER)
-
 
 @given(data=st.data())
 def test_bad_parameter_values_and_types(box, data):

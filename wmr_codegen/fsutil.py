@@ -6,6 +6,7 @@ and the previous contents of the directory are never lost.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -17,6 +18,7 @@ from pathlib import Path
 from wmr_codegen.errors import InputError
 from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
+from wmr_codegen.tomlio import read_regular_file
 
 MANIFEST = "manifest.json"
 # The manifest's "kind" says which command wrote a directory; one command never
@@ -26,6 +28,9 @@ GENERATE_KIND = "generate"
 LEGACY_KIND = GENERATE_KIND
 # mkdtemp's sibling is ".<name>.tmp-XXXXXXXX": the name may use what is left of NAME_MAX.
 _TMP_EXTRA = len(".") + len(".tmp-") + 8
+# A manifest is a few kB; a generated file at most a few MB (hidden = 1000 gives 1 MB of C).
+MAX_MANIFEST_BYTES = 1 << 20
+MAX_LISTED_BYTES = 64 << 20
 # Kernel pseudo-filesystems: writes there are refused or mean something else.
 _PSEUDO_ROOTS = ("/proc", "/sys", "/dev")
 _PSEUDO_ALLOWED = ("/dev/shm",)
@@ -41,6 +46,48 @@ def manifest_kind(directory: Path) -> str | None:
         return None
     kind = manifest.get("kind", LEGACY_KIND)
     return kind if isinstance(kind, str) else None
+
+
+def read_generate_manifest(directory: Path) -> dict:
+    """The manifest of a directory `wmr-codegen generate` wrote; anything else is an InputError."""
+    path = Path(directory) / MANIFEST
+    raw = read_regular_file(path, MAX_MANIFEST_BYTES, "manifest")
+    try:
+        manifest = json.loads(raw)
+    except ValueError as exc:
+        raise InputError(str(path), None, f"unreadable manifest ({exc})") from None
+    if not (isinstance(manifest, dict) and manifest.get("generator") == "wmr-codegen"
+            and manifest.get("kind", LEGACY_KIND) == GENERATE_KIND):
+        raise InputError(str(path), None, "not the manifest of a directory written by 'wmr-codegen generate'")
+    return manifest
+
+
+def verified_file(directory: Path, manifest: dict, wanted: str) -> bytes:
+    """Check the SHA-256 of every file the manifest lists and return the bytes of `wanted`.
+
+    The bytes returned are the ones hashed, so a file cannot change between the
+    check and its use. A file that is missing, not listed, or differs from its
+    hash is refused with one line naming it.
+    """
+    directory = Path(directory)
+    files = manifest.get("files")
+    if not isinstance(files, dict) or wanted not in files:
+        raise InputError(str(directory / MANIFEST), "files", f"does not list {wanted} with its SHA-256; regenerate the directory")
+    out = b""
+    for name, digest in files.items():
+        parts = Path(str(name)).parts
+        if not parts or Path(str(name)).is_absolute() or ".." in parts:
+            raise InputError(str(directory / MANIFEST), f"files.{name}", "is not a path inside the directory")
+        path = directory / name
+        data = read_regular_file(path, MAX_LISTED_BYTES, "generated file")
+        if hashlib.sha256(data).hexdigest() != digest:
+            raise InputError(
+                str(path), None,
+                "differs from the SHA-256 its manifest lists (changed after 'wmr-codegen generate'); regenerate the directory",
+            )
+        if name == wanted:
+            out = data
+    return out
 
 
 def is_ours(directory: Path, kind: str | None = None) -> bool:
@@ -151,7 +198,63 @@ def _check_output_dir(target: Path, kind: str | None, shown: str) -> Path:
                     shown, None,
                     f"holds a wmr-codegen '{have}' output, not a '{kind}' one; refusing to replace it (choose another directory)",
                 )
+            stranger = _unlisted_file(real)
+            if stranger is not None:
+                raise InputError(
+                    shown, None,
+                    f"holds {stranger}, which its manifest does not list (not written by wmr-codegen); refusing to "
+                    "replace it: move that file away or choose another directory",
+                )
     return real
+
+
+def _our_files(directory: Path) -> list[str]:
+    """Every file below directory (a symbolic link too), relative, but the manifest and __pycache__."""
+    out = []
+    for root, dirs, files in os.walk(directory):
+        dirs[:] = [d for d in dirs if d != "__pycache__"]  # Python writes these beside __init__.py
+        for d in dirs:
+            if os.path.islink(os.path.join(root, d)):
+                files.append(d)
+        for name in files:
+            rel = Path(os.path.relpath(os.path.join(root, name), directory)).as_posix()
+            if rel != MANIFEST:
+                out.append(rel)
+    return sorted(out)
+
+
+def _unlisted_file(directory: Path) -> str | None:
+    """The first file that a manifest listing its files does not list; None if all are listed
+    (or the manifest lists none: outputs written before the listing existed)."""
+    try:
+        files = json.loads((directory / MANIFEST).read_text()).get("files")
+    except (OSError, ValueError, AttributeError):
+        return None
+    if not isinstance(files, dict):
+        return None
+    return next((f for f in _our_files(directory) if f not in files), None)
+
+
+def _record_files(directory: Path) -> None:
+    """Add the SHA-256 of every file to our manifest in `directory`, if it does not list them
+    already: a later replacement then tells a file the user added from one we wrote."""
+    path = directory / MANIFEST
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return
+    if not isinstance(manifest, dict) or manifest.get("generator") != "wmr-codegen" or "files" in manifest:
+        return
+    manifest["files"] = {rel: _sha256(directory / rel) for rel in _our_files(directory)}
+    path.write_text(json.dumps(manifest, indent=2) + "\n")
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def write_directory_atomically(target: Path, fill: Callable[[Path], None], kind: str | None = None) -> None:
@@ -174,6 +277,7 @@ def write_directory_atomically(target: Path, fill: Callable[[Path], None], kind:
         except OSError as exc:
             raise InputError(shown, None, f"cannot be written ({_why(exc)})") from None
         fill(tmp)
+        _record_files(tmp)
         os.chmod(tmp, 0o755)
         check_signals()  # a signal swallowed while filling must not let the swap happen
         with signals_blocked():

@@ -55,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise InputError("command line", "--seed", f"must not be negative (got {args.seed})")
     scenario = load_scenario(args.scenario)
+    if args.duration is None and scenario.duration > 3600:  # the file's own duration, as --duration is checked
+        raise InputError(scenario.source, "duration", f"must be at most 3600 s for pil (got {scenario.duration:g})")
     suite = load_suite(args.sensors)
     if args.duration:
         scenario = scenario.replace(duration=args.duration, steady_state_from=min(scenario.steady_state_from, args.duration / 2))

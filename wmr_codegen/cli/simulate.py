@@ -93,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
     pose, dist = floats(args.initial_pose, 3, "--initial-pose"), floats(args.tau_dist, 2, "--tau-dist")
     if noise is not None and min(noise) < 0:
         raise InputError("command line", "--noise", f"standard deviations must not be negative (got {args.noise!r})")
+    limits.seed_option(args.seed, "command line", "--seed")
     knobs = [name for name, v in (("--params", args.params), ("--slip-scale", args.slip_scale), ("--noise", noise),
                                   ("--initial-pose", pose), ("--tau-dist", dist)) if v is not None]
     if knobs and (args.mode != "sampled" or args.controller_impl != "casadi"):

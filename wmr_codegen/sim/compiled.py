@@ -18,8 +18,6 @@ The plant takes theta; the controller keeps the nominal model it was built on
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
-
 import dataclasses
 import functools
 import sys
@@ -322,8 +320,9 @@ def simulate(
     """
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import build_controller
-    from wmr_codegen.params import load_params, validate_params
-    from wmr_codegen.sim.scenario import load_scenario
+    from wmr_codegen.sim import limits
+    from wmr_codegen.sim.plant import plant_params
+    from wmr_codegen.sim.scenario import check_reachable, load_scenario
 
     # The same checks as the command line, naming the keyword.
     _api_number(slip_scale, "slip_scale", nonnegative=True)
@@ -336,8 +335,7 @@ def simulate(
     for name, vec in (("tau_dist", tau_dist), ("initial_pose", initial_pose)):
         for v in vec or ():
             _api_number(v, name)
-    if isinstance(params, Mapping):
-        params = validate_params(params, "wmr_codegen.simulate(params=...)")
+    seed = limits.seed_option(seed, "wmr_codegen.simulate", "seed")
     m = model if isinstance(model, Model) else Model.load(model)
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if duration is not None:
@@ -345,7 +343,9 @@ def simulate(
     cfg = load_config(config)
     if controller:
         cfg = cfg.replace(law=controller)
-    plant = load_params(params) if isinstance(params, (str, Path)) else params
+    check_reachable(sc, m.params, cfg, rate)
+    # The checks generate makes, M of (5) included, naming the keyword (or the file).
+    plant = None if params is None else plant_params(params, m, "wmr_codegen.simulate(params=...)")
     run = RunInputs(params=dict(plant) if plant else None, slip_scale=float(slip_scale), noise=tuple(float(v) for v in noise),
                     seed=int(seed), tau_max=tau_max, initial_pose=None if initial_pose is None else tuple(initial_pose),
                     tau_dist=None if tau_dist is None else tuple(tau_dist))

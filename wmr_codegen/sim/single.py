@@ -61,9 +61,10 @@ def run_single(
     from wmr_codegen.controller.core import N_DIAG, build_controller
     from wmr_codegen.model import Model
     from wmr_codegen.sensors.suite import load_suite
-    from wmr_codegen.sim.scenario import load_scenario
+    from wmr_codegen.sim.scenario import check_reachable, load_scenario
 
     sc = load_scenario(scenario)
+    own_duration = sc.duration
     suite = load_suite(sensors)
     if duration is not None:
         sc = sc.replace(duration=duration, steady_state_from=min(sc.steady_state_from, duration / 2))
@@ -75,25 +76,28 @@ def run_single(
     duration_from = limits.Source("command line", "--duration") if duration is not None else limits.Source(sc.source, "duration")
     rate_from = limits.Source("command line", "--rate") if rate is not None else limits.Source("default", "--rate")
     rate = DEFAULT_RATE if rate is None else rate
-    samples = limits.check_sample_count(sc.duration, rate, mode, duration_from, rate_from)
+    samples = limits.check_sample_count(sc.duration, rate, mode, duration_from, rate_from, (own_duration, DEFAULT_RATE))
     m = Model.load(model)
+    check_reachable(sc, m.params, cfg, rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT)
     controller = build_controller(m, cfg)
     # The C runs keep a CasADi run beside the C one, to compare them; the sampled
     # runs go through CasADi's mapaccum, whose memory grows with the step's work vector.
     runs = 2 if mode == "sampled" and controller_impl != "casadi" else 1
     work = controller.step.sz_w() if mode == "sampled" else 0
-    limits.check_memory(
-        runs * samples, cfg.n_sigma, controller.n_mem, N_DIAG, limits.blame(duration_from, rate_from), step_work=work
-    )
+    per, budget = limits.bytes_per_sample(cfg.n_sigma, controller.n_mem, N_DIAG, work), limits.memory_budget()
+    # Name the option that alone is at fault (with the other at its nominal value).
+    source = limits.culprit(sc.duration, rate, duration_from, rate_from, (own_duration, DEFAULT_RATE),
+                            lambda n: runs * n * per <= budget)
+    limits.check_memory(runs * samples, cfg.n_sigma, controller.n_mem, N_DIAG, source, budget=budget, step_work=work)
     if mode == "continuous":
         from wmr_codegen.sim.runner import simulate_continuous
 
         res = simulate_continuous(m, controller, sc, integrator=integrator or "cvodes", output_dt=limits.CONTINUOUS_OUTPUT_DT, progress=progress)
     elif controller_impl == "casadi":
-        from wmr_codegen.params import load_params
         from wmr_codegen.sim.compiled import RunInputs, run_one
+        from wmr_codegen.sim.plant import plant_params
 
-        run = RunInputs(params=load_params(params) if params else None,
+        run = RunInputs(params=plant_params(params, m) if params else None,
                         slip_scale=1.0 if slip_scale is None else slip_scale, noise=noise or (0.0, 0.0, 0.0),
                         seed=seed or 0, initial_pose=initial_pose, tau_dist=tau_dist)
         one = run_one(m, controller, sc, run, rate=rate, backend=backend, sensors=suite)
