@@ -132,6 +132,8 @@ def rerun_command(row, spec: Spec, params_file: str | None) -> str:
     noise = [float(row.get(f"noise_{k}", 0.0) or 0.0) for k in ("position", "heading", "wheel_speed")]
     if any(noise):
         args += ["--noise=" + ",".join(repr(v) for v in noise), "--seed", str(int(row["seed"]))]
+    if spec.sensors not in (None, "ideal"):
+        args += ["--sensors", spec.sensors, "--seed", str(int(row["seed"]))]
     args += ["--out", f"rerun/run-{int(row['run_id'])}"]
     return shlex.join(args)
 

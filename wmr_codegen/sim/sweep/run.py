@@ -58,7 +58,7 @@ def _setup(spec: dict, controller: int):
     from wmr_codegen.sim.compiled import closed_loop
     from wmr_codegen.sim.scenario import load_scenario
 
-    key = (json.dumps({k: spec[k] for k in ("scenario", "model", "duration", "rate")}, sort_keys=True),
+    key = (json.dumps({k: spec.get(k) for k in ("scenario", "model", "duration", "rate", "sensors")}, sort_keys=True),
            json.dumps(spec["controllers"][controller], sort_keys=True))
     if key not in _SETUP:
         model = Model.load(spec["model"])
@@ -70,7 +70,10 @@ def _setup(spec: dict, controller: int):
         sc = load_scenario(spec["scenario"])
         if spec.get("duration"):
             sc = sc.replace(duration=spec["duration"], steady_state_from=min(sc.steady_state_from, spec["duration"] / 2))
-        _SETUP[key] = (model, ctl, sc, closed_loop(model, ctl, sc, rate=spec["rate"]))
+        from wmr_codegen.sensors.suite import load_suite
+
+        suite = load_suite(spec.get("sensors"))
+        _SETUP[key] = (model, ctl, sc, closed_loop(model, ctl, sc, rate=spec["rate"], sensors=suite))
     return _SETUP[key]
 
 

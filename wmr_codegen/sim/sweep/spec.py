@@ -103,6 +103,7 @@ class Spec:
     rate: float = 1000.0
     chunk: int = 50
     extra: dict = field(default_factory=dict, compare=False)
+    sensors: str | None = None  # packaged suite name or absolute path; None is ideal
 
     @property
     def points(self) -> int:
@@ -117,6 +118,8 @@ class Spec:
             "name": self.name, "scenario": self.scenario, "runs": self.runs, "seed": self.seed,
             "controllers": [c.__dict__ for c in self.controllers], "factors": {k: d.to_json() for k, d in self.factors.items()},
             "success": self.success, "model": self.model, "duration": self.duration, "rate": self.rate, "chunk": self.chunk,
+            # Only when given, so that the digest of a spec without sensors (and its --resume) stays as it was.
+            **({"sensors": self.sensors} if self.sensors is not None else {}),
         }
 
     def digest(self) -> str:
@@ -168,6 +171,21 @@ def _resolve(text: str, base: Path, packaged_dir: str, names: tuple[str, ...] | 
     raise InputError(file, key, f"no such file or packaged name: {text!r}")
 
 
+def _sensors(t: dict, base: Path, f: str, vary: dict) -> str | None:
+    """The spec's `sensors` (a packaged suite or a file relative to the spec), loaded once to check it."""
+    from wmr_codegen.sensors.suite import BUILTIN, load_suite
+
+    if "sensors" not in t:
+        return None
+    text = t["sensors"]
+    if not isinstance(text, str):
+        raise InputError(f, "sensors", f"must be a packaged suite ({', '.join(BUILTIN)}) or a sensors TOML (got {text!r})")
+    name = text if text in BUILTIN else _resolve(text, base, None, None, f, "sensors")
+    if not load_suite(name).ideal and vary.get("noise"):
+        raise InputError(f, "vary.noise", "white noise applies to the ideal sensors only; the spec's sensors model their own")
+    return name
+
+
 def spec_path(name_or_path: str | Path) -> Path:
     text = str(name_or_path)
     if text in PACKAGED:
@@ -183,7 +201,7 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     f = str(path)
     t = read_toml(path)
     base = path.resolve().parent
-    check_keys(t, ("scenario", "runs", "seed", "model", "duration", "rate", "chunk", "controller", "vary", "success"), f,
+    check_keys(t, ("scenario", "runs", "seed", "model", "duration", "rate", "chunk", "sensors", "controller", "vary", "success"), f,
                required=("scenario", "runs", "controller"))
     runs = check_runs(t["runs"], f, "runs")
     seed = seed_option(t.get("seed", 0), f, "seed")
@@ -243,7 +261,9 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     success = {k: number(v, f, f"success.{k}", positive=k != "max_saturated_fraction", nonnegative=True) for k, v in success.items()}
     duration = number(t["duration"], f, "duration", positive=True) if "duration" in t else None
     rate = number(t.get("rate", 1000.0), f, "rate", positive=True)
-    spec = Spec(path.stem, f, scenario, runs, seed, tuple(controllers), factors, success, model, duration, rate, chunk)
+    sensors = _sensors(t, base, f, vary)
+    spec = Spec(path.stem, f, scenario, runs, seed, tuple(controllers), factors, success, model, duration, rate, chunk,
+                sensors=sensors)
     check_spec(spec, duration is not None, param_keys)
     return spec
 
