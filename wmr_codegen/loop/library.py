@@ -146,7 +146,7 @@ class LaneLibrary:
         self._lib = ctypes.CDLL(str(path))
         self._run = self._lib.wmr_loop_run
         self._run.restype = ctypes.c_int
-        self._run.argtypes = [ctypes.c_long] * 5 + [ctypes.c_void_p] * 4
+        self._run.argtypes = [ctypes.c_long] * 5 + [ctypes.c_void_p] * 3 + [ctypes.c_long, ctypes.c_void_p]
         self.lanes = int(self._lib.wmr_loop_lanes())
         self.n_s, self.n_theta, self.n_noise, self.n_y = n_s, n_theta, n_noise, n_y
 
@@ -163,21 +163,26 @@ class LaneLibrary:
         width = -(-R // self.lanes) * self.lanes
         pad = lambda a: np.ascontiguousarray(np.concatenate([a, np.repeat(a[..., -1:], width - R, axis=-1)], axis=-1) if width > R else a, dtype=float)  # noqa: E731
         th, st = pad(theta), pad(state).copy()
-        if noise is None or callable(noise):
-            nz = None if noise is None else np.empty((width, n, self.n_noise))
-        else:
-            nz = np.ascontiguousarray(noise[np.minimum(np.arange(width), R - 1)], dtype=float)
+        nz = None if noise is None or callable(noise) else np.ascontiguousarray(noise[np.minimum(np.arange(width), R - 1)], dtype=float)
         y = np.empty((n, self.n_y, width)) if record else None
         blocks = width // self.lanes
         per = -(-blocks // max(1, min(threads, blocks))) * self.lanes
         spans = [(r0, min(r0 + per, width)) for r0 in range(0, width, per)]
+        ptr = lambda a: None if a is None else a.ctypes.data  # noqa: E731
 
         def call(span: tuple[int, int]) -> None:
-            if callable(noise):
-                for j in range(*span):
-                    noise(min(j, R - 1), nz[j])
-            ptr = lambda a: None if a is None else a.ctypes.data  # noqa: E731
-            if self._run(n, 0, width, span[0], span[1], ptr(th), ptr(st), ptr(nz), ptr(y)) != 0:
+            if not callable(noise):
+                status = self._run(n, 0, width, span[0], span[1], ptr(th), ptr(st), ptr(nz), 0, ptr(y))
+            else:
+                # One block of draws at a time in a buffer this thread reuses: no page faults
+                # on a fresh chunk-sized buffer, and memory for one block only.
+                block = np.empty((self.lanes, n, self.n_noise))
+                status = 0
+                for r in range(span[0], span[1], self.lanes):
+                    for j in range(self.lanes):
+                        noise(min(r + j, R - 1), block[j])
+                    status |= self._run(n, 0, width, r, r + self.lanes, ptr(th), ptr(st), ptr(block), r, ptr(y))
+            if status != 0:
                 raise RuntimeError(f"{self.path.name}: wmr_loop_run refused its arguments")
 
         if len(spans) > 1:

@@ -89,9 +89,9 @@ def plot_heatmap(df, spec: Spec, path: Path) -> bool:
         ax.fill_between([ex[0], ex[-1]], ey[0], ey[-1], hatch="//", facecolor="none", edgecolor="0.8", lw=0)
         im = ax.pcolormesh(ex, ey, np.ma.masked_invalid(grid), norm=LogNorm(vmin, vmax), cmap="viridis")
         ax.set(xlabel="m_c factor", ylabel="slip factor on (31)", title=name)
-    fig.colorbar(im, ax=axes.ravel().tolist(), label="median steady-state max|e| (m); diverged = top; hatched = no run")
-    fig.suptitle(f"{spec.name}: steady-state error over mass x slip")
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    fig.colorbar(im, ax=axes.ravel().tolist(), label="median steady-state max|e| (m)")
+    fig.suptitle(f"{spec.name}: steady-state error over mass x slip (a diverged run is the top of the scale; hatched: no run)")
+    fig.savefig(path, dpi=110)  # the constrained layout fits it; bbox_inches="tight" would draw it twice
     plt.close(fig)
     return True
 
@@ -99,16 +99,16 @@ def plot_heatmap(df, spec: Spec, path: Path) -> bool:
 def plot_cdf(df, spec: Spec, path: Path) -> None:
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 3.8))
+    fig, ax = plt.subplots(figsize=(6.4, 3.8), layout="constrained")
     for name, g in df.groupby("controller", sort=False):
         e = np.sort(_err(g).to_numpy())
         ax.step(np.where(np.isfinite(e), e, np.nan), np.arange(1, e.size + 1) / e.size, where="post", label=name)
     ax.axvline(spec.success["max_abs_e"], color="k", ls=":", lw=1, label="success bound")
     ax.set(xscale="log", xlabel="steady-state max|e| (m)", ylabel="share of runs at or below",
-           title=f"{spec.name}: error distribution per controller (diverged runs never reach the top)")
+           title=f"{spec.name}: error distribution per controller\n(diverged runs never reach the top)")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
