@@ -49,20 +49,20 @@ def _every_op() -> ca.Function:
     return ca.Function("every_op", [ca.vertcat(a, b), k], [ca.vertcat(*outs)])
 
 
-def _harness(f: ca.Function, lanes: int, vmath: str, tmp) -> ctypes.CDLL:
+def _harness(f: ca.Function, lanes: int, vmath: str, tmp, width: int = 4) -> ctypes.CDLL:
     """f emitted on `lanes`, wrapped in run(in, k, out) over one vector of inputs."""
-    em = lanes_c.emit_function(f, "fn", lanes, shared=frozenset({1}))
+    em = lanes_c.emit_function(f, "fn", lanes, shared=frozenset({1}), vmath=vmath)
     n_in, n_out = f.nnz_in(0), f.nnz_out(0)
     load = "memcpy(&x[j], in + j * LANES, sizeof x[j]);" if lanes > 1 else "x[j] = in[j];"
     store = "memcpy(out + j * LANES, &y[j], sizeof y[j]);" if lanes > 1 else "out[j] = y[j];"
     src = "\n".join([
-        "#include <math.h>", "#include <string.h>", lanes_c.prelude(lanes, vmath), f"#define LANES {lanes}", em.code,
+        "#include <math.h>", "#include <string.h>", lanes_c.prelude(lanes, vmath, width), f"#define LANES {lanes}", em.code,
         f"void run(const double *in, double k, double *out) {{ V x[{n_in}], y[{n_out}]; int j;",
         f"  for (j = 0; j < {n_in}; ++j) {load}", "  fn(x, &k, y);", f"  for (j = 0; j < {n_out}; ++j) {store} }}",
     ])
     c, so = tmp / f"h{lanes}{vmath}.c", tmp / f"h{lanes}{vmath}.so"
     c.write_text(src)
-    flags = ["-std=c99"] if lanes == 1 else ["-std=gnu99", "-march=native"]
+    flags = ["-std=c99"] if lanes == 1 and vmath == "libm" else ["-std=gnu99", "-march=native"]
     subprocess.run([find_compiler(), "-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno", *flags, "-o", str(so), str(c),
                     *(["-lmvec"] if vmath == "libmvec" else []), "-lm"], check=True)
     lib = ctypes.CDLL(str(so))
@@ -89,18 +89,24 @@ def test_every_operation_computes_what_the_sx_virtual_machine_computes(lanes, tm
             assert same.all(), (a, b, np.flatnonzero(~same), got[~same], ref[~same])
 
 
-@pytest.mark.skipif(find_compiler() is None, reason="needs a C compiler")
-def test_libmvec_lanes_stay_within_4_ulp_of_libm(tmp_path):
+@pytest.mark.skipif(find_compiler() is None or compiled.native_lanes() < 8, reason="needs a C compiler and AVX-512")
+def test_libmvec_lanes_stay_within_4_ulp_of_libm_and_the_scalar_build_equals_them(tmp_path):
+    """The scalar build's AVX2 variant on a broadcast value equals the AVX-512 lanes bit for bit."""
     f = _every_op()
     exact, vec = _harness(f, 8, "libm", tmp_path), _harness(f, 8, "libmvec", tmp_path)
+    scalar = _harness(f, 1, "libmvec", tmp_path, width=4)
     rng = np.random.default_rng(1)
-    for _ in range(200):
-        inp = np.ascontiguousarray(rng.normal(size=(2, 8)) * rng.choice([0.1, 1, 30], size=(2, 8)))
+    for _ in range(2000):
+        inp = np.ascontiguousarray(rng.normal(size=(2, 8)) * rng.choice([0.01, 1, 30, 1e3], size=(2, 8)))
         a, b = np.empty((f.nnz_out(0), 8)), np.empty((f.nnz_out(0), 8))
         exact.run(inp.ctypes.data, 0.3, a.ctypes.data)
         vec.run(inp.ctypes.data, 0.3, b.ctypes.data)
         ok = np.isfinite(a)
         assert np.all(np.abs(a[ok] - b[ok]) <= 4 * np.spacing(np.abs(a[ok])))
+        for j in range(8):
+            one = np.empty(f.nnz_out(0))
+            scalar.run(np.ascontiguousarray(inp[:, j]).ctypes.data, 0.3, one.ctypes.data)
+            assert np.array_equal(one, b[:, j], equal_nan=True)
 
 
 def _runs() -> list[RunInputs]:

@@ -126,10 +126,12 @@ class ClosedLoop:
 
     def _executor(self, lanes: int) -> LaneLibrary:
         if lanes not in self._executors:
-            # The scalar build calls the lane build's vector functions too, so that a run gives
-            # the same numbers alone (simulate) as in a sweep's lanes.
+            # The scalar build calls libmvec too, so that a run gives the same numbers alone
+            # (simulate) as in a sweep's lanes: the AVX2 variant, which equals the AVX-512 one
+            # bit for bit (tests/test_loop.py) at a third of its cost on one value.
+            width = lanes if lanes > 1 else min(self.lanes, 4)
             inputs = executors.key_inputs(self.model, self.controller.config, self.scenario, self.rate, self.substeps,
-                                          lanes, self.isa, self._cc, self.vmath, self.sensors, vmath_width=self.lanes)
+                                          lanes, self.isa, self._cc, self.vmath, self.sensors, vmath_width=width)
             entry = executors.compiled_entry(inputs, self._cc, lambda: self.definition, self.scenario.name)
             from wmr_codegen.loop.definition import Layout
 
