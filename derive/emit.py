@@ -75,46 +75,79 @@ def function_specs(model: DerivedModel) -> list[FunctionSpec]:
     ]
 
 
-def _function_source(spec: FunctionSpec) -> list[str]:
-    name, inputs, out, doc = spec
+# An input: its name and its symbols, a list (a vector) or a matrix (read by [i, j]; a
+# symbol that stands twice, as in a symmetric matrix, is read at its first place).
+Inputs = list[tuple[str, "list[sp.Symbol] | sp.Matrix"]]
+# An output: its name and its expression.
+Outputs = list[tuple[str, sp.Matrix]]
+
+
+def function_lines(name: str, inputs: Inputs, outputs: Outputs, doc: str, out_vars: Sequence[str] | None = None) -> list[str]:
+    """The body lines that build one ca.Function: inputs, sympy.cse of all outputs, outputs."""
     lines = [f"    # {doc}"]
-    in_names = []
+    in_vars = []
+    seen: set[sp.Symbol] = set()
     for in_name, syms in inputs:
         var = f"{name}_{in_name}"
-        lines.append(f"    {var} = ca.SX.sym({in_name!r}, {len(syms)})")
-        for i, sym in enumerate(syms):
-            lines.append(f"    {sym.name} = {var}[{i}]")
-        in_names.append((in_name, var))
-    replacements, reduced = sp.cse(list(out), symbols=sp.numbered_symbols("w"), optimizations=None)
+        mat = syms if isinstance(syms, sp.MatrixBase) else sp.Matrix(syms)
+        shape = f"{mat.rows}" if mat.cols == 1 else f"{mat.rows}, {mat.cols}"
+        lines.append(f"    {var} = ca.SX.sym({in_name!r}, {shape})")
+        for i in range(mat.rows):
+            for j in range(mat.cols):
+                sym = mat[i, j]
+                if sym in seen:
+                    continue
+                seen.add(sym)
+                lines.append(f"    {sym.name} = {var}[{i}]" if mat.cols == 1 else f"    {sym.name} = {var}[{i}, {j}]")
+        in_vars.append(var)
+    entries = [e for _, out in outputs for e in out]
+    replacements, reduced = sp.cse(entries, symbols=sp.numbered_symbols("w"), optimizations=None)
     for sym, expr in replacements:
         lines.append(f"    {sym} = {_py(expr)}")
-    rows, cols = out.shape
-    entries = ", ".join(_py(e) for e in reduced)
-    lines.append(f"    {name}_out = ca.reshape(ca.SX(ca.vertcat({entries})), {cols}, {rows}).T")
-    ins = ", ".join(var for _, var in in_names)
-    names = ", ".join(repr(n) for n, _ in in_names)
+    out_vars = list(out_vars) if out_vars is not None else [f"{name}_{n}" for n, _ in outputs]
+    at = 0
+    for var, (_, out) in zip(out_vars, outputs):
+        rows, cols = out.shape
+        text = ", ".join(_py(e) for e in reduced[at : at + rows * cols])
+        at += rows * cols
+        lines.append(f"    {var} = ca.reshape(ca.SX(ca.vertcat({text})), {cols}, {rows}).T")
+    ins, outs = ", ".join(in_vars), ", ".join(out_vars)
+    in_names = ", ".join(repr(n) for n, _ in inputs)
+    out_names = ", ".join(repr(n) for n, _ in outputs)
     lines.append(
-        f"    functions[{name!r}] = ca.Function({name!r}, [{ins}], [{name}_out], [{names}], [{name!r}])"
+        f"    functions[{name!r}] = ca.Function({name!r}, [{ins}], [{outs}], [{in_names}], [{out_names}])"
     )
     lines.append("")
     return lines
+
+
+def _function_source(spec: FunctionSpec) -> list[str]:
+    name, inputs, out, doc = spec
+    return function_lines(name, inputs, [(name, out)], doc, out_vars=[f"{name}_out"])
+
+
+def builder_module_source(
+    header_lines: Sequence[str], params: Mapping[str, float], used: Sequence[str], body: Sequence[str], what: str
+) -> str:
+    """A module: the header as docstring, PARAMS, and build() assigning the `used` parameters."""
+    out = ['"""' + header_lines[0]]
+    out += [line for line in header_lines[1:]]
+    out += ['"""', "import casadi as ca", "", f"PARAMS = {dict(params)!r}", "", ""]
+    out += ["def build() -> dict[str, ca.Function]:", f'    """Build the {what} for PARAMS."""']
+    for name in used:
+        out.append(f"    {name} = {float(params[name])!r}")
+    out += ["    functions: dict[str, ca.Function] = {}", ""]
+    out += list(body)
+    out.append("    return functions")
+    return "\n".join(out) + "\n"
 
 
 def casadi_module_source(
     model: DerivedModel, params: Mapping[str, float], header_lines: Sequence[str]
 ) -> str:
     """Python source of a module whose `build()` returns the CasADi functions."""
-    out = ['"""' + header_lines[0]]
-    out += [line for line in header_lines[1:]]
-    out += ['"""', "import casadi as ca", "", f"PARAMS = {dict(params)!r}", "", ""]
-    out += ["def build() -> dict[str, ca.Function]:", '    """Build the model functions for PARAMS."""']
-    for name in S.PARAMETER_NAMES:
-        out.append(f"    {name} = {float(params[name])!r}")
-    out += ["    functions: dict[str, ca.Function] = {}", ""]
-    for spec in function_specs(model):
-        out += _function_source(spec)
-    out.append("    return functions")
-    return "\n".join(out) + "\n"
+    body = [line for spec in function_specs(model) for line in _function_source(spec)]
+    return builder_module_source(header_lines, params, S.PARAMETER_NAMES, body, "model functions")
 
 
 def _numeric(expr: sp.Expr, params: Mapping[str, float]) -> sp.Expr:
