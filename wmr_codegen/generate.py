@@ -21,6 +21,7 @@ from wmr_codegen.provenance import inputs_hash, tool_versions  # noqa: F401 (re-
 from wmr_codegen.fsutil import GENERATE_KIND, MANIFEST, write_directory_atomically
 
 MODEL_MODULE = "model_functions.py"
+ESTIMATOR_MODULE = "estimator_functions.py"
 REPORT = "model_report.md"
 
 
@@ -69,6 +70,7 @@ def render_model(params: Mapping[str, float], source: str = "parameters") -> Ren
     parameter file in the error.
     """
     from derive.emit import casadi_module_source, report_markdown
+    from derive.estimator_emit import estimator_module_source
     from derive.model import derive_model
     from wmr_codegen.params import check_inertia
 
@@ -84,11 +86,14 @@ def render_model(params: Mapping[str, float], source: str = "parameters") -> Ren
         MODEL_MODULE: casadi_module_source(
             model, params, header_lines(params, digest, "CasADi functions of the WMR model")
         ).encode(),
+        ESTIMATOR_MODULE: estimator_module_source(
+            model.kinematics, params, header_lines(params, digest, "CasADi functions of the WMR's EKFs (derive/estimator.py)")
+        ).encode(),
         REPORT: report_markdown(
             model, params, header_lines(params, digest, "Model report of the WMR")
         ).encode(),
     }
-    seconds["emission"] = time.perf_counter() - t0
+    seconds["emission (model and estimators)"] = time.perf_counter() - t0
     return Rendered(files, seconds)
 
 
