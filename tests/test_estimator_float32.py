@@ -97,3 +97,36 @@ def test_the_plain_form_is_not_symmetric_the_joseph_form_is(fns, model):
         asym[form] = _spectrum(run.P)[0].max()
     print(f"\nlargest |P - P^T| / max|P|: Joseph {asym['joseph']:.3g}, plain {asym['plain']:.3g}")
     assert asym["joseph"] == 0 and asym["plain"] > 1e-8
+
+
+def test_the_emitted_functions_compiled_as_float32_c_keep_p_symmetric_positive_definite(fns, model, tmp_path):
+    """Not the numpy emulation: the emitted ekf_predict and ekf_update_pose themselves, as CasADi's
+    C in single precision (tests/_estimator_c.py), over 1e5 samples of the lab run."""
+    from _estimator_c import compile_float
+
+    from wmr_codegen.cbuild import find_compiler
+
+    cc = find_compiler()
+    if cc is None:
+        pytest.skip("no C compiler")
+    k = compile_float([fns["ekf_predict"], fns["ekf_update_pose"]], tmp_path, cc)
+    truth = simulate_truth(model, DT, 100_000, paper_slips)
+    rec = sensors(truth, np.random.default_rng(3))
+    est = Estimator.slip_aware(fns)
+    xi, P = est.xi0.astype(np.float32), est.P0.astype(np.float32)
+    u = np.column_stack([np.diff(rec.angles, axis=0), rec.gyro])
+    lam_min, xs = np.inf, np.empty((truth.n + 1, 6))
+    R = rec.R_fix.astype(np.float32)
+    for i in range(truth.n + 1):
+        if i:
+            xi, P = k["ekf_predict"](xi, P, u[i - 1], est.q_params, DT)
+        if not np.isnan(rec.fixes[i, 0]):
+            xi, P = k["ekf_update_pose"](xi, P, rec.fixes[i], R)[:2]
+            lam_min = min(lam_min, float(np.linalg.eigvalsh(P.astype(np.float64))[0]))
+            assert np.array_equal(P, P.T)
+        xs[i] = xi
+    rms = position_rms(xs, truth, 5000)
+    print(f"\nfloat32 C of the emitted functions, 1e5 samples: smallest eigenvalue after an update {lam_min:.3g}, "
+          f"position RMS {rms * 1e3:.3f} mm")
+    assert lam_min > 0 and np.isfinite(xs).all()
+    assert rms < 3e-4
