@@ -118,3 +118,15 @@ def test_fixes_are_lost_at_the_dropout_rate(model, controller):
 def test_the_ideal_suite_is_the_exact_state(model, controller):
     xs, meas = _drive(model, controller, load_suite("ideal"), 50)
     assert np.array_equal(xs, meas)
+
+
+def test_the_ekf_firmware_turns_lab_noise_into_far_less_torque_than_holding_the_fixes():
+    """The derived EKF and the wheel-speed observer against the baseline, Example 1, lab sensors, 30 N m."""
+    import wmr_codegen
+
+    hold = wmr_codegen.simulate("example1", sensors="lab", estimator="hold", tau_max=30.0, seed=1).summary
+    ekf = wmr_codegen.simulate("example1", sensors="lab", estimator="ekf", tau_max=30.0, seed=1).summary
+    assert max(ekf["tau_variation"]) < max(hold["tau_variation"]) / 10
+    # The tracking error stays within the paper's Example 1 bound ...
+    assert ekf["steady_state_max_abs_e"][0] <= 0.025 and ekf["steady_state_max_abs_e"][1] <= 0.013
+    assert ekf["estimator"] == "ekf" and ekf["sensors"] == "lab" and hold["estimator"] == "hold"

@@ -50,6 +50,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="what the firmware measures (default ideal: the exact state). lab: motion capture at 200 Hz, "
                         "4096-count encoders, a MEMS gyro; field: 20 Hz lidar/RTK fixes without heading, 1024-count "
                         "encoders; or a sensors TOML (see wmr_codegen/data/sensors/)")
+    p.add_argument("--estimator", choices=("ekf", "hold"), default="ekf",
+                   help="what the firmware makes of raw sensors: ekf (default: the derived slip-aware EKF on the pose, "
+                        "an observer on the wheel speeds) or hold (the last fix, differenced encoders: the baseline)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     p.add_argument("--every", type=int, default=1, metavar="N",
                    help="write every Nth sample to timeseries.csv (default 1: every sample; summary.json and the figures always use every sample)")
@@ -113,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     one = run_single(args.scenario, law=args.controller, config=args.config, mode=args.mode, integrator=args.integrator,
                      controller_impl=args.controller_impl, rate=rate, duration=duration, tau_max=tau_max, model=args.model,
                      params=args.params, slip_scale=args.slip_scale, noise=noise, seed=args.seed, initial_pose=pose,
-                     tau_dist=dist, backend=args.backend, sensors=args.sensors, progress=progress)
+                     tau_dist=dist, backend=args.backend, sensors=args.sensors, estimator=args.estimator, progress=progress)
     print("", file=sys.stderr)
     res, scenario, config = one.result, one.scenario, one.config
     title = f"{scenario.name}, {config.law}, {res.mode}"
@@ -123,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
         inputs = {"scenario": scenario.source or scenario.name, "config": str(args.config or "packaged controller_smooth.toml"),
                   "controller": config.law, "mode": args.mode, "controller_impl": res.meta.get("controller_impl", "casadi"),
                   "params": None if args.params is None else str(args.params), "model": None if args.model is None else str(args.model),
-                  "sensors": res.meta.get("sensors", "ideal")}
+                  "sensors": res.meta.get("sensors", "ideal"), "estimator": res.meta.get("estimator", "none")}
         (tmp_dir / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "simulate", "inputs": inputs}, indent=2) + "\n")
         print(json.dumps({k: summary[k] for k in SUMMARY_KEYS_SHOWN}, indent=2))
 

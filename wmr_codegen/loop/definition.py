@@ -76,8 +76,9 @@ class LoopDefinition:
     """The stages of one (model, controller, scenario signals, rate) and their composition."""
 
     def __init__(self, model: Model, controller: Controller, scenario: Scenario, rate: float, substeps: int = 1,
-                 sensors: SensorSuite = IDEAL):
+                 sensors: SensorSuite = IDEAL, firmware: str = "hold"):
         self.model, self.controller, self.scenario, self.suite = model, controller, scenario, sensors
+        self.firmware = firmware
         self.rate, self.dt, self.substeps = float(rate), 1.0 / float(rate), substeps
         fns, self.param_keys = parametric_functions(model)
         n_par = len(self.param_keys)
@@ -85,7 +86,7 @@ class LoopDefinition:
         self.n_w = 2 + 2 * controller.config.n_sigma
         dt, sc = self.dt, scenario
         self.n_theta = n_par + len(THETA_TAIL) + len(sensor_stage.theta_names(sensors))
-        self.n_sens, self.n_draws = sensor_stage.n_state(sensors, self.rate), sensor_stage.n_draws(sensors)
+        self.n_sens, self.n_draws = sensor_stage.n_state(sensors, self.rate, firmware), sensor_stage.n_draws(sensors)
         x, tau, k = ca.SX.sym("x", N_X), ca.SX.sym("tau", 2), ca.SX.sym("k")
         noise, th = ca.SX.sym("noise", self.n_draws), ca.SX.sym("theta", self.n_theta)
         sens = ca.SX.sym("sens", self.n_sens)
@@ -97,7 +98,13 @@ class LoopDefinition:
         # (sensors.stage); the gyro measures the plant's true yaw rate, its slip included.
         slip_k = th[n_par] * sc.slip_values(t), th[n_par] * sc.slip_values(t, 1)
         yaw_rate = fns["xdot"](th[:n_par], x, ca.SX.zeros(2), *slip_k, ca.SX.zeros(2))[2]
-        meas, sens_mid = sensor_stage.stage(sensors, self.rate, x, sens, noise, k, th[n_par + len(THETA_TAIL) :], yaw_rate)
+        ekf = None
+        if firmware == "ekf" and not sensors.ideal:
+            from wmr_codegen.estimator.functions import load_functions
+
+            ekf = load_functions(model.source).functions  # derived for this robot (generate)
+        meas, sens_mid = sensor_stage.stage(sensors, self.rate, x, sens, noise, k, th[n_par + len(THETA_TAIL) :], yaw_rate,
+                                            firmware, ekf)
         self.sensors = ca.Function("sensors", [x, sens, noise, k, th], [meas, sens_mid], ["x", "sens", "noise", "k", "theta"],
                                    ["meas", "sens_mid"])
         x_next_s = ca.SX.sym("x_next", N_X)
@@ -168,12 +175,13 @@ class LoopDefinition:
 
     def initial_state(self, pose: tuple[float, float, float]) -> np.ndarray:
         """s at k = 0 for an initial pose: the scenario's wheel speeds, the controller's memory, fresh figures."""
-        return initial_state(pose, self.scenario, self.controller.mem0, self.suite, self.rate)
+        return initial_state(pose, self.scenario, self.controller.mem0, self.suite, self.rate, self.firmware)
 
 
-def initial_state(pose, scenario: Scenario, mem0: np.ndarray, suite: SensorSuite = IDEAL, rate: float = 1000.0) -> np.ndarray:
-    return np.r_[np.asarray(pose, float), scenario.initial_wheel_speeds, mem0, sensor_stage.initial_state(suite, rate, pose),
-                 accumulator.ACC0]
+def initial_state(pose, scenario: Scenario, mem0: np.ndarray, suite: SensorSuite = IDEAL, rate: float = 1000.0,
+                  firmware: str = "hold") -> np.ndarray:
+    return np.r_[np.asarray(pose, float), scenario.initial_wheel_speeds, mem0,
+                 sensor_stage.initial_state(suite, rate, pose, firmware), accumulator.ACC0]
 
 
 N_Y_FIXED = N_X + 4 + N_DIAG  # x, tau, applied, diag: then mem[:n_w]

@@ -27,7 +27,8 @@ from wmr_codegen.sim.scenario import Scenario
 
 
 def key_inputs(model: Model, config: ControllerConfig, scenario: Scenario, rate: float, substeps: int,
-               lanes: int, isa: str, cc: str, vmath: str = "libm", sensors=None, vmath_width: int | None = None) -> dict:
+               lanes: int, isa: str, cc: str, vmath: str = "libm", sensors=None, vmath_width: int | None = None,
+               firmware: str = "hold") -> dict:
     """Everything the compiled loop is a function of (the cache key), without building a graph."""
     from wmr_codegen.sim.plant import MODULE
     import hashlib
@@ -42,10 +43,20 @@ def key_inputs(model: Model, config: ControllerConfig, scenario: Scenario, rate:
         "signals": {"target": [dataclasses.asdict(s) for s in scenario.target], "slip": [dataclasses.asdict(s) for s in scenario.slip]},
         "rate": float(rate), "substeps": int(substeps), "lanes": int(lanes), "isa": isa,
         "sensors": {"kind": "ideal"} if sensors is None or sensors.ideal else
-        {**sensors.structure(), "latency_samples": sensors.latency_samples(rate)},
+        {**sensors.structure(), "latency_samples": sensors.latency_samples(rate), "firmware": firmware,
+         "estimator_sha256": _estimator_digest(model) if firmware == "ekf" else None},
         "vmath": vmath, "vmath_width": int(lanes if vmath_width is None else vmath_width), "casadi": ca.__version__, "compiler": library.compiler_identity(cc),
         "flags": library.flags(lanes, isa, vmath), "libs": ["-lmvec", "-lm"] if vmath == "libmvec" else ["-lm"],
     }
+
+
+def _estimator_digest(model: Model) -> str:
+    import hashlib
+    from pathlib import Path
+
+    from wmr_codegen.estimator.functions import MODULE
+
+    return hashlib.sha256((Path(model.source) / MODULE).read_bytes()).hexdigest()
 
 
 def render_c(defn: LoopDefinition, lanes: int, title: str, vmath: str = "libm", width: int = 8) -> tuple[str, dict]:

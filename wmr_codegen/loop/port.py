@@ -34,17 +34,17 @@ class Stepper(Protocol):
     def step(self, meas: np.ndarray, ref: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]: ...
 
 
-def render_c(defn: LoopDefinition, title: str) -> tuple[str, dict]:
+def render_c(defn: LoopDefinition, title: str, vmath: str = "libm", width: int = 4) -> tuple[str, dict]:
     from wmr_codegen.cexport import render_template
     from wmr_codegen.provenance import tool_versions
 
     before, after = defn.controller_port()
     lay = defn.layout
     text = render_template(
-        "sil_driver.c", version=tool_versions()["wmr-codegen"], title=title, n_x=lay.n_x, n_mem=lay.n_mem, n_sens=lay.n_sens, n_w=lay.n_w,
+        "sil_driver.c", version=tool_versions()["wmr-codegen"], title=title, prelude=lanes_c.prelude(1, vmath, width), n_x=lay.n_x, n_mem=lay.n_mem, n_sens=lay.n_sens, n_w=lay.n_w,
         n_theta=lay.n_theta, n_noise=lay.n_noise, n_diag=N_DIAG, n_y=lay.n_y,
-        before=lanes_c.emit_function(before, "wmr_cl_before", 1, shared=frozenset({3})).code,
-        after=lanes_c.emit_function(after, "wmr_cl_after", 1, shared=frozenset({4})).code,
+        before=lanes_c.emit_function(before, "wmr_cl_before", 1, shared=frozenset({3}), vmath=vmath).code,
+        after=lanes_c.emit_function(after, "wmr_cl_after", 1, shared=frozenset({4}), vmath=vmath).code,
     )
     return text, {"layout": lay.to_dict(), "mem0": defn.controller.mem0.tolist()}
 
@@ -112,7 +112,7 @@ def _callback(stepper: Stepper, n_mem: int, n: int, progress, errors: list) -> C
 
 def port_library(inputs: dict, cc: str, definition: Callable[[], LoopDefinition], title: str) -> PortLibrary:
     """The cached stages library for the loop's inputs, or a new one built from definition()."""
-    inputs = {**inputs, "variant": "controller port", "lanes": 1, "flags": library.flags(1, inputs["isa"]), "libs": ["-lm"]}
-    entry = library.lookup(inputs) or library.build(inputs, cc, lambda: render_c(definition(), title))
+    inputs = {**inputs, "variant": "controller port", "lanes": 1}
+    entry = library.lookup(inputs) or library.build(inputs, cc, lambda: render_c(definition(), title, inputs["vmath"], inputs["vmath_width"]))
     lay = entry.meta["layout"]
     return PortLibrary(entry.library, lay["n_y"], lay["n_mem"])

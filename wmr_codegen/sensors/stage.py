@@ -45,8 +45,23 @@ def theta_names(suite: SensorSuite) -> tuple[str, ...]:
     return IDEAL_THETA if suite.ideal else RAW_THETA
 
 
-def n_state(suite: SensorSuite, rate: float) -> int:
-    return 0 if suite.ideal else 2 + 2 + 1 + 3 * suite.latency_samples(rate) + 3
+FIRMWARES = ("ekf", "hold")
+N_XI = 6  # the slip-aware EKF's state (generated/estimator_functions.py)
+# The EKF's random walks (wmr_codegen.estimator.filter's defaults, DECISIONS section 13) and the
+# wheel-speed observer's bandwidth (DECISIONS section 12).
+Q_BIAS, Q_SLIP, WHEEL_BANDWIDTH = 1e-4, 0.1, 80.0
+
+
+def _firmware_size(suite: SensorSuite, rate: float, firmware: str) -> int:
+    if firmware == "hold":
+        return 3
+    return N_XI + N_XI * N_XI + 3 * suite.latency_samples(rate) + 4
+
+
+def n_state(suite: SensorSuite, rate: float, firmware: str = "hold") -> int:
+    if suite.ideal:
+        return 0
+    return 2 + 2 + 1 + 3 * suite.latency_samples(rate) + _firmware_size(suite, rate, firmware)
 
 
 def theta_values(suite: SensorSuite, rate: float, noise: tuple[float, float, float]) -> list[float]:
@@ -60,44 +75,99 @@ def theta_values(suite: SensorSuite, rate: float, noise: tuple[float, float, flo
             float(suite.fix_period_samples(rate)), suite.fix_position_sigma, suite.fix_heading_sigma, drop]
 
 
-def initial_state(suite: SensorSuite, rate: float, pose) -> np.ndarray:
-    """The stage's state at k = 0: the robot at rest at its initial pose, the gyro at its bias."""
+def initial_state(suite: SensorSuite, rate: float, pose, firmware: str = "hold") -> np.ndarray:
+    """The stage's state at k = 0: the robot at rest at its initial pose, the gyro at its bias.
+
+    The firmware knows the initial pose and that the robot is at rest; the EKF starts with
+    no bias and no slip, and the covariance of wmr_codegen.estimator.filter.
+    """
     if suite.ideal:
         return np.zeros(0)
     L = suite.latency_samples(rate)
     pose = np.asarray(pose, float)
-    return np.r_[0.0, 0.0, 0.0, 0.0, suite.gyro_bias, np.tile(pose, L), pose]
+    sensors = np.r_[0.0, 0.0, 0.0, 0.0, suite.gyro_bias, np.tile(pose, L)]
+    if firmware == "hold":
+        return np.r_[sensors, pose]
+    from wmr_codegen.estimator import filter as F
+
+    P0 = np.diag(np.array([F.SIGMA0_POS, F.SIGMA0_POS, F.SIGMA0_HEADING, F.SIGMA0_BIAS, F.SIGMA0_SLIP, F.SIGMA0_SLIP]) ** 2)
+    return np.r_[sensors, pose, 0.0, 0.0, 0.0, P0.ravel(order="F"), np.tile(pose, L), 0.0, 0.0, 0.0, 0.0]
 
 
 def stage(suite: SensorSuite, rate: float, x: ca.SX, sens: ca.SX, draws: ca.SX, k: ca.SX, p: ca.SX,
-          yaw_rate: ca.SX) -> tuple[ca.SX, ca.SX]:
+          yaw_rate: ca.SX, firmware: str = "hold", ekf: dict | None = None) -> tuple[ca.SX, ca.SX]:
     """(meas, sens after the measurement) at sample k; p: the stage's theta entries.
 
     yaw_rate: the plant's true theta' at k (its slip included), what the gyro measures.
+    firmware: what turns the raw frame into the controller's measurement, "hold" or "ekf"
+    (ekf: the emitted functions of generated/estimator_functions.py, by name).
     """
     if suite.ideal:
         scale = ca.vertcat(p[0], p[0], p[1], p[2], p[2])
         return x + draws * scale, sens
     dt, L = 1.0 / rate, suite.latency_samples(rate)
     phi, q_prev, bias = sens[0:2], sens[2:4], sens[4]
-    line, held = sens[5 : 5 + 3 * L], sens[5 + 3 * L : 8 + 3 * L]
+    line, fw = sens[5 : 5 + 3 * L], sens[5 + 3 * L :]
     step, gyro_sd, walk_sd, period, pos_sd, head_sd, drop = (p[i] for i in range(len(RAW_THETA)))
     q = step * ca.floor(phi / step)  # what the encoders count
     gyro = yaw_rate + bias + gyro_sd * draws[0]
     delayed = line[3 * (L - 1) : 3 * L] if L > 0 else x[:3]
     fix = delayed + ca.vertcat(pos_sd * draws[2], pos_sd * draws[3], head_sd * draws[4])
-    due = ca.fmod(k, period) == 0
-    valid = ca.logic_and(due, draws[5] >= drop)
+    valid = ca.logic_and(ca.fmod(k, period) == 0, draws[5] >= drop)
+    line_next = ca.vertcat(x[:3], line[: 3 * (L - 1)]) if L > 0 else line
+    sensors_next = ca.vertcat(phi, q, bias + walk_sd * draws[1], line_next)
+    raw = q, q_prev, gyro, fix, valid
+    if firmware == "hold":
+        meas, fw_next = _hold(suite, dt, k, fw, *raw)
+    else:
+        meas, fw_next = _ekf(suite, dt, L, k, fw, p, ekf, *raw)
+    return meas, ca.vertcat(sensors_next, fw_next)
+
+
+def _hold(suite, dt, k, held, q, q_prev, gyro, fix, valid):
+    """The last valid fix (the gyro's integral for the heading without heading fixes); differenced encoders."""
     if suite.fix_heading_sigma > 0:
         heading = ca.if_else(valid, fix[2], held[2])
     else:
-        heading = held[2] + gyro * dt  # the gyro's integral: the fixes carry no heading
+        heading = held[2] + gyro * dt
     held_next = ca.vertcat(ca.if_else(valid, fix[0], held[0]), ca.if_else(valid, fix[1], held[1]), heading)
     speeds = ca.if_else(k > 0, (q - q_prev) / dt, ca.SX.zeros(2))  # nothing to difference at the first sample
-    meas = ca.vertcat(held_next, speeds)
-    line_next = ca.vertcat(x[:3], line[: 3 * (L - 1)]) if L > 0 else line
-    sens_next = ca.vertcat(phi, q, bias + walk_sd * draws[1], line_next, held_next)
-    return meas, sens_next
+    return ca.vertcat(held_next, speeds), held_next
+
+
+def _ekf(suite, dt, L, k, fw, p, fns, q, q_prev, gyro, fix, valid):
+    """The slip-aware EKF of derive/estimator.py on the pose, an observer on each wheel's speed.
+
+    Prediction by the encoder increments and the gyro; a fix of L samples ago is moved forward
+    by the estimate's own motion since then (the delayed pose it describes is in the EKF's pose
+    history), then fused. Wheel speeds: a second-order observer on the encoder angles,
+    bandwidth WHEEL_BANDWIDTH, critically damped.
+    """
+    n = N_XI
+    xi, P = fw[:n], ca.reshape(fw[n : n + n * n], n, n)
+    hist = fw[n + n * n : n + n * n + 3 * L]
+    phi_hat, w_hat = fw[n + n * n + 3 * L : n + n * n + 3 * L + 2], fw[n + n * n + 3 * L + 2 :]
+    step, gyro_sd = p[0], p[1]
+    q_params = ca.vertcat(step / np.sqrt(12.0), gyro_sd * np.sqrt(dt), Q_BIAS, Q_SLIP, Q_SLIP)
+    u = ca.vertcat(ca.if_else(k > 0, q - q_prev, ca.SX.zeros(2)), gyro)
+    xi_p, P_p = fns["ekf_predict"](xi, P, u, q_params, dt)
+    then = hist[3 * (L - 1) : 3 * L] if L > 0 else xi[:3]
+    z = fix + (xi_p[:3] - then)  # the delayed fix, brought to now by the estimate's motion since
+    if suite.fix_heading_sigma > 0:
+        R = ca.diag(ca.vertcat(p[4] ** 2, p[4] ** 2, p[5] ** 2))
+        xi_u, P_u, _, _ = fns["ekf_update_pose"](xi_p, P_p, z, R)
+    else:
+        R = ca.diag(ca.vertcat(p[4] ** 2, p[4] ** 2))
+        xi_u, P_u, _, _ = fns["ekf_update_pos"](xi_p, P_p, z[:2], R)
+    xi_n = ca.if_else(valid, xi_u, xi_p)
+    P_n = ca.if_else(valid, P_u, P_p)
+    hist_next = ca.vertcat(xi_n[:3], hist[: 3 * (L - 1)]) if L > 0 else hist
+    wb = WHEEL_BANDWIDTH
+    r = q - phi_hat
+    phi_next = phi_hat + dt * w_hat + 2 * wb * dt * r
+    w_next = w_hat + wb * wb * dt * r
+    meas = ca.vertcat(xi_n[:3], w_next)
+    return meas, ca.vertcat(xi_n, ca.reshape(P_n, n * n, 1), hist_next, phi_next, w_next)
 
 
 def advance(suite: SensorSuite, rate: float, sens: ca.SX, x: ca.SX, x_next: ca.SX) -> ca.SX:

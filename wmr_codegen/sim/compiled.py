@@ -89,10 +89,11 @@ class ClosedLoop:
 
     def __init__(self, model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0,
                  substeps: int = 1, backend: str = "auto", lanes: int | None = None, isa: str = "native",
-                 vmath: str | None = None, sensors: SensorSuite = IDEAL):
+                 vmath: str | None = None, sensors: SensorSuite = IDEAL, firmware: str = "ekf"):
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS} (got {backend!r})")
         self.model, self.controller, self.scenario, self.sensors = model, controller, scenario, sensors
+        self.firmware = "hold" if sensors.ideal else firmware
         self.rate, self.dt, self.substeps = rate, 1.0 / rate, substeps
         self.n = int(round(scenario.duration * rate))
         self.times = np.arange(self.n) * self.dt
@@ -121,7 +122,8 @@ class ClosedLoop:
     def definition(self) -> LoopDefinition:
         """The CasADi graph of the sample: built only when an executor needs it (a cache miss, or SX)."""
         if self._definition is None:
-            self._definition = LoopDefinition(self.model, self.controller, self.scenario, self.rate, self.substeps, self.sensors)
+            self._definition = LoopDefinition(self.model, self.controller, self.scenario, self.rate, self.substeps, self.sensors,
+                                              self.firmware)
         return self._definition
 
     def _executor(self, lanes: int) -> LaneLibrary:
@@ -131,7 +133,8 @@ class ClosedLoop:
             # bit for bit (tests/test_loop.py) at a third of its cost on one value.
             width = lanes if lanes > 1 else min(self.lanes, 4)
             inputs = executors.key_inputs(self.model, self.controller.config, self.scenario, self.rate, self.substeps,
-                                          lanes, self.isa, self._cc, self.vmath, self.sensors, vmath_width=width)
+                                          lanes, self.isa, self._cc, self.vmath, self.sensors, vmath_width=width,
+                                          firmware=self.firmware)
             entry = executors.compiled_entry(inputs, self._cc, lambda: self.definition, self.scenario.name)
             from wmr_codegen.loop.definition import Layout
 
@@ -171,7 +174,7 @@ class ClosedLoop:
     def state0(self, run: RunInputs) -> np.ndarray:
         """The lane state at k = 0: pose, wheel speeds, the controller's memory, fresh figures."""
         pose = self.scenario.initial_pose if run.initial_pose is None else run.initial_pose
-        return initial_state(pose, self.scenario, self.controller.mem0, self.sensors, self.rate)
+        return initial_state(pose, self.scenario, self.controller.mem0, self.sensors, self.rate, self.firmware)
 
     def noise(self, run: RunInputs) -> np.ndarray:
         """The 5 x n noise the run's sensors add (noise_matrix)."""
@@ -237,14 +240,14 @@ def _neutral(scenario: Scenario) -> Scenario:
 
 
 def closed_loop(model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0, backend: str = "auto",
-                sensors: SensorSuite = IDEAL) -> ClosedLoop:
+                sensors: SensorSuite = IDEAL, firmware: str = "ekf") -> ClosedLoop:
     """A ClosedLoop for (model, controller configuration, scenario signals, rate), built once per process."""
     import json
 
     key = (str(model.source), tuple(sorted(model.params.items())), json.dumps(controller.config.to_dict(), sort_keys=True),
-           _neutral(scenario), float(rate), backend, sensors)
+           _neutral(scenario), float(rate), backend, sensors, firmware)
     if key not in _LOOPS:
-        _LOOPS[key] = ClosedLoop(model, controller, _neutral(scenario), rate=rate, backend=backend, sensors=sensors)
+        _LOOPS[key] = ClosedLoop(model, controller, _neutral(scenario), rate=rate, backend=backend, sensors=sensors, firmware=firmware)
     return _LOOPS[key]
 
 
@@ -267,17 +270,17 @@ def resolved_inputs(scenario: Scenario, run: RunInputs) -> RunInputs:
 
 
 def run_one(model: Model, controller: Controller, scenario: Scenario, run: RunInputs = RunInputs(),
-            rate: float = 1000.0, backend: str = "auto", sensors: SensorSuite = IDEAL) -> Run:
+            rate: float = 1000.0, backend: str = "auto", sensors: SensorSuite = IDEAL, firmware: str = "ekf") -> Run:
     """One closed loop with every sample, on the compiled (or SX) parametric loop."""
     from wmr_codegen.sim.results import summarize
 
-    loop = closed_loop(model, controller, scenario, rate, backend, sensors)
+    loop = closed_loop(model, controller, scenario, rate, backend, sensors, firmware)
     run = resolved_inputs(scenario, run)
     sc = effective_scenario(scenario, run)
     res = loop.run_full(run)
     res.meta.update({"slip_scale": run.slip_scale, "seed": run.seed, "noise_position": run.noise[0],
                      "noise_heading": run.noise[1], "noise_wheel_speed": run.noise[2], "c": model.params["c"],
-                     "sensors": sensors.name})
+                     "sensors": sensors.name, "estimator": loop.firmware if not sensors.ideal else "none"})
     return Run(res, summarize(res, sc), sc, run, loop)
 
 
@@ -307,6 +310,7 @@ def simulate(
     rate: float = 1000.0,
     backend: str = "auto",
     sensors: str | Path | SensorSuite | None = None,
+    estimator: str = "ekf",
 ) -> Run:
     """The Python twin of `wmr-codegen simulate` (sampled mode): one closed loop, every sample.
 
@@ -317,7 +321,9 @@ def simulate(
     keeps the model's. slip_scale multiplies the slips of (31); noise is the
     standard deviation of the measurement noise on position (m), heading (rad)
     and wheel speeds (rad/s), drawn from `seed`; sensors: ideal (default), lab, field
-    or a sensors TOML (their draws come from `seed` too). Returns a Run: `.result`
+    or a sensors TOML (their draws come from `seed` too); estimator: what the firmware makes
+    of raw sensors, "ekf" (the derived EKF and a wheel-speed observer) or "hold" (the last fix
+    and differenced encoders). Returns a Run: `.result`
     (every sample) and `.summary` (the figures of summary.json).
     """
     from wmr_codegen.controller.config import load_config
@@ -356,4 +362,6 @@ def simulate(
     suite = sensors if isinstance(sensors, SensorSuite) else load_suite(sensors)
     if any(noise) and not suite.ideal:
         raise InputError("wmr_codegen.simulate", "noise", f"white noise applies to the ideal sensors only; {suite.name!r} models its own")
-    return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend, sensors=suite)
+    if estimator not in ("ekf", "hold"):
+        raise InputError("wmr_codegen.simulate", "estimator", f"must be 'ekf' or 'hold' (got {estimator!r})")
+    return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator)

@@ -77,6 +77,7 @@ def simulate_sil(
     stepper=None,
     sensors=None,
     seed: int = 0,
+    firmware: str = "ekf",
 ) -> SimResult:
     """Software in the loop: the loop definition's stages, compiled, with the C controller behind their port.
 
@@ -94,15 +95,18 @@ def simulate_sil(
     suite = IDEAL if sensors is None else sensors
     lib = stepper if stepper is not None else load_controller(c_dir, precision, controller.n_mem, N_DIAG)
     neutral = _neutral(scenario)
-    loop = ClosedLoop(model, controller, neutral, rate=rate, substeps=substeps, backend="sx", sensors=suite)
+    loop = ClosedLoop(model, controller, neutral, rate=rate, substeps=substeps, backend="sx", sensors=suite, firmware=firmware)
     cc = find_compiler()
-    inputs = key_inputs(model, controller.config, neutral, rate, substeps, 1, "native", cc, sensors=suite)
+    # The scalar build's vector math (sim.compiled), so that the stages compute what the compiled loop does.
+    inputs = key_inputs(model, controller.config, neutral, rate, substeps, 1, "native", cc, loop.vmath, sensors=suite,
+                        vmath_width=min(loop.lanes, 4), firmware=loop.firmware)
     stages = port_library(inputs, cc, lambda: loop.definition, scenario.name)
     run = RunInputs(tau_max=scenario.tau_max, tau_dist=scenario.tau_dist, seed=seed)
     draws = None if suite.ideal else np.random.default_rng(seed).standard_normal((loop.n, loop.layout.n_noise))
     t0 = time.perf_counter()
     Y = stages.run(loop.theta(run), np.asarray(scenario.initial_state(), float),
-                   stage.initial_state(suite, rate, scenario.initial_pose), loop.n, loop.dt, lib, draws, progress=progress)
+                   stage.initial_state(suite, rate, scenario.initial_pose, loop.firmware), loop.n, loop.dt, lib, draws,
+                   progress=progress)
     wall = time.perf_counter() - t0
     return _sampled_result(Y, loop.times[: Y.shape[1]], controller, wall, f"sil-{precision}",
                            {"rate": rate, "substeps": substeps, "controller_impl": "c" if precision == "double" else "c-float"})

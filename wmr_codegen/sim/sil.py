@@ -33,6 +33,7 @@ def simulate_c(
     compare: bool = True,
     sensors=None,
     seed: int = 0,
+    firmware: str = "ekf",
 ) -> SimResult:
     """The sampled closed loop with the exported C of `controller` (impl "c" or "c-float").
 
@@ -42,14 +43,14 @@ def simulate_c(
     with tempfile.TemporaryDirectory(prefix="wmr-sil-") as tmp:
         c_dir = export_c(controller, model, Path(tmp))
         res = simulate_sil(model, controller, scenario, c_dir, PRECISION[impl], rate=rate, progress=progress,
-                           sensors=sensors, seed=seed)
+                           sensors=sensors, seed=seed, firmware=firmware)
     if compare:
         from wmr_codegen.sim.compiled import RunInputs, run_one
 
         if sensors is None or sensors.ideal:
             ref = simulate_sampled(model, controller, scenario, rate=rate)
         else:  # the CasADi double loop on the same sensor draws
-            ref = run_one(model, controller, scenario, RunInputs(seed=seed), rate=rate, sensors=sensors).result
+            ref = run_one(model, controller, scenario, RunInputs(seed=seed), rate=rate, sensors=sensors, firmware=firmware).result
         n = min(ref.x.shape[1], res.x.shape[1])
         res.meta["max_abs_state_diff_vs_casadi"] = float(abs(ref.x[:, :n] - res.x[:, :n]).max())
         pos = abs(ref.x[:2, :n] - res.x[:2, :n]).max() if n else 0.0

@@ -51,6 +51,7 @@ def run_single(
     tau_dist: tuple[float, float] | None = None,
     backend: str = "auto",
     sensors: str | Path | None = None,
+    estimator: str = "ekf",
     progress: Callable[[float], None] | None = None,
 ) -> Single:
     """Load, size-check and run one closed loop. None is "not given": the scenario's value,
@@ -100,12 +101,14 @@ def run_single(
         run = RunInputs(params=plant_params(params, m) if params else None,
                         slip_scale=1.0 if slip_scale is None else slip_scale, noise=noise or (0.0, 0.0, 0.0),
                         seed=seed or 0, initial_pose=initial_pose, tau_dist=tau_dist)
-        one = run_one(m, controller, sc, run, rate=rate, backend=backend, sensors=suite)
+        one = run_one(m, controller, sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator)
         res, sc = one.result, one.scenario
     else:
         from wmr_codegen.sim.sil import simulate_c
 
-        res = simulate_c(m, controller, sc, controller_impl, rate=rate, progress=progress, sensors=suite, seed=seed or 0)
+        res = simulate_c(m, controller, sc, controller_impl, rate=rate, progress=progress, sensors=suite, seed=seed or 0,
+                         firmware=estimator)
     res.meta["c"] = m.params["c"]
     res.meta["sensors"] = suite.name
+    res.meta["estimator"] = "none" if suite.ideal else estimator
     return Single(res, sc, cfg)

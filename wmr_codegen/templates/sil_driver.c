@@ -6,7 +6,7 @@
 #include <math.h>
 #include <string.h>
 
-typedef double V;
+${prelude}
 #define N_X ${n_x}
 #define N_MEM ${n_mem}
 #define N_SENS ${n_sens}
