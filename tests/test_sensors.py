@@ -130,3 +130,16 @@ def test_the_ekf_firmware_turns_lab_noise_into_far_less_torque_than_holding_the_
     # The tracking error stays within the paper's Example 1 bound ...
     assert ekf["steady_state_max_abs_e"][0] <= 0.025 and ekf["steady_state_max_abs_e"][1] <= 0.013
     assert ekf["estimator"] == "ekf" and ekf["sensors"] == "lab" and hold["estimator"] == "hold"
+
+
+@pytest.mark.parametrize("suite", ["lab", "field"])
+def test_the_slip_aware_ekf_estimates_the_pose_better_than_the_generic_one(suite):
+    """In the loop, Example 1 with its slips (31): the derived EKF against robot_localization's kind."""
+    import wmr_codegen
+
+    err = {est: wmr_codegen.simulate("example1", sensors=suite, estimator=est, tau_max=30.0, seed=2).summary
+           for est in ("ekf", "cv")}
+    assert err["ekf"]["estimator_rms_position_error"] < err["cv"]["estimator_rms_position_error"] / 2
+    assert err["ekf"]["estimator_rms_heading_error"] < err["cv"]["estimator_rms_heading_error"]
+    if suite == "lab":  # the issue's accuracy goal for lab sensors: steady-state RMS <= 1 mm
+        assert err["ekf"]["estimator_rms_position_error"] <= 1e-3

@@ -21,6 +21,7 @@ _LAYOUT = [
     ("zeta1_min", 1, 1e300), ("n_zeta1_le0", 1, 0.0), ("vd_max", 1, 0.0), ("last_gains", 3, 0.0),
     ("ss_peak", 2, 0.0), ("ss_clipped", 1, 0.0), ("tv_sum", 2, 0.0), ("g0", 2, 0.0), ("n_clipped", 1, 0.0),
     ("clip_sc", 2, 0.0), ("ss_sc", 2, 0.0), ("prev_tau", 2, 0.0), ("prev_clipped", 1, 0.0),
+    ("ss_est2", 2, 0.0),  # steady-state sums of the squared estimate errors: position, heading
 ]
 ACC: dict[str, slice] = {}
 _i = 0
@@ -44,8 +45,9 @@ def _where(cond: ca.SX, a: ca.SX, b: ca.SX) -> ca.SX:
 
 
 def update(A: ca.SX, t: ca.SX, y_finite: ca.SX, tau: ca.SX, applied: ca.SX, e: ca.SX, vd: ca.SX,
-           zeta1: ca.SX, gains: ca.SX, tau_max: ca.SX, ss_from: ca.SX) -> ca.SX:
-    """The accumulator after one more sample (gains = [Gamma_hat, gamma_hat, |W_hat|_F])."""
+           zeta1: ca.SX, gains: ca.SX, tau_max: ca.SX, ss_from: ca.SX, est2: ca.SX) -> ca.SX:
+    """The accumulator after one more sample (gains = [Gamma_hat, gamma_hat, |W_hat|_F];
+    est2 = the squared distance of the measured position and the squared wrapped heading error)."""
     g = lambda name: A[ACC[name]]  # noqa: E731
     alive = ca.logic_and(g("alive") > 0.5, y_finite)
     ss = t >= ss_from
@@ -78,6 +80,7 @@ def update(A: ca.SX, t: ca.SX, y_finite: ca.SX, tau: ca.SX, applied: ca.SX, e: c
         "ss_sc": g("ss_sc") + ca.logic_and(ca.logic_and(ss, ss_prev), flip),
         "prev_tau": applied,
         "prev_clipped": clipped,
+        "ss_est2": g("ss_est2") + ca.if_else(ss, est2, ca.SX.zeros(2)),
     }
     A_new = ca.vertcat(*(new[name] for name, _, _ in _LAYOUT))
     # A sample that is not finite (or comes after one) leaves the figures as they were:
@@ -101,6 +104,8 @@ def figures(acc: np.ndarray, times: np.ndarray, duration: float, tau_max: float,
     }
     has, ss_has = n_ok > 0, n_ss > 0
     out["steady_state_max_abs_e"] = a["ss_max_e"].tolist() if ss_has else None
+    est = np.sqrt(a["ss_est2"] / n_ss) if ss_has else (None, None)
+    out["estimator_rms_position_error"], out["estimator_rms_heading_error"] = (float(v) for v in est) if ss_has else (None, None)
     out["rms_e"] = np.sqrt(a["ss_sum_e2"] / n_ss).tolist() if ss_has else None
     out["peak_tau"] = a["peak_val"].tolist() if has else None
     out["max_abs_tau"] = float(a["peak_abs"].max()) if has else None

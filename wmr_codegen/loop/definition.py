@@ -21,8 +21,8 @@ Signals of one sample k (t_k = k dt):
 
 and the lane state s = [x, mem, sens, acc], with acc the in-loop figures of
 summary.json (loop.accumulator). The recorded y is
-[x, tau, applied, e_true, diag[2:], mem[:n_w]]: e_true is the tracking error of
-the plant's true pose, not of the measurement.
+[x, tau, applied, e_true, diag[2:], mem[:n_w], meas]: e_true is the tracking error
+of the plant's true pose, not of the measurement.
 """
 from __future__ import annotations
 
@@ -99,7 +99,7 @@ class LoopDefinition:
         slip_k = th[n_par] * sc.slip_values(t), th[n_par] * sc.slip_values(t, 1)
         yaw_rate = fns["xdot"](th[:n_par], x, ca.SX.zeros(2), *slip_k, ca.SX.zeros(2))[2]
         ekf = None
-        if firmware == "ekf" and not sensors.ideal:
+        if firmware in ("ekf", "cv") and not sensors.ideal:
             from wmr_codegen.estimator.functions import load_functions
 
             ekf = load_functions(model.source).functions  # derived for this robot (generate)
@@ -137,11 +137,14 @@ class LoopDefinition:
         applied = self.clip(tau, th)
         x_next = self.plant(x, applied, k, th)
         diag = ca.vertcat(self.truth_error(x, ref, mem), diag[2:])
-        y = ca.vertcat(x, tau, applied, diag, mem[: self.n_w])
+        y = ca.vertcat(x, tau, applied, diag, mem[: self.n_w], meas)
         W = mem[2 : self.n_w]
         gains = ca.vertcat(mem[0], mem[1], ca.sqrt(ca.sumsqr(W)))
+        d_meas = meas[:3] - x[:3]
+        heading_err = d_meas[2] - 2 * np.pi * ca.floor((d_meas[2] + np.pi) / (2 * np.pi))  # wrapped to [-pi, pi)
         acc_next = accumulator.update(acc, k * self.dt, accumulator.all_finite(y), tau, applied, diag[0:2], diag[4:6],
-                                      diag[8], gains, th[n_par + 3], th[n_par + 4])
+                                      diag[8], gains, th[n_par + 3], th[n_par + 4],
+                                      ca.vertcat(d_meas[0] ** 2 + d_meas[1] ** 2, heading_err**2))
         s_next = ca.vertcat(x_next, mem_next, self.advance(sens_mid, x, x_next), acc_next)
         # What depends on theta alone (the plant's parameter arithmetic) is computed once per
         # run, not once per sample; shared subexpressions once per sample.
@@ -184,4 +187,3 @@ def initial_state(pose, scenario: Scenario, mem0: np.ndarray, suite: SensorSuite
                  sensor_stage.initial_state(suite, rate, pose, firmware), accumulator.ACC0]
 
 
-N_Y_FIXED = N_X + 4 + N_DIAG  # x, tau, applied, diag: then mem[:n_w]

@@ -44,7 +44,7 @@ def key_inputs(model: Model, config: ControllerConfig, scenario: Scenario, rate:
         "rate": float(rate), "substeps": int(substeps), "lanes": int(lanes), "isa": isa,
         "sensors": {"kind": "ideal"} if sensors is None or sensors.ideal else
         {**sensors.structure(), "latency_samples": sensors.latency_samples(rate), "firmware": firmware,
-         "estimator_sha256": _estimator_digest(model) if firmware == "ekf" else None},
+         "estimator_sha256": _estimator_digest(model) if firmware in ("ekf", "cv") else None},
         "vmath": vmath, "vmath_width": int(lanes if vmath_width is None else vmath_width), "casadi": ca.__version__, "compiler": library.compiler_identity(cc),
         "flags": library.flags(lanes, isa, vmath), "libs": ["-lmvec", "-lm"] if vmath == "libmvec" else ["-lm"],
     }

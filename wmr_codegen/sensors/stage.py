@@ -45,8 +45,8 @@ def theta_names(suite: SensorSuite) -> tuple[str, ...]:
     return IDEAL_THETA if suite.ideal else RAW_THETA
 
 
-FIRMWARES = ("ekf", "hold")
-N_XI = 6  # the slip-aware EKF's state (generated/estimator_functions.py)
+FIRMWARES = ("ekf", "cv", "hold")
+N_XI = {"ekf": 6, "cv": 5}  # the states of the slip-aware and the generic EKF (generated/estimator_functions.py)
 # The EKF's random walks (wmr_codegen.estimator.filter's defaults, DECISIONS section 13) and the
 # wheel-speed observer's bandwidth (DECISIONS section 12).
 Q_BIAS, Q_SLIP, WHEEL_BANDWIDTH = 1e-4, 0.1, 80.0
@@ -55,7 +55,8 @@ Q_BIAS, Q_SLIP, WHEEL_BANDWIDTH = 1e-4, 0.1, 80.0
 def _firmware_size(suite: SensorSuite, rate: float, firmware: str) -> int:
     if firmware == "hold":
         return 3
-    return N_XI + N_XI * N_XI + 3 * suite.latency_samples(rate) + 4
+    n = N_XI[firmware]
+    return n + n * n + 3 * suite.latency_samples(rate) + 4
 
 
 def n_state(suite: SensorSuite, rate: float, firmware: str = "hold") -> int:
@@ -90,8 +91,12 @@ def initial_state(suite: SensorSuite, rate: float, pose, firmware: str = "hold")
         return np.r_[sensors, pose]
     from wmr_codegen.estimator import filter as F
 
-    P0 = np.diag(np.array([F.SIGMA0_POS, F.SIGMA0_POS, F.SIGMA0_HEADING, F.SIGMA0_BIAS, F.SIGMA0_SLIP, F.SIGMA0_SLIP]) ** 2)
-    return np.r_[sensors, pose, 0.0, 0.0, 0.0, P0.ravel(order="F"), np.tile(pose, L), 0.0, 0.0, 0.0, 0.0]
+    if firmware == "ekf":
+        P0 = np.diag(np.array([F.SIGMA0_POS, F.SIGMA0_POS, F.SIGMA0_HEADING, F.SIGMA0_BIAS, F.SIGMA0_SLIP, F.SIGMA0_SLIP]) ** 2)
+    else:
+        P0 = np.diag(np.array([F.SIGMA0_POS, F.SIGMA0_POS, F.SIGMA0_HEADING, F.SIGMA0_V, F.SIGMA0_OMEGA]) ** 2)
+    xi0 = np.r_[pose, np.zeros(N_XI[firmware] - 3)]
+    return np.r_[sensors, xi0, P0.ravel(order="F"), np.tile(pose, L), 0.0, 0.0, 0.0, 0.0]
 
 
 def stage(suite: SensorSuite, rate: float, x: ca.SX, sens: ca.SX, draws: ca.SX, k: ca.SX, p: ca.SX,
@@ -99,8 +104,9 @@ def stage(suite: SensorSuite, rate: float, x: ca.SX, sens: ca.SX, draws: ca.SX, 
     """(meas, sens after the measurement) at sample k; p: the stage's theta entries.
 
     yaw_rate: the plant's true theta' at k (its slip included), what the gyro measures.
-    firmware: what turns the raw frame into the controller's measurement, "hold" or "ekf"
-    (ekf: the emitted functions of generated/estimator_functions.py, by name).
+    firmware: what turns the raw frame into the controller's measurement: "hold", "ekf" (the
+    slip-aware EKF) or "cv" (the generic constant-velocity EKF); ekf: the emitted functions of
+    generated/estimator_functions.py, by name.
     """
     if suite.ideal:
         scale = ca.vertcat(p[0], p[0], p[1], p[2], p[2])
@@ -120,7 +126,7 @@ def stage(suite: SensorSuite, rate: float, x: ca.SX, sens: ca.SX, draws: ca.SX, 
     if firmware == "hold":
         meas, fw_next = _hold(suite, dt, k, fw, *raw)
     else:
-        meas, fw_next = _ekf(suite, dt, L, k, fw, p, ekf, *raw)
+        meas, fw_next = _ekf(suite, dt, L, k, fw, p, ekf, firmware, *raw)
     return meas, ca.vertcat(sensors_next, fw_next)
 
 
@@ -135,30 +141,39 @@ def _hold(suite, dt, k, held, q, q_prev, gyro, fix, valid):
     return ca.vertcat(held_next, speeds), held_next
 
 
-def _ekf(suite, dt, L, k, fw, p, fns, q, q_prev, gyro, fix, valid):
-    """The slip-aware EKF of derive/estimator.py on the pose, an observer on each wheel's speed.
+def _ekf(suite, dt, L, k, fw, p, fns, kind, q, q_prev, gyro, fix, valid):
+    """An EKF of derive/estimator.py on the pose, an observer on each wheel's speed.
 
-    Prediction by the encoder increments and the gyro; a fix of L samples ago is moved forward
+    kind "ekf": the slip-aware filter; "cv": the generic one, robot_localization's way (the
+    encoders' forward speed and the gyro fused as a twist measurement, its default process
+    noise). Prediction by the encoder increments and the gyro; a fix of L samples ago is moved forward
     by the estimate's own motion since then (the delayed pose it describes is in the EKF's pose
     history), then fused. Wheel speeds: a second-order observer on the encoder angles,
     bandwidth WHEEL_BANDWIDTH, critically damped.
     """
-    n = N_XI
+    n = N_XI[kind]
     xi, P = fw[:n], ca.reshape(fw[n : n + n * n], n, n)
     hist = fw[n + n * n : n + n * n + 3 * L]
     phi_hat, w_hat = fw[n + n * n + 3 * L : n + n * n + 3 * L + 2], fw[n + n * n + 3 * L + 2 :]
     step, gyro_sd = p[0], p[1]
-    q_params = ca.vertcat(step / np.sqrt(12.0), gyro_sd * np.sqrt(dt), Q_BIAS, Q_SLIP, Q_SLIP)
+    sensor_noise = ca.vertcat(step / np.sqrt(12.0), gyro_sd * np.sqrt(dt))
     u = ca.vertcat(ca.if_else(k > 0, q - q_prev, ca.SX.zeros(2)), gyro)
-    xi_p, P_p = fns["ekf_predict"](xi, P, u, q_params, dt)
+    if kind == "ekf":
+        xi_p, P_p = fns["ekf_predict"](xi, P, u, ca.vertcat(sensor_noise, Q_BIAS, Q_SLIP, Q_SLIP), dt)
+    else:
+        from wmr_codegen.estimator.filter import RL_PROCESS_NOISE
+
+        xi_c, P_c = fns["cv_predict"](xi, P, ca.DM(RL_PROCESS_NOISE), dt)
+        z_tw, R_tw = fns["cv_twist"](u, sensor_noise, dt)
+        xi_p, P_p, _, _ = fns["cv_update_twist"](xi_c, P_c, z_tw, R_tw)
     then = hist[3 * (L - 1) : 3 * L] if L > 0 else xi[:3]
     z = fix + (xi_p[:3] - then)  # the delayed fix, brought to now by the estimate's motion since
     if suite.fix_heading_sigma > 0:
         R = ca.diag(ca.vertcat(p[4] ** 2, p[4] ** 2, p[5] ** 2))
-        xi_u, P_u, _, _ = fns["ekf_update_pose"](xi_p, P_p, z, R)
+        xi_u, P_u, _, _ = fns[f"{kind}_update_pose"](xi_p, P_p, z, R)
     else:
         R = ca.diag(ca.vertcat(p[4] ** 2, p[4] ** 2))
-        xi_u, P_u, _, _ = fns["ekf_update_pos"](xi_p, P_p, z[:2], R)
+        xi_u, P_u, _, _ = fns[f"{kind}_update_pos"](xi_p, P_p, z[:2], R)
     xi_n = ca.if_else(valid, xi_u, xi_p)
     P_n = ca.if_else(valid, P_u, P_p)
     hist_next = ca.vertcat(xi_n[:3], hist[: 3 * (L - 1)]) if L > 0 else hist

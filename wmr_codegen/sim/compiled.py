@@ -322,8 +322,9 @@ def simulate(
     standard deviation of the measurement noise on position (m), heading (rad)
     and wheel speeds (rad/s), drawn from `seed`; sensors: ideal (default), lab, field
     or a sensors TOML (their draws come from `seed` too); estimator: what the firmware makes
-    of raw sensors, "ekf" (the derived EKF and a wheel-speed observer) or "hold" (the last fix
-    and differenced encoders). Returns a Run: `.result`
+    of raw sensors, "ekf" (the derived EKF and a wheel-speed observer), "cv" (the generic
+    constant-velocity EKF instead) or "hold" (the last fix and differenced encoders).
+    Returns a Run: `.result`
     (every sample) and `.summary` (the figures of summary.json).
     """
     from wmr_codegen.controller.config import load_config
@@ -362,6 +363,6 @@ def simulate(
     suite = sensors if isinstance(sensors, SensorSuite) else load_suite(sensors)
     if any(noise) and not suite.ideal:
         raise InputError("wmr_codegen.simulate", "noise", f"white noise applies to the ideal sensors only; {suite.name!r} models its own")
-    if estimator not in ("ekf", "hold"):
-        raise InputError("wmr_codegen.simulate", "estimator", f"must be 'ekf' or 'hold' (got {estimator!r})")
+    if estimator not in ("ekf", "cv", "hold"):
+        raise InputError("wmr_codegen.simulate", "estimator", f"must be 'ekf', 'cv' or 'hold' (got {estimator!r})")
     return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator)

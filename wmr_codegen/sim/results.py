@@ -46,8 +46,20 @@ def summarize(res: SimResult, scenario: Scenario) -> dict:
         **torque_metrics(res.t, res.tau, res.tau_applied, res.gains[1], res.gains[0], scenario.tau_max, scenario.steady_state_from),
         "wall_s": wall,
         "realtime_factor": reached / wall if wall > 0 else None,
+        **estimator_errors(res, ss),
         **{k: v for k, v in res.meta.items() if isinstance(v, (int, float, str))},
     }
+
+
+def estimator_errors(res: SimResult, ss: np.ndarray) -> dict:
+    """Steady-state RMS of what the controller saw against the truth: the position (m, the
+    distance in the plane) and the heading (rad, wrapped). None without a record of it."""
+    if res.meas is None or not ss.any():
+        return {"estimator_rms_position_error": None, "estimator_rms_heading_error": None}
+    d = res.meas[:, ss] - res.x[:, ss]
+    heading = (d[2] + np.pi) % (2 * np.pi) - np.pi
+    return {"estimator_rms_position_error": float(np.sqrt(np.mean(d[0] ** 2 + d[1] ** 2))),
+            "estimator_rms_heading_error": float(np.sqrt(np.mean(heading**2)))}
 
 
 def timeseries_csv(res: SimResult, every: int = 1) -> str:

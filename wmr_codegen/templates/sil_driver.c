@@ -49,6 +49,7 @@ long wmr_sil_run(long n, double dt, const double* theta, const double* x0, const
         yk[N_X + 5] = e[1];
         for (j = 2; j < N_DIAG; ++j) yk[N_X + 4 + j] = diag[j];
         for (j = 0; j < N_W; ++j) yk[N_X + 4 + N_DIAG + j] = mem[j];
+        for (j = 0; j < N_X; ++j) yk[N_X + 4 + N_DIAG + N_W + j] = meas[j];
         memcpy(x, x_next, sizeof x);
         finite = 1;
         for (j = 0; j < N_X; ++j) finite = finite && fabs(x[j]) <= 1.7976931348623157e308;
