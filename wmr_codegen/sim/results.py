@@ -116,7 +116,32 @@ def plot_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str) -> l
         fig.savefig(out_dir / fname, dpi=110, bbox_inches="tight")
         plt.close(fig)
         names.append(fname)
+    if res.meas is not None and res.meta.get("sensors", "ideal") != "ideal":
+        names.append(plot_estimate(res, scenario, out_dir, title))
     return names
+
+
+def plot_estimate(res: SimResult, scenario: Scenario, out_dir: Path, title: str) -> str:
+    """estimate.png: what the controller saw against the plant's truth, every sample (min/max per column)."""
+    import matplotlib.pyplot as plt
+
+    d = res.meas - res.x
+    d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6.4), sharex=True, layout="constrained")
+    rows = ((d[0:2] * 1e3, ["x", "y"], "position error (mm)"), (d[2:3] * 1e3, ["theta"], "heading error (mrad)"),
+            (d[3:5], ["phi'_R", "phi'_L"], "wheel speed error (rad/s)"))
+    for ax, (sig, labels, ylabel) in zip(axes, rows):
+        for row, lab in zip(sig, labels):
+            plot_signal(ax, res.t, row, label=lab)
+        ax.axvline(scenario.steady_state_from, color="grey", lw=0.5, ls=":")
+        ax.set(ylabel=ylabel)
+        ax.legend(fontsize=8, loc="upper right")
+    axes[-1].set(xlabel="t (s)")
+    sensors, est = res.meta.get("sensors"), res.meta.get("estimator")
+    axes[0].set_title(f"{title}\nestimate minus truth: {sensors} sensors, {est} estimator")
+    fig.savefig(out_dir / "estimate.png", dpi=110)
+    plt.close(fig)
+    return "estimate.png"
 
 
 def write_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str, plots: bool = True, every: int = 1) -> dict:
