@@ -22,6 +22,7 @@ from wmr_codegen.controller.core import build_controller
 from wmr_codegen.model import Model
 from wmr_codegen.sim.envelope import plot_signal
 from wmr_codegen.sim.kinematic_floor import perfect_velocity_tracking
+from wmr_codegen.sim.reproduce_sensors import SUITES, report_section
 from wmr_codegen.sim.results import target_path, write_run
 from wmr_codegen.sim.runner import SimResult, simulate_sampled
 from wmr_codegen.sim.scenario import Scenario, load_scenario
@@ -63,12 +64,13 @@ class Run:
     scenario: Scenario
     config: ControllerConfig
     impl: str = "casadi"
+    sensors: str = "ideal"
     result: SimResult | None = None
     summary: dict | None = None
 
     @property
     def dir(self) -> str:
-        return f"{self.example}-{self.controller}-{self.variant}"
+        return f"{self.example}-{self.controller}-{self.variant}" + ("" if self.sensors == "ideal" else f"-{self.sensors}")
 
 
 def plan(c_compiler: bool = True) -> list[Run]:
@@ -88,6 +90,8 @@ def plan(c_compiler: bool = True) -> list[Run]:
         runs.append(Run(ex, COMPARISON[ex], "smooth", lim, smooth.replace(law=COMPARISON[ex])))
         runs.append(Run(ex, "proposed", "tuned", lim, tuned))
         runs.append(Run(ex, "proposed", "as-printed-30", lim, printed))
+        for suite in SUITES:  # the exported firmware on raw sensors (issue 14)
+            runs.append(Run(ex, "proposed", "smooth", lim, smooth, "c-float" if c_compiler else "casadi", suite))
     return runs
 
 
@@ -170,12 +174,22 @@ def _zoom_figure(out: Path, name: str, runs: list[Run], title: str) -> str:
 
 
 def _simulate(model: Model, r: Run) -> SimResult:
-    controller = build_controller(model, r.config)
-    if r.impl == "casadi":
-        return simulate_sampled(model, controller, r.scenario)
-    from wmr_codegen.sim.sil import simulate_c
+    from wmr_codegen.sensors.suite import load_suite
 
-    return simulate_c(model, controller, r.scenario, r.impl)
+    controller = build_controller(model, r.config)
+    suite = load_suite(r.sensors)
+    if r.impl == "casadi" and suite.ideal:
+        return simulate_sampled(model, controller, r.scenario)
+    if r.impl == "casadi":
+        from wmr_codegen.sim.compiled import RunInputs, run_one
+
+        res = run_one(model, controller, r.scenario, RunInputs(), sensors=suite).result
+    else:
+        from wmr_codegen.sim.sil import simulate_c
+
+        res = simulate_c(model, controller, r.scenario, r.impl, sensors=suite)
+    res.meta.update({"sensors": suite.name, "estimator": "none" if suite.ideal else "ekf"})
+    return res
 
 
 def reproduce(out: Path, say=lambda msg: print(msg, file=sys.stderr)) -> dict:
@@ -203,12 +217,13 @@ def reproduce(out: Path, say=lambda msg: print(msg, file=sys.stderr)) -> dict:
         for variant, cfg in (("as-printed", load_config(as_printed_config_path())), ("tuned", load_config(data_path("controller_tuned.toml")))):
             floors[(ex, variant)] = perfect_velocity_tracking(model, cfg, load_scenario(ex))["steady_state_max_abs_e"]
     (out / "runs.json").write_text(json.dumps(
-        [{"example": r.example, "controller": r.controller, "variant": r.variant, "impl": r.impl, "dir": r.dir} for r in runs], indent=2) + "\n")
+        [{"example": r.example, "controller": r.controller, "variant": r.variant, "impl": r.impl, "sensors": r.sensors, "dir": r.dir}
+         for r in runs], indent=2) + "\n")
     say("figures and report")
     figures = {}
     for ex in ("example1", "example2"):
         for variant in ("as-printed", "smooth"):
-            group = [r for r in runs if r.example == ex and r.variant == variant]
+            group = [r for r in runs if r.example == ex and r.variant == variant and r.sensors == "ideal"]
             tag = f"{ex}-{variant}"
             figures[tag] = [
                 _figure(out, f"{tag}-trajectory.png", group, "trajectory", f"{ex}, {variant}: trajectories"),
@@ -220,7 +235,8 @@ def reproduce(out: Path, say=lambda msg: print(msg, file=sys.stderr)) -> dict:
     figures["fig14"] = [_figure(out, "fig14-boundary-layers.png", fig14, "torques", "example2: torques with and without the boundary layers (36)-(37)")]
     chatter = {}
     for ex in ("example1", "example2"):
-        group = [r for r in runs if r.example == ex and r.controller == "proposed" and r.variant in ("as-printed-30", "tuned", "smooth")]
+        group = [r for r in runs if r.example == ex and r.controller == "proposed" and r.variant in ("as-printed-30", "tuned", "smooth")
+                 and r.sensors == "ideal"]
         group.sort(key=lambda r: ("as-printed-30", "tuned", "smooth").index(r.variant))
         chatter[ex] = [
             _zoom_figure(out, f"{ex}-chattering-zoom.png", group, f"{ex}, 30 N m limit: applied torque, every sample of {ZOOM_S:g} s"),
@@ -241,7 +257,7 @@ def bound_check(summary: dict) -> list[tuple[str, str, str, bool]]:
 
 
 def report_markdown(runs: list[Run], floors: dict, figures: dict, chatter: dict, wall: float) -> str:
-    by = {(r.example, r.controller, r.variant): r for r in runs}
+    by = {(r.example, r.controller, r.variant): r for r in runs if r.sensors == "ideal"}
     summ = {k: r.summary for k, r in by.items()}
     smooth_impl = by[("example1", "proposed", "smooth")].impl
     L = ["# Reproduction of Section 4", ""]
@@ -315,6 +331,7 @@ def report_markdown(runs: list[Run], floors: dict, figures: dict, chatter: dict,
         "h^{-1}, so the crossing is harmless (`tests/test_saturation_avoidance.py::test_zeta1_crossing_zero_is_harmless_with_h_at_the_target`).",
         "",
     ]
+    L += report_section({(r.example, r.sensors): r.summary for r in runs if r.sensors != "ideal"})
     L += ["## Why the printed configuration does not reproduce the printed numbers", ""]
     a1 = summ[("example1", "proposed", "as-printed")]
     L += [

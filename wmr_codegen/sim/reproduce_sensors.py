@@ -1,0 +1,47 @@
+"""The sensors part of `reproduce`: the default configuration on the lab and field suites (issue 14).
+
+Each example runs once per raw suite with the float32 C controller in the loop (the exported
+firmware) behind the EKF firmware, and the report judges it by the issue's table: the row of
+its suite, every figure from every sample, the error the plant's true one.
+"""
+from __future__ import annotations
+
+SUITES = ("lab", "field")
+# The issue's bounds per suite: (max |e| per component, ss peak |tau|, tau variation), no sample at the limit.
+BOUNDS = {"ideal": ([0.025, 0.013], 2.0, 0.05), "lab": ([0.025, 0.013], 5.0, 0.05), "field": ([0.05, 0.05], 10.0, 0.1)}
+ESTIMATOR_GOAL = {"lab": 1e-3, "field": 1e-2}  # m, steady-state RMS of the position estimate
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(f"{x:.3g}" for x in v) + "]"
+    return f"{v:.3g}"
+
+
+def meets(suite: str, s: dict) -> bool:
+    e, peak, tv = BOUNDS[suite]
+    return (s["status"] == "ok" and all(a <= b for a, b in zip(s["steady_state_max_abs_e"], e))
+            and max(s["steady_state_peak_abs_tau"]) <= peak and max(s["tau_variation"]) <= tv
+            and (s["steady_state_saturated_fraction"] or 0.0) == 0.0)
+
+
+def report_section(summaries: dict[tuple[str, str], dict]) -> list[str]:
+    """Markdown: one row per (example, suite), the issue's bounds beside the measured figures."""
+    L = ["## Real sensors", "",
+         "The smooth default with the float32 C controller in the loop, behind the firmware's EKF (`--estimator ekf`),",
+         "on the packaged suites (docs/DECISIONS.md, sections 12-13). The bounds are the issue's table, per suite.", "",
+         "| example | sensors | ss max abs e (m) | ss peak abs tau (N m) | tau variation (N m / sample) | ss share at the limit "
+         "| estimator RMS position (m) | bounds met |",
+         "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for (ex, suite), s in summaries.items():
+        e, peak, tv = BOUNDS[suite]
+        rms = s.get("estimator_rms_position_error")
+        goal = ESTIMATOR_GOAL.get(suite)
+        L.append(f"| {ex} | {suite} | {_fmt(s['steady_state_max_abs_e'])} (<= {_fmt(e)}) | {_fmt(s['steady_state_peak_abs_tau'])} "
+                 f"(<= {peak:g}) | {_fmt(s['tau_variation'])} (<= {tv:g}) | {_fmt(s['steady_state_saturated_fraction'])} (= 0) "
+                 f"| {_fmt(rms)}{f' (<= {goal:g})' if goal else ''} | {'yes' if meets(suite, s) else 'no'} |")
+    L += ["", "Not met yet on raw sensors: the torque swings at about 12 Hz, the dynamic loop ringing against the",
+          "wheel-speed observer's lag (DECISIONS, section 12); the loop design that closes it is open work.", ""]
+    return L
