@@ -124,7 +124,7 @@ def _is_pseudo(path: str) -> bool:
     return any(under(r) for r in _PSEUDO_ROOTS) and not any(under(a) for a in _PSEUDO_ALLOWED)
 
 
-def check_output_dir(target: Path, kind: str | None = None) -> Path:
+def check_output_dir(target: Path, kind: str | None = None, in_place: bool = False) -> Path:
     """Check an output directory path and return the directory to replace.
 
     A symbolic link to a directory is followed: its target is replaced (the
@@ -135,10 +135,15 @@ def check_output_dir(target: Path, kind: str | None = None) -> Path:
     sibling; a parent that is a file or not writable; an existing directory
     that cannot be read, or that holds something other than a wmr-codegen
     output of this `kind`.
+
+    in_place: the command writes into the directory itself rather than
+    renaming a sibling onto it (`sweep` saves each chunk as it is done). Then
+    the current directory is fine, no room is needed for a sibling's name, and
+    an existing directory must itself be writable (its parent need not be).
     """
     shown = str(target)
     try:
-        return _check_output_dir(Path(target), kind, shown)
+        return _check_output_dir(Path(target), kind, shown, in_place)
     except InputError:
         raise
     except (OSError, ValueError) as exc:  # ENAMETOOLONG, ELOOP, embedded NUL, ...
@@ -146,7 +151,7 @@ def check_output_dir(target: Path, kind: str | None = None) -> Path:
         raise InputError(shown, None, f"unusable as an output directory ({why})") from None
 
 
-def _check_output_dir(target: Path, kind: str | None, shown: str) -> Path:
+def _check_output_dir(target: Path, kind: str | None, shown: str, in_place: bool) -> Path:
     if os.path.islink(target):
         link = os.readlink(target)
         try:
@@ -160,7 +165,8 @@ def _check_output_dir(target: Path, kind: str | None, shown: str) -> Path:
     else:
         real = Path(os.path.abspath(target))
     resolved = os.path.realpath(real)
-    if resolved == "/" or resolved == os.path.realpath(os.getcwd()) or os.path.realpath(os.getcwd()).startswith(resolved.rstrip("/") + "/"):
+    cwd = os.path.realpath(os.getcwd())
+    if not in_place and (resolved == "/" or resolved == cwd or cwd.startswith(resolved.rstrip("/") + "/")):
         raise InputError(shown, None, "is the current directory or one of its parents; name a new subdirectory for the output")
     if _is_pseudo(resolved):
         raise InputError(shown, None, f"is on a kernel pseudo-filesystem ({resolved}); choose a directory on a real disk")
@@ -174,14 +180,18 @@ def _check_output_dir(target: Path, kind: str | None, shown: str) -> Path:
     for part in Path(os.path.relpath(real, anchor)).parts if real != anchor else ():
         if len(os.fsencode(part)) > name_max:
             raise InputError(shown, None, f"has a name of {len(os.fsencode(part))} bytes; at most {name_max} fit")
-    if len(os.fsencode(real.name)) + _TMP_EXTRA > name_max:
+    if not in_place and len(os.fsencode(real.name)) + _TMP_EXTRA > name_max:
         raise InputError(
             shown, None,
             f"has a name of {len(os.fsencode(real.name))} bytes; at most {name_max - _TMP_EXTRA} "
             f"leave room for the temporary sibling it is built in",
         )
-    if not os.access(anchor, os.W_OK | os.X_OK):
-        raise InputError(shown, None, f"cannot be written: no write permission in {anchor}")
+    # Written into: the directory itself, if it exists and is written in place; else the parent.
+    written = real if in_place and real.is_dir() else anchor
+    if not os.access(written, os.W_OK | os.X_OK):
+        if os.statvfs(written).f_flag & os.ST_RDONLY:  # a read-only mount: not a matter of permissions
+            raise InputError(shown, None, f"cannot be written: {written} is on a read-only file system")
+        raise InputError(shown, None, f"cannot be written: no write permission in {written}")
     if os.path.lexists(real):
         if not real.is_dir():
             raise InputError(shown, None, "exists and is not a directory; refusing to replace it")
@@ -267,7 +277,7 @@ def write_directory_atomically(target: Path, fill: Callable[[Path], None], kind:
     """
     real = check_output_dir(Path(target), kind)
     shown = str(target)
-    created = _missing_parents(real.parent)
+    created = missing_parents(real.parent)
     tmp: Path | None = None
     try:
         try:
@@ -294,7 +304,7 @@ def write_directory_atomically(target: Path, fill: Callable[[Path], None], kind:
                     break
 
 
-def _missing_parents(parent: Path) -> list[Path]:
+def missing_parents(parent: Path) -> list[Path]:
     """The ancestors mkdir(parents=True) would create, deepest first."""
     missing = []
     for d in (parent, *parent.parents):

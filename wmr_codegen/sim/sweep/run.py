@@ -8,6 +8,7 @@ every chunk whose file exists; nothing is computed twice.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -19,6 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from wmr_codegen.errors import InputError
+from wmr_codegen.fsutil import check_output_dir, missing_parents, write_file_atomically
+from wmr_codegen.interrupt import signals_blocked
 from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, load_spec
 
 CHUNKS = "chunks"
@@ -162,37 +165,64 @@ def _write_parquet(df, path: Path) -> None:
         raise
 
 
-def _prepare_out(out: Path, spec: Spec, resume: bool) -> None:
-    manifest = out / MANIFEST
-    if out.exists() and any(out.iterdir()):
+def _check_out(out: Path, spec: Spec, resume: bool) -> None:
+    """Refuse an unusable --out before anything is computed or written: the checks of `simulate`
+    (for a directory written in place) and those of a sweep to resume."""
+    check_output_dir(out, "sweep", in_place=True)  # past it, a directory with anything in it holds a sweep
+    if out.is_dir() and any(out.iterdir()):
         try:
-            have = json.loads(manifest.read_text())
-        except (OSError, ValueError):
+            have = json.loads((out / MANIFEST).read_text())
+        except (OSError, ValueError):  # changed since the check
             raise InputError(str(out), None, "exists and is not a wmr-codegen sweep directory; choose another --out") from None
-        if have.get("kind") != "sweep":
-            raise InputError(str(out), None, "exists and is not a wmr-codegen sweep directory; choose another --out")
         if not resume:
             raise InputError(str(out), None, "holds a sweep already; pass --resume to finish it, or choose another --out")
         if have.get("spec_sha256") != spec.digest():
             raise InputError(str(out), None, "was started with another spec (or --runs); --resume needs the same one")
-    (out / CHUNKS).mkdir(parents=True, exist_ok=True)
-    if not manifest.exists():
-        manifest.write_text(json.dumps({"generator": "wmr-codegen", "kind": "sweep", "spec_sha256": spec.digest(),
-                                        "spec": spec.to_json()}, indent=2) + "\n")
+
+
+def _prepare_out(out: Path, spec: Spec) -> None:
+    """The manifest and chunks/; if they cannot be written, what was made for them goes again."""
+    made, wrote = missing_parents(out / CHUNKS), False
+    try:
+        # Held: chunks/ without its manifest would make the directory look like someone else's.
+        with signals_blocked():
+            if not (out / MANIFEST).exists():
+                write_file_atomically(out / MANIFEST, json.dumps(
+                    {"generator": "wmr-codegen", "kind": "sweep", "spec_sha256": spec.digest(), "spec": spec.to_json()},
+                    indent=2) + "\n")
+                wrote = True
+            (out / CHUNKS).mkdir(exist_ok=True)
+    except OSError as exc:
+        if wrote:
+            with contextlib.suppress(OSError):
+                (out / MANIFEST).unlink()
+        for d in made:  # deepest first; one not made yet is skipped, one not empty stays with its parents
+            try:
+                d.rmdir()
+            except FileNotFoundError:
+                continue
+            except OSError:
+                break
+        raise InputError(str(out), None, f"cannot be written ({exc.strerror or exc})") from None
 
 
 def execute(spec: Spec, out: Path | None, *, workers: int | None = None, scheduler: str | None = None,
             threads: int | None = None, resume: bool = False, progress: bool = True, on_chunk=None):
-    """Run every chunk not yet saved; return (results DataFrame, number of chunks computed now)."""
+    """Run every chunk not yet saved; return (results DataFrame, number of chunks computed now).
+
+    --out is checked first, so that a refusal writes nothing.
+    """
     import pandas as pd
     from tqdm import tqdm
 
+    if out is not None:
+        out = Path(out)
+        _check_out(out, spec, resume)
     all_tasks = tasks(spec)
     if scheduler is not None or workers is not None:
         _require_dask()  # before anything is written
     if out is not None:
-        out = Path(out)
-        _prepare_out(out, spec, resume)
+        _prepare_out(out, spec)
         pending = [t for t in all_tasks if not (out / CHUNKS / t.name).exists()]
     else:
         pending = list(all_tasks)
@@ -204,7 +234,10 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
 
     def finished(task: ChunkTask, df: pd.DataFrame) -> None:
         if out is not None:
-            _write_parquet(df, out / CHUNKS / task.name)
+            try:
+                _write_parquet(df, out / CHUNKS / task.name)
+            except OSError as exc:
+                raise InputError(str(out), None, f"cannot be written ({exc.strerror or exc}); the chunks saved are kept") from None
         else:
             frames[task.name] = df
         bar.update(task.size)
