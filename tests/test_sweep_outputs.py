@@ -1,6 +1,7 @@
-"""Issue 16, the sweep's own outputs: --out paths that cannot be written. Each is one line naming the
-path, exit 2, before anything is computed or written (before the fix: an OSError, PermissionError,
-NotADirectoryError or FileNotFoundError traceback)."""
+"""Issue 16, the sweep's own outputs: a Dask scheduler that does not answer or is misspelt, and --out
+paths that cannot be written. Each is one line naming the option or the path, exit 2, within
+seconds, and before anything is computed or written (before the fix: a traceback, after 30 s for
+the scheduler, and an empty sweep folder left behind)."""
 from __future__ import annotations
 
 import errno
@@ -8,8 +9,10 @@ import json
 import os
 import shlex
 import shutil
+import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -37,6 +40,68 @@ def _no_computing(monkeypatch) -> None:
         raise AssertionError("a chunk was computed before the refusal")
 
     monkeypatch.setattr(sweep_run, "run_chunk", computed)
+
+
+def _free_port() -> int:
+    """A loopback port nothing listens on (bound, then released)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+# --scheduler ---------------------------------------------------------------------------------------
+
+def test_a_scheduler_that_does_not_answer_is_one_line_within_seconds(tmp_path):
+    pytest.importorskip("distributed")
+    spec, out = spec_file(tmp_path), tmp_path / "sweep"
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    t0 = time.monotonic()
+    proc = subprocess.run([sys.executable, "-m", "wmr_codegen.cli", "sweep", "--spec", str(spec), "--no-progress",
+                           "--scheduler", address, "--out", str(out)], capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    elapsed = time.monotonic() - t0
+    line = one_error_line(proc.stderr)
+    assert proc.returncode == 2 and "key '--scheduler'" in line and address in line, line
+    assert f"within {sweep_run.CONNECT_TIMEOUT_S:g} s" in line
+    assert elapsed < sweep_run.CONNECT_TIMEOUT_S + 15, elapsed  # Dask's default waited 30 s
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["spec.toml"]
+
+
+@pytest.mark.parametrize("address, says", [
+    ("foo://bar", "unknown address scheme"),
+    ("tcp://", "missing port"),
+    ("tcp://127.0.0.1:notaport", "invalid literal"),
+    ("tcp://127.0.0.1:99999", "not in 1 ... 65535"),
+    ("", "missing port"),
+])
+def test_a_malformed_scheduler_address_is_one_line_before_anything_is_written(tmp_path, monkeypatch, address, says):
+    pytest.importorskip("distributed")
+    _no_computing(monkeypatch)
+    spec, out = spec_file(tmp_path), tmp_path / "sweep"
+    code, _, err = cli("sweep", "--spec", str(spec), "--no-progress", "--scheduler", address, "--out", str(out))
+    line = one_error_line(err)
+    assert code == 2 and "key '--scheduler'" in line and "not a Dask scheduler address" in line and says in line, line
+    assert not out.exists()
+
+
+def test_resume_with_a_scheduler_that_does_not_answer_leaves_the_sweep_as_it_was(tmp_path, monkeypatch):
+    pytest.importorskip("distributed")
+    import wmr_codegen
+
+    monkeypatch.setattr(sweep_run, "CONNECT_TIMEOUT_S", 0.5, raising=False)
+    spec, out = spec_file(tmp_path, chunk="2"), tmp_path / "sweep"
+
+    def stop_after_one(task) -> None:
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        wmr_codegen.sweep(spec, out, threads=1, progress=False, on_chunk=stop_after_one)
+    before = tree(out)
+    assert len([n for n in before if n.endswith(".parquet")]) == 1
+    _no_computing(monkeypatch)
+    code, _, err = cli("sweep", "--spec", str(spec), "--no-progress", "--resume", "--scheduler", f"tcp://127.0.0.1:{_free_port()}",
+                       "--out", str(out))
+    assert code == 2 and "key '--scheduler'" in one_error_line(err)
+    assert tree(out) == before
 
 
 # --out ---------------------------------------------------------------------------------------------

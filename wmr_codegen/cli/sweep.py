@@ -33,7 +33,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--runs", type=int, metavar="N",
                    help="override the spec's number of runs (rounded up to whole design points: every point runs every controller)")
     p.add_argument("--workers", type=int, metavar="N", help="start a Dask LocalCluster of N worker processes")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="send the chunks to a running Dask scheduler (tcp://HOST:PORT)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="send the chunks to a running Dask scheduler (tcp://HOST:PORT); refused if none answers within 5 s")
     p.add_argument("--threads", type=int, metavar="N", help="without Dask: CasADi threads (default: every core)")
     p.add_argument("--resume", action="store_true", help="finish the sweep in DIR; chunks already saved are not rerun")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

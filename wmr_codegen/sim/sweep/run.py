@@ -14,6 +14,7 @@ import math
 import os
 import sys
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +28,9 @@ from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, d
 CHUNKS = "chunks"
 RESULTS = "results.parquet"
 MANIFEST = "manifest.json"
+# How long --scheduler may take to answer. Dask's own default is 30 s; a wrong address should
+# cost a few seconds, and a scheduler that is up answers in milliseconds.
+CONNECT_TIMEOUT_S = 5.0
 # List-valued summary figures become two columns: e per component, torques per wheel.
 _PAIR_SUFFIX = {"steady_state_max_abs_e": ("1", "2"), "rms_e": ("1", "2")}
 
@@ -210,7 +214,7 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
             threads: int | None = None, resume: bool = False, progress: bool = True, on_chunk=None):
     """Run every chunk not yet saved; return (results DataFrame, number of chunks computed now).
 
-    --out is checked first, so that a refusal writes nothing.
+    Every check comes first (--out, then the Dask scheduler), so that a refusal writes nothing.
     """
     import pandas as pd
     from tqdm import tqdm
@@ -219,40 +223,39 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
         out = Path(out)
         _check_out(out, spec, resume)
     all_tasks = tasks(spec)
-    if scheduler is not None or workers is not None:
-        _require_dask()  # before anything is written
-    if out is not None:
-        _prepare_out(out, spec)
-        pending = [t for t in all_tasks if not (out / CHUNKS / t.name).exists()]
-    else:
-        pending = list(all_tasks)
-    total = spec.points * len(spec.controllers)
-    done_runs = total - sum(t.size for t in pending)
-    frames: dict[str, pd.DataFrame] = {}
-    bar = tqdm(total=total, initial=done_runs, unit="run", disable=not progress, file=sys.stderr, dynamic_ncols=True,
-               desc=f"sweep {spec.name}")
-
-    def finished(task: ChunkTask, df: pd.DataFrame) -> None:
+    with contextlib.ExitStack() as stack:
+        client = None
+        if scheduler is not None or workers is not None:
+            client = stack.enter_context(_dask_client(workers, scheduler))
         if out is not None:
-            try:
-                _write_parquet(df, out / CHUNKS / task.name)
-            except OSError as exc:
-                raise InputError(str(out), None, f"cannot be written ({exc.strerror or exc}); the chunks saved are kept") from None
+            _prepare_out(out, spec)
+            pending = [t for t in all_tasks if not (out / CHUNKS / t.name).exists()]
         else:
-            frames[task.name] = df
-        bar.update(task.size)
-        if on_chunk is not None:
-            on_chunk(task)
+            pending = list(all_tasks)
+        total = spec.points * len(spec.controllers)
+        done_runs = total - sum(t.size for t in pending)
+        frames: dict[str, pd.DataFrame] = {}
+        bar = stack.enter_context(tqdm(total=total, initial=done_runs, unit="run", disable=not progress, file=sys.stderr,
+                                       dynamic_ncols=True, desc=f"sweep {spec.name}"))
 
-    try:
-        if scheduler is None and workers is None:
+        def finished(task: ChunkTask, df: pd.DataFrame) -> None:
+            if out is not None:
+                try:
+                    _write_parquet(df, out / CHUNKS / task.name)
+                except OSError as exc:
+                    raise InputError(str(out), None, f"cannot be written ({exc.strerror or exc}); the chunks saved are kept") from None
+            else:
+                frames[task.name] = df
+            bar.update(task.size)
+            if on_chunk is not None:
+                on_chunk(task)
+
+        if client is None:
             n_threads = threads or os.cpu_count() or 1
             for task in pending:
                 finished(task, run_chunk(task, threads=n_threads))
         else:
-            _run_dask(pending, finished, workers, scheduler)
-    finally:
-        bar.close()
+            _run_dask(pending, finished, client)
     if out is not None:
         parts = [pd.read_parquet(out / CHUNKS / t.name) for t in all_tasks]
     else:
@@ -268,17 +271,56 @@ def _require_dask() -> None:
         raise InputError("command line", "--workers/--scheduler", "needs dask.distributed: pip install \"wmr-codegen[cluster]\"") from None
 
 
-def _run_dask(pending: list[ChunkTask], finished, workers: int | None, scheduler: str | None) -> None:
-    """Chunks as Dask tasks: on the cluster at `scheduler`, or on a LocalCluster of `workers` processes."""
+@contextlib.contextmanager
+def _dask_client(workers: int | None, scheduler: str | None) -> Iterator:
+    """A Client of the cluster at `scheduler`, or of a new LocalCluster of `workers` processes."""
     _require_dask()
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, LocalCluster
 
     cluster = None
     if scheduler is None:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        client = _connect(scheduler)
+    try:
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _connect(address: str):
+    """A Client of the scheduler at `address`, or one line naming --scheduler within CONNECT_TIMEOUT_S."""
+    from dask.distributed import Client
+    from distributed.comm import parse_address, parse_host_port
+    from distributed.comm.registry import get_backend
+
+    def refused(why: str) -> InputError:
+        return InputError("command line", "--scheduler", why)
+
+    try:  # Dask's own parsing, so that what it accepts is accepted ("HOST:PORT" means tcp)
+        scheme, loc = parse_address(address, strict=False)
+        get_backend(scheme)
+        if scheme in ("tcp", "tls", "ws", "wss"):
+            host, port = parse_host_port(loc)
+            if not host or not 0 < port < 65536:
+                raise ValueError("no host" if not host else f"port {port} is not in 1 ... 65535")
+    except (ValueError, TypeError) as exc:
+        raise refused(f"{address!r} is not a Dask scheduler address ({exc}); give tcp://HOST:PORT") from None
+    try:
+        return Client(address, timeout=CONNECT_TIMEOUT_S)
+    except OSError:  # a timeout, and a host name that does not resolve
+        raise refused(f"no Dask scheduler answered at {address} within {CONNECT_TIMEOUT_S:g} s; is it running?") from None
+    except (ValueError, TypeError) as exc:  # a scheme that needs what is not configured (tls without a context)
+        raise refused(f"cannot connect to {address} ({exc})") from None
+
+
+def _run_dask(pending: list[ChunkTask], finished, client) -> None:
+    """Chunks as Dask tasks on `client`'s cluster, each saved as soon as it is done."""
+    from dask.distributed import as_completed
+
     by_key, futures = {}, []
     try:
         for t in pending:
@@ -293,10 +335,6 @@ def _run_dask(pending: list[ChunkTask], finished, workers: int | None, scheduler
     except BaseException:
         client.cancel(futures)  # an interrupt: what is saved stays saved, the rest is not run
         raise
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 def success(df, spec: Spec):
