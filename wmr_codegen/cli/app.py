@@ -63,7 +63,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 signum = signal.SIGINT
             if signum is not None:
                 what = "interrupted" if signum == signal.SIGINT else f"terminated ({signal.Signals(signum).name})"
-                print(f"\nwmr-codegen: {what}", file=sys.stderr)
+                # A command adds what it kept as a note (sweep: the chunks saved, and --resume).
+                print("\nwmr-codegen: " + "; ".join([what, *getattr(exc, "__notes__", ())]), file=sys.stderr)
                 return 128 + signum
             if isinstance(exc, MemoryError):
                 print("wmr-codegen: error: out of memory", file=sys.stderr)

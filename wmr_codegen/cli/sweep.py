@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import argparse
-import sys
+import os
 from pathlib import Path
 
 from wmr_codegen.errors import InputError
@@ -42,7 +42,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from wmr_codegen import interrupt
     from wmr_codegen.sim.sweep import sweep
+    from wmr_codegen.sim.sweep.run import MANIFEST
 
     for name in ("runs", "workers", "threads"):
         val = getattr(args, name)
@@ -53,9 +55,13 @@ def run(args: argparse.Namespace) -> int:
     try:
         df = sweep(args.spec, args.out, runs=args.runs, workers=args.workers, scheduler=args.scheduler,
                    threads=args.threads, resume=args.resume, progress=not args.no_progress)
-    except KeyboardInterrupt:
-        print(f"wmr-codegen: interrupted; the chunks saved in {args.out} are kept. Finish with --resume", file=sys.stderr)
-        return 130
+    except BaseException as exc:
+        # main() reports the signal, on one line; this says what is kept. A signal whose exception
+        # a C extension turned into another one counts too (interrupt.received()).
+        stopped = isinstance(exc, KeyboardInterrupt) or interrupt.received() is not None
+        if stopped and os.path.isfile(args.out / MANIFEST):
+            exc.add_note(f"the chunks saved in {args.out} are kept; finish with --resume")
+        raise
     rates = df.groupby("controller", sort=False)["success"].mean()
     print(f"wrote {args.out / 'results.parquet'} and {args.out / 'report.md'}: {len(df)} runs, "
           f"{df.attrs['computed_chunks']} chunks computed in {df.attrs['wall_s']:.1f} s")

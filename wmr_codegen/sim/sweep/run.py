@@ -22,6 +22,7 @@ import numpy as np
 
 from wmr_codegen.errors import InputError
 from wmr_codegen.fsutil import check_output_dir, missing_parents, write_file_atomically
+from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
 from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, load_spec
 
@@ -31,6 +32,10 @@ MANIFEST = "manifest.json"
 # How long --scheduler may take to answer. Dask's own default is 30 s; a wrong address should
 # cost a few seconds, and a scheduler that is up answers in milliseconds.
 CONNECT_TIMEOUT_S = 5.0
+# Run-samples a thread computes between two checks for a signal within a chunk: about a second
+# (0.14 us each on the 2-core machine of DECISIONS section 10), and so many that the fixed cost
+# of a call (about 3 runs' worth) is 1 %. The packaged specs' chunks take one call.
+SAFE_POINT_RUN_SAMPLES = 10_000_000
 # List-valued summary figures become two columns: e per component, torques per wheel.
 _PAIR_SUFFIX = {"steady_state_max_abs_e": ("1", "2"), "rms_e": ("1", "2")}
 
@@ -122,7 +127,14 @@ def run_chunk(task: ChunkTask, threads: int = 1):
     n = task.size
     rows = [{k: task.rows[k][i] for k in task.rows} for i in range(n)]
     runs = [run_inputs(model, sc, r) for r in rows]
-    figures = loop.run_metrics(runs, threads=threads)
+    # A long chunk runs in several calls, each a safe point for a signal; a lane's result does not
+    # depend on its neighbours, so the figures are the same.
+    vectors = max(1, SAFE_POINT_RUN_SAMPLES // max(1, loop.n * loop.lanes))
+    step = vectors * loop.lanes * max(1, threads)
+    figures: list[dict] = []
+    for i in range(0, n, step):
+        figures += loop.run_metrics(runs[i:i + step], threads=threads)
+        check_signals()
     ncon = len(task.spec["controllers"])
     records = []
     for i, (row, run, fig) in enumerate(zip(rows, runs, figures)):
@@ -215,6 +227,7 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
     """Run every chunk not yet saved; return (results DataFrame, number of chunks computed now).
 
     Every check comes first (--out, then the Dask scheduler), so that a refusal writes nothing.
+    Between chunks, and every few runs within one, a signal whose exception was lost is acted on.
     """
     import pandas as pd
     from tqdm import tqdm
@@ -249,6 +262,7 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
             bar.update(task.size)
             if on_chunk is not None:
                 on_chunk(task)
+            check_signals()
 
         if client is None:
             n_threads = threads or os.cpu_count() or 1
