@@ -8,22 +8,34 @@ every chunk whose file exists; nothing is computed twice.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import sys
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from wmr_codegen.errors import InputError
+from wmr_codegen.fsutil import check_output_dir, missing_parents, write_file_atomically
+from wmr_codegen.interrupt import check as check_signals
+from wmr_codegen.interrupt import signals_blocked
 from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, load_spec
 
 CHUNKS = "chunks"
 RESULTS = "results.parquet"
 MANIFEST = "manifest.json"
+# How long --scheduler may take to answer. Dask's own default is 30 s; a wrong address should
+# cost a few seconds, and a scheduler that is up answers in milliseconds.
+CONNECT_TIMEOUT_S = 5.0
+# Run-samples a thread computes between two checks for a signal within a chunk: about a second
+# (0.14 us each on the 2-core machine of DECISIONS section 10), and so many that the fixed cost
+# of a call (about 3 runs' worth) is 1 %. The packaged specs' chunks take one call.
+SAFE_POINT_RUN_SAMPLES = 10_000_000
 # List-valued summary figures become two columns: e per component, torques per wheel.
 _PAIR_SUFFIX = {"steady_state_max_abs_e": ("1", "2"), "rms_e": ("1", "2")}
 
@@ -115,7 +127,14 @@ def run_chunk(task: ChunkTask, threads: int = 1):
     n = task.size
     rows = [{k: task.rows[k][i] for k in task.rows} for i in range(n)]
     runs = [run_inputs(model, sc, r) for r in rows]
-    figures = loop.run_metrics(runs, threads=threads)
+    # A long chunk runs in several calls, each a safe point for a signal; a lane's result does not
+    # depend on its neighbours, so the figures are the same.
+    vectors = max(1, SAFE_POINT_RUN_SAMPLES // max(1, loop.n * loop.lanes))
+    step = vectors * loop.lanes * max(1, threads)
+    figures: list[dict] = []
+    for i in range(0, n, step):
+        figures += loop.run_metrics(runs[i:i + step], threads=threads)
+        check_signals()
     ncon = len(task.spec["controllers"])
     records = []
     for i, (row, run, fig) in enumerate(zip(rows, runs, figures)):
@@ -162,64 +181,95 @@ def _write_parquet(df, path: Path) -> None:
         raise
 
 
-def _prepare_out(out: Path, spec: Spec, resume: bool) -> None:
-    manifest = out / MANIFEST
-    if out.exists() and any(out.iterdir()):
+def _check_out(out: Path, spec: Spec, resume: bool) -> None:
+    """Refuse an unusable --out before anything is computed or written: the checks of `simulate`
+    (for a directory written in place) and those of a sweep to resume."""
+    check_output_dir(out, "sweep", in_place=True)  # past it, a directory with anything in it holds a sweep
+    if out.is_dir() and any(out.iterdir()):
         try:
-            have = json.loads(manifest.read_text())
-        except (OSError, ValueError):
+            have = json.loads((out / MANIFEST).read_text())
+        except (OSError, ValueError):  # changed since the check
             raise InputError(str(out), None, "exists and is not a wmr-codegen sweep directory; choose another --out") from None
-        if have.get("kind") != "sweep":
-            raise InputError(str(out), None, "exists and is not a wmr-codegen sweep directory; choose another --out")
         if not resume:
             raise InputError(str(out), None, "holds a sweep already; pass --resume to finish it, or choose another --out")
         if have.get("spec_sha256") != spec.digest():
             raise InputError(str(out), None, "was started with another spec (or --runs); --resume needs the same one")
-    (out / CHUNKS).mkdir(parents=True, exist_ok=True)
-    if not manifest.exists():
-        manifest.write_text(json.dumps({"generator": "wmr-codegen", "kind": "sweep", "spec_sha256": spec.digest(),
-                                        "spec": spec.to_json()}, indent=2) + "\n")
+
+
+def _prepare_out(out: Path, spec: Spec) -> None:
+    """The manifest and chunks/; if they cannot be written, what was made for them goes again."""
+    made, wrote = missing_parents(out / CHUNKS), False
+    try:
+        # Held: chunks/ without its manifest would make the directory look like someone else's.
+        with signals_blocked():
+            if not (out / MANIFEST).exists():
+                write_file_atomically(out / MANIFEST, json.dumps(
+                    {"generator": "wmr-codegen", "kind": "sweep", "spec_sha256": spec.digest(), "spec": spec.to_json()},
+                    indent=2) + "\n")
+                wrote = True
+            (out / CHUNKS).mkdir(exist_ok=True)
+    except OSError as exc:
+        if wrote:
+            with contextlib.suppress(OSError):
+                (out / MANIFEST).unlink()
+        for d in made:  # deepest first; one not made yet is skipped, one not empty stays with its parents
+            try:
+                d.rmdir()
+            except FileNotFoundError:
+                continue
+            except OSError:
+                break
+        raise InputError(str(out), None, f"cannot be written ({exc.strerror or exc})") from None
 
 
 def execute(spec: Spec, out: Path | None, *, workers: int | None = None, scheduler: str | None = None,
             threads: int | None = None, resume: bool = False, progress: bool = True, on_chunk=None):
-    """Run every chunk not yet saved; return (results DataFrame, number of chunks computed now)."""
+    """Run every chunk not yet saved; return (results DataFrame, number of chunks computed now).
+
+    Every check comes first (--out, then the Dask scheduler), so that a refusal writes nothing.
+    Between chunks, and every few runs within one, a signal whose exception was lost is acted on.
+    """
     import pandas as pd
     from tqdm import tqdm
 
-    all_tasks = tasks(spec)
-    if scheduler is not None or workers is not None:
-        _require_dask()  # before anything is written
     if out is not None:
         out = Path(out)
-        _prepare_out(out, spec, resume)
-        pending = [t for t in all_tasks if not (out / CHUNKS / t.name).exists()]
-    else:
-        pending = list(all_tasks)
-    total = spec.points * len(spec.controllers)
-    done_runs = total - sum(t.size for t in pending)
-    frames: dict[str, pd.DataFrame] = {}
-    bar = tqdm(total=total, initial=done_runs, unit="run", disable=not progress, file=sys.stderr, dynamic_ncols=True,
-               desc=f"sweep {spec.name}")
-
-    def finished(task: ChunkTask, df: pd.DataFrame) -> None:
+        _check_out(out, spec, resume)
+    all_tasks = tasks(spec)
+    with contextlib.ExitStack() as stack:
+        client = None
+        if scheduler is not None or workers is not None:
+            client = stack.enter_context(_dask_client(workers, scheduler))
         if out is not None:
-            _write_parquet(df, out / CHUNKS / task.name)
+            _prepare_out(out, spec)
+            pending = [t for t in all_tasks if not (out / CHUNKS / t.name).exists()]
         else:
-            frames[task.name] = df
-        bar.update(task.size)
-        if on_chunk is not None:
-            on_chunk(task)
+            pending = list(all_tasks)
+        total = spec.points * len(spec.controllers)
+        done_runs = total - sum(t.size for t in pending)
+        frames: dict[str, pd.DataFrame] = {}
+        bar = stack.enter_context(tqdm(total=total, initial=done_runs, unit="run", disable=not progress, file=sys.stderr,
+                                       dynamic_ncols=True, desc=f"sweep {spec.name}"))
 
-    try:
-        if scheduler is None and workers is None:
+        def finished(task: ChunkTask, df: pd.DataFrame) -> None:
+            if out is not None:
+                try:
+                    _write_parquet(df, out / CHUNKS / task.name)
+                except OSError as exc:
+                    raise InputError(str(out), None, f"cannot be written ({exc.strerror or exc}); the chunks saved are kept") from None
+            else:
+                frames[task.name] = df
+            bar.update(task.size)
+            if on_chunk is not None:
+                on_chunk(task)
+            check_signals()
+
+        if client is None:
             n_threads = threads or os.cpu_count() or 1
             for task in pending:
                 finished(task, run_chunk(task, threads=n_threads))
         else:
-            _run_dask(pending, finished, workers, scheduler)
-    finally:
-        bar.close()
+            _run_dask(pending, finished, client)
     if out is not None:
         parts = [pd.read_parquet(out / CHUNKS / t.name) for t in all_tasks]
     else:
@@ -235,17 +285,56 @@ def _require_dask() -> None:
         raise InputError("command line", "--workers/--scheduler", "needs dask.distributed: pip install \"wmr-codegen[cluster]\"") from None
 
 
-def _run_dask(pending: list[ChunkTask], finished, workers: int | None, scheduler: str | None) -> None:
-    """Chunks as Dask tasks: on the cluster at `scheduler`, or on a LocalCluster of `workers` processes."""
+@contextlib.contextmanager
+def _dask_client(workers: int | None, scheduler: str | None) -> Iterator:
+    """A Client of the cluster at `scheduler`, or of a new LocalCluster of `workers` processes."""
     _require_dask()
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, LocalCluster
 
     cluster = None
     if scheduler is None:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        client = _connect(scheduler)
+    try:
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _connect(address: str):
+    """A Client of the scheduler at `address`, or one line naming --scheduler within CONNECT_TIMEOUT_S."""
+    from dask.distributed import Client
+    from distributed.comm import parse_address, parse_host_port
+    from distributed.comm.registry import get_backend
+
+    def refused(why: str) -> InputError:
+        return InputError("command line", "--scheduler", why)
+
+    try:  # Dask's own parsing, so that what it accepts is accepted ("HOST:PORT" means tcp)
+        scheme, loc = parse_address(address, strict=False)
+        get_backend(scheme)
+        if scheme in ("tcp", "tls", "ws", "wss"):
+            host, port = parse_host_port(loc)
+            if not host or not 0 < port < 65536:
+                raise ValueError("no host" if not host else f"port {port} is not in 1 ... 65535")
+    except (ValueError, TypeError) as exc:
+        raise refused(f"{address!r} is not a Dask scheduler address ({exc}); give tcp://HOST:PORT") from None
+    try:
+        return Client(address, timeout=CONNECT_TIMEOUT_S)
+    except OSError:  # a timeout, and a host name that does not resolve
+        raise refused(f"no Dask scheduler answered at {address} within {CONNECT_TIMEOUT_S:g} s; is it running?") from None
+    except (ValueError, TypeError) as exc:  # a scheme that needs what is not configured (tls without a context)
+        raise refused(f"cannot connect to {address} ({exc})") from None
+
+
+def _run_dask(pending: list[ChunkTask], finished, client) -> None:
+    """Chunks as Dask tasks on `client`'s cluster, each saved as soon as it is done."""
+    from dask.distributed import as_completed
+
     by_key, futures = {}, []
     try:
         for t in pending:
@@ -260,10 +349,6 @@ def _run_dask(pending: list[ChunkTask], finished, workers: int | None, scheduler
     except BaseException:
         client.cancel(futures)  # an interrupt: what is saved stays saved, the rest is not run
         raise
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
 
 
 def success(df, spec: Spec):
