@@ -22,7 +22,7 @@ from wmr_codegen.controller.core import build_controller
 from wmr_codegen.model import Model
 from wmr_codegen.sim.envelope import plot_signal
 from wmr_codegen.sim.kinematic_floor import perfect_velocity_tracking
-from wmr_codegen.sim.reproduce_sensors import SUITES, report_section
+from wmr_codegen.sim.reproduce_sensors import SUITES, fmt, report_section
 from wmr_codegen.sim.results import target_path, write_run
 from wmr_codegen.sim.runner import SimResult, simulate_sampled
 from wmr_codegen.sim.scenario import Scenario, load_scenario
@@ -95,12 +95,7 @@ def plan(c_compiler: bool = True) -> list[Run]:
     return runs
 
 
-def _fmt(v) -> str:
-    if v is None:
-        return "n/a"
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(f"{x:.3g}" for x in v) + "]"
-    return f"{v:.3g}"
+_fmt = fmt  # the report's number format (sim.reproduce_sensors)
 
 
 def _plt():

@@ -12,12 +12,16 @@ BOUNDS = {"ideal": ([0.025, 0.013], 2.0, 0.05), "lab": ([0.025, 0.013], 5.0, 0.0
 ESTIMATOR_GOAL = {"lab": 1e-3, "field": 1e-2}  # m, steady-state RMS of the position estimate
 
 
-def _fmt(v) -> str:
+def fmt(v) -> str:
+    """A figure (or a pair) to three significant digits, as the report prints it; None is n/a."""
     if v is None:
         return "n/a"
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(f"{x:.3g}" for x in v) + "]"
     return f"{v:.3g}"
+
+
+_fmt = fmt
 
 
 def meets(suite: str, s: dict) -> bool:
