@@ -16,7 +16,7 @@ from wmr_codegen import Model
 from wmr_codegen.cbuild import find_compiler
 from wmr_codegen.controller.config import load_config
 from wmr_codegen.controller.core import build_controller
-from wmr_codegen.loop import definition, lanes_c
+from wmr_codegen.sim.loop import definition, lanes_c
 from wmr_codegen.sim import compiled
 from wmr_codegen.sim.compiled import ClosedLoop, RunInputs
 from wmr_codegen.sim.scenario import load_scenario
@@ -194,7 +194,7 @@ def test_a_stale_or_foreign_cache_entry_is_never_loaded(model, smooth, short, tm
 
 
 def test_the_cache_key_follows_every_input(model, smooth, short):
-    from wmr_codegen.loop.executors import key_inputs
+    from wmr_codegen.sim.loop.executors import key_inputs
 
     cc = find_compiler() or "cc"
     base = key_inputs(model, smooth.config, short, 1000.0, 1, 8, "native", cc)
@@ -207,7 +207,7 @@ def test_the_cache_key_follows_every_input(model, smooth, short):
         key_inputs(model, smooth.config, short, 1000.0, 1, 8, "portable", cc),
         key_inputs(model, smooth.config, short, 1000.0, 1, 8, "native", cc, "libmvec"),
     ]
-    from wmr_codegen.loop.library import key_of
+    from wmr_codegen.sim.loop.library import key_of
 
     keys = {key_of(v) for v in variants}
     assert key_of(base) not in keys and len(keys) == len(variants)

@@ -10,7 +10,7 @@ from wmr_codegen import Model
 from wmr_codegen.controller.config import load_config
 from wmr_codegen.controller.core import build_controller
 from wmr_codegen.errors import InputError
-from wmr_codegen.loop.definition import LoopDefinition
+from wmr_codegen.sim.loop.definition import LoopDefinition
 from wmr_codegen.sensors import stage
 from wmr_codegen.sensors.suite import SensorSuite, load_suite
 from wmr_codegen.sim.scenario import load_scenario

@@ -188,7 +188,7 @@ def compiled_loop_figures(model, scenario, quick: bool, say) -> dict:
     sx_run_ms the same full run in CasADi's virtual machine (best of 3 each).
     sweep_runs_per_s runs varied inputs in chunks of 50 on 2 threads, with lanes (see sim/sweep/).
     lane_speedup is the scalar build's time per run over the lane build's, one thread
-    each, on the same runs (loop.lanes_c).
+    each, on the same runs (sim.loop.lanes_c).
     """
     import os
 

@@ -108,7 +108,7 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
 
     sensors: a sensors.suite.SensorSuite (default ideal); the references run on the same draws (seed).
     """
-    from wmr_codegen.loop.definition import IDEAL
+    from wmr_codegen.sim.loop.definition import IDEAL
     from wmr_codegen.sim.compiled import RunInputs, run_one
     from wmr_codegen.sim.results import timeseries_csv
     from wmr_codegen.sim.runner import simulate_sil

@@ -1,8 +1,8 @@
 """The parametric closed loop of one (model, controller, scenario, rate): built once, run many times.
 
 The sample itself (sensors, controller, clip, plant, and the in-loop figures)
-is defined once, in wmr_codegen.loop.definition; this module runs it on one of
-its executors (wmr_codegen.loop.executors):
+is defined once, in wmr_codegen.sim.loop.definition; this module runs it on one of
+its executors (wmr_codegen.sim.loop.executors):
 
 - "compiled": the lane library from the cache keyed by the loop's inputs
   (loop.library), one run per call for `run_full` (the scalar C99 build) and
@@ -27,11 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from wmr_codegen.controller.core import Controller
-from wmr_codegen.loop import accumulator, executors
-from wmr_codegen.loop.definition import IDEAL, NOISE_ROWS, LoopDefinition, initial_state
+from wmr_codegen.sim.loop import accumulator, executors
+from wmr_codegen.sim.loop.definition import IDEAL, NOISE_ROWS, LoopDefinition, initial_state
 from wmr_codegen.sensors import stage as sensor_stage
 from wmr_codegen.sensors.suite import SensorSuite
-from wmr_codegen.loop.library import LaneLibrary, cache_dir  # noqa: F401 (cache_dir is part of this API)
+from wmr_codegen.sim.loop.library import LaneLibrary, cache_dir  # noqa: F401 (cache_dir is part of this API)
 from wmr_codegen.errors import InputError
 from wmr_codegen.model import Model
 from wmr_codegen.cbuild import find_compiler
@@ -136,7 +136,7 @@ class ClosedLoop:
                                           lanes, self.isa, self._cc, self.vmath, self.sensors, vmath_width=width,
                                           firmware=self.firmware)
             entry = executors.compiled_entry(inputs, self._cc, lambda: self.definition, self.scenario.name)
-            from wmr_codegen.loop.definition import Layout
+            from wmr_codegen.sim.loop.definition import Layout
 
             self.layout = Layout.from_dict(entry.meta["layout"])
             self.compile_s += entry.compile_s

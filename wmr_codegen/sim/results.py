@@ -9,7 +9,7 @@ import numpy as np
 from wmr_codegen.controller.core import DIAG_NAMES
 from wmr_codegen.sim.envelope import plot_signal
 from wmr_codegen.sim.metrics import torque_metrics
-from wmr_codegen.sim.runner import SimResult
+from wmr_codegen.sim.series import SimResult
 from wmr_codegen.sim.scenario import Scenario
 
 

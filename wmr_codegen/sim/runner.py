@@ -3,7 +3,7 @@
 Three modes:
 - sampled (default): the controller step runs at `rate` with a zero-order hold
   and the plant is integrated between samples by fixed-step RK4: the one loop
-  definition of wmr_codegen.loop, on its compiled executor (or the SX VM).
+  definition of wmr_codegen.sim.loop, on its compiled executor (or the SX VM).
 - sil: the same definition's stages, but the controller is the compiled C from
   an export directory (double or float32), called through ctypes every sample.
 - continuous: the continuous-time law and adaptation under a CasADi
@@ -55,7 +55,7 @@ def plant_step_function(model: Model, scenario: Scenario, dt: float, substeps: i
 def simulate_sampled(
     model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0, substeps: int = 1, backend: str = "auto"
 ) -> SimResult:
-    """Sampled-data closed loop: the loop definition (wmr_codegen.loop), compiled (or in the SX virtual machine)."""
+    """Sampled-data closed loop: the loop definition (wmr_codegen.sim.loop), compiled (or in the SX virtual machine)."""
     from wmr_codegen.sim.compiled import ClosedLoop, RunInputs, _neutral
 
     loop = ClosedLoop(model, controller, _neutral(scenario), rate=rate, substeps=substeps, backend=backend)
@@ -86,9 +86,9 @@ def simulate_sil(
     sensors: a sensors.suite.SensorSuite (default ideal); seed: of its draws.
     """
     from wmr_codegen.cbuild import find_compiler, load_controller
-    from wmr_codegen.loop.executors import key_inputs
-    from wmr_codegen.loop.port import port_library
-    from wmr_codegen.loop.definition import IDEAL
+    from wmr_codegen.sim.loop.executors import key_inputs
+    from wmr_codegen.sim.loop.port import port_library
+    from wmr_codegen.sim.loop.definition import IDEAL
     from wmr_codegen.sensors import stage
     from wmr_codegen.sim.compiled import ClosedLoop, RunInputs, _neutral
 

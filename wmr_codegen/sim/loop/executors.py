@@ -20,8 +20,8 @@ import casadi as ca
 import numpy as np
 
 from wmr_codegen.controller.config import ControllerConfig
-from wmr_codegen.loop import lanes_c, library
-from wmr_codegen.loop.definition import LoopDefinition
+from wmr_codegen.sim.loop import lanes_c, library
+from wmr_codegen.sim.loop.definition import LoopDefinition
 from wmr_codegen.model import Model
 from wmr_codegen.sim.scenario import Scenario
 

@@ -1,6 +1,6 @@
 """The closed-loop sample, defined once: sensors -> controller -> actuator clip -> plant.
 
-Every executor runs this definition (wmr_codegen.loop.executors): the SX
+Every executor runs this definition (wmr_codegen.sim.loop.executors): the SX
 virtual machine and the compiled lane library run `sample`, the composition
 of the stages; the C controller in the loop (SIL) and the target over the PIL
 link run the same stages one by one with their own controller in the
@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from wmr_codegen.controller.core import N_DIAG, Controller, desired_velocity_function
-from wmr_codegen.loop import accumulator
+from wmr_codegen.sim.loop import accumulator
 from wmr_codegen.model import Model
 from wmr_codegen.sensors import stage as sensor_stage
 from wmr_codegen.sensors.suite import SensorSuite

@@ -18,8 +18,8 @@ from typing import Protocol
 import numpy as np
 
 from wmr_codegen.controller.core import N_DIAG
-from wmr_codegen.loop import lanes_c, library
-from wmr_codegen.loop.definition import LoopDefinition
+from wmr_codegen.sim.loop import lanes_c, library
+from wmr_codegen.sim.loop.definition import LoopDefinition
 
 _DP = ctypes.POINTER(ctypes.c_double)
 PORT = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, _DP, _DP, ctypes.c_double, _DP, _DP, _DP)

@@ -36,8 +36,8 @@ FORMAT = 1
 COMMON_FLAGS = ["-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno"]
 ISA_FLAGS = {"native": ["-march=native"], "portable": []}
 # The package sources whose text shapes the loop's graph: a change to any of them is a new key.
-_CODE = ("controller/config.py", "controller/core.py", "controller/laws.py", "loop/accumulator.py", "loop/definition.py",
-         "loop/lanes_c.py", "sensors/stage.py", "estimator/filter.py", "sim/plant.py", "sim/scenario.py", "templates/loop_driver.c",
+_CODE = ("controller/config.py", "controller/core.py", "controller/laws.py", "sim/loop/accumulator.py", "sim/loop/definition.py",
+         "sim/loop/lanes_c.py", "sensors/stage.py", "estimator/filter.py", "sim/plant.py", "sim/scenario.py", "templates/loop_driver.c",
          "templates/sil_driver.c")
 
 
@@ -55,7 +55,7 @@ def cache_dir() -> Path:
 
 @functools.lru_cache(maxsize=1)
 def code_fingerprint() -> str:
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]  # wmr_codegen/
     h = hashlib.sha256()
     for rel in _CODE:
         h.update(rel.encode() + b"\0" + (root / rel).read_bytes() + b"\0")
