@@ -33,6 +33,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "  wmr-codegen simulate --scenario example1 --out runs/ex1\n"
             "  wmr-codegen simulate --scenario example2 --controller linear --tau-max 30 --out runs/ex2-lin\n"
             "  wmr-codegen simulate --scenario example1 --controller-impl c-float --out runs/sil\n"
+            "  wmr-codegen simulate --sensors lab --tau-max 30 --out runs/lab   # encoders, gyro, motion capture, the EKF\n"
             "  wmr-codegen simulate --mode continuous --integrator cvodes --out runs/cont"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
