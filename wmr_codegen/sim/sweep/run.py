@@ -181,6 +181,21 @@ def _write_parquet(df, path: Path) -> None:
         raise
 
 
+def _check_saved_chunks(out: Path, saved: list) -> None:
+    """Every chunk a resumed sweep keeps must read back: it was written whole and renamed, so one that
+    does not was damaged or put there by something else, and is named rather than trusted."""
+    import pyarrow.parquet as pq
+
+    for task in saved:
+        path = out / CHUNKS / task.name
+        try:
+            if pq.read_metadata(path).num_rows != task.size:
+                raise ValueError(f"{pq.read_metadata(path).num_rows} rows instead of {task.size}")
+        except (OSError, ValueError) as exc:
+            raise InputError(str(path), None, f"is not a chunk this sweep wrote ({str(exc)[:120]}); delete it and pass "
+                             "--resume to compute it again") from None
+
+
 def _check_out(out: Path, spec: Spec, resume: bool) -> None:
     """Refuse an unusable --out before anything is computed or written: the checks of `simulate`
     (for a directory written in place) and those of a sweep to resume."""
@@ -190,6 +205,8 @@ def _check_out(out: Path, spec: Spec, resume: bool) -> None:
             have = json.loads((out / MANIFEST).read_text())
         except (OSError, ValueError):  # changed since the check
             raise InputError(str(out), None, "exists and is not a wmr-codegen sweep directory; choose another --out") from None
+        if not isinstance(have, dict):
+            raise InputError(str(out / MANIFEST), None, "is not a wmr-codegen sweep manifest; choose another --out")
         if not resume:
             raise InputError(str(out), None, "holds a sweep already; pass --resume to finish it, or choose another --out")
         if have.get("spec_sha256") != spec.digest():
@@ -243,6 +260,7 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
         if out is not None:
             _prepare_out(out, spec)
             pending = [t for t in all_tasks if not (out / CHUNKS / t.name).exists()]
+            _check_saved_chunks(out, [t for t in all_tasks if t not in pending])
         else:
             pending = list(all_tasks)
         total = spec.points * len(spec.controllers)

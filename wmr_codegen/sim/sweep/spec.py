@@ -44,7 +44,7 @@ from wmr_codegen.errors import InputError
 from wmr_codegen.sim.limits import seed_option
 from wmr_codegen.sim.scenario import MAX_MAGNITUDE
 from wmr_codegen.sim.sweep.checks import check_runs, check_spec
-from wmr_codegen.tomlio import check_keys, number, read_toml
+from wmr_codegen.tomlio import check_keys, number, read_toml, table
 
 PACKAGED = ("robustness", "postures")
 # How far a Gaussian factor reaches: the design's coordinates are clipped to [1e-12, 1 - 1e-12].
@@ -166,8 +166,11 @@ def _resolve(text: str, base: Path, packaged_dir: str, names: tuple[str, ...] | 
     packaged = data_path(f"{packaged_dir}{text}") if packaged_dir is not None else None
     p = Path(text)
     for cand in ([base / p] if not p.is_absolute() else [p]) + ([packaged] if packaged else []):
-        if cand.exists():
-            return str(cand.resolve())
+        try:
+            if cand.exists():
+                return str(cand.resolve())
+        except (OSError, ValueError) as exc:  # a name too long, a NUL byte, a loop of links
+            raise InputError(file, key, f"not a usable path ({exc})"[:200]) from None
     raise InputError(file, key, f"no such file or packaged name: {text!r}")
 
 
@@ -235,7 +238,7 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
         raise InputError(f, "vary", "must be a table")
     check_keys(vary, ("params", "slip_scale", "initial_pose", "tau_dist", "noise", "tau_max"), f, prefix="vary.")
     factors: dict[str, Dist] = {}
-    params = vary.get("params", {})
+    params = table(vary.get("params", {}), f, "vary.params", param_keys or ("m_c", "I_c", "..."))
     if param_keys is not None:
         check_keys(params, param_keys, f, prefix="vary.params.")
     for k in params if param_keys is None else param_keys:
@@ -245,16 +248,14 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
             factors[f"{k}_factor"] = d
     factors["slip_scale"] = _dist(vary.get("slip_scale", 1.0), f, "vary.slip_scale")
     for group, keys in (("initial_pose", POSE_KEYS), ("tau_dist", DIST_KEYS), ("noise", NOISE_KEYS)):
-        table = vary.get(group, {})
-        if not isinstance(table, dict):
-            raise InputError(f, f"vary.{group}", f"must be a table of {', '.join(keys)}")
-        check_keys(table, keys, f, prefix=f"vary.{group}.")
+        group_table = table(vary.get(group, {}), f, f"vary.{group}", keys)
+        check_keys(group_table, keys, f, prefix=f"vary.{group}.")
         for k in keys:
-            if k in table:
-                factors[f"{group}_{k}"] = _dist(table[k], f, f"vary.{group}.{k}", nonnegative=group == "noise")
+            if k in group_table:
+                factors[f"{group}_{k}"] = _dist(group_table[k], f, f"vary.{group}.{k}", nonnegative=group == "noise")
     if "tau_max" in vary:
         factors["tau_max"] = _dist(vary["tau_max"], f, "vary.tau_max", nonnegative=True)
-    success = t.get("success", {})
+    success = table(t.get("success", {}), f, "success", ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation"))
     check_keys(success, ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation"), f,
                prefix="success.", required=("max_abs_e", "max_abs_tau"))
     # a share of clipped samples may be required to be exactly 0; the other bounds must be positive
