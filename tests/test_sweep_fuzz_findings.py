@@ -44,6 +44,8 @@ def _text(scenario='"example1"', vary_extra="", success=SUCCESS, top="") -> str:
     (_text(success="", top="success = true"), "success"),
     (_text(vary_extra="params = 7"), "vary.params"),
     (_text(scenario='"' + "x" * 5000 + '"'), "scenario"),
+    (_text().replace('name = "golden"', "name = 5"), "controller[0].name"),
+    (_text().replace('name = "golden"', "name = { a = 1 }"), "controller[0].name"),
 ])
 def test_a_spec_value_of_the_wrong_shape_is_one_line(tmp_path, text, key):
     proc = _sweep(tmp_path, spec=text)
@@ -83,3 +85,26 @@ def test_resume_over_a_damaged_chunk_names_it_and_changes_nothing(golden, tmp_pa
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert chunk.name in one_error_line(proc.stderr) and "delete it" in proc.stderr
     assert {p.name: p.read_bytes() for p in (tmp_path / "out" / "chunks").iterdir()} == before
+
+
+def test_more_local_workers_than_the_machine_can_hold_is_one_line(tmp_path):
+    (tmp_path / "spec.toml").write_text(_text())
+    proc = _sweep(tmp_path, "--workers", "1000000")
+    assert proc.returncode == 2 and "key '--workers'" in one_error_line(proc.stderr)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_local_cluster_leaves_no_scratch_space_behind(tmp_path):
+    """Dask's default scratch directory ($TMPDIR/dask-scratch-space) stayed after the sweep."""
+    import os
+
+    pytest.importorskip("dask.distributed")
+    (tmp_path / "spec.toml").write_text(_text())
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    f = tmp_path / "spec.toml"
+    proc = subprocess.run([sys.executable, "-m", "wmr_codegen.cli", "sweep", "--spec", str(f), "--out", str(tmp_path / "out"),
+                           "--no-progress", "--workers", "1"], capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "TMPDIR": str(tmp)})
+    assert proc.returncode in (0, 1), proc.stderr
+    assert list(tmp.iterdir()) == []

@@ -50,6 +50,10 @@ def run(args: argparse.Namespace) -> int:
         val = getattr(args, name)
         if val is not None and val < 1:
             raise InputError("command line", f"--{name}", f"must be at least 1 (got {val})")
+    cores = os.cpu_count() or 1
+    if args.workers is not None and args.workers > 4 * cores:  # a LocalCluster on this machine; more only queue
+        raise InputError("command line", "--workers", f"must be at most 4 x the {cores} cores of this machine, {4 * cores} "
+                         f"(got {args.workers}); a larger cluster is a --scheduler")
     if args.workers is not None and args.scheduler:
         raise InputError("command line", "--workers", "give --workers (a local cluster) or --scheduler (a running one), not both")
     try:

@@ -11,6 +11,7 @@ reasons are in docs/DECISIONS.md, section 8.
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 
 import numpy as np
 
@@ -109,3 +110,18 @@ def check_factor_box(spec, model) -> None:
             problem = exc.reason.split("M of (5) ", 1)[-1]
             raise InputError(spec.source, f"vary.params.{blamed}",
                              f"at a corner of the factor ranges ({blamed} = {params[blamed]:g}) M of (5) {problem}") from None
+
+
+def check_saved_chunks(chunks: Path, saved: list) -> None:
+    """Every chunk a resumed sweep keeps must read back: it was written whole and renamed, so one that
+    does not was damaged or put there by something else, and is named rather than trusted."""
+    import pyarrow.parquet as pq
+
+    for task in saved:
+        path = chunks / task.name
+        try:
+            if pq.read_metadata(path).num_rows != task.size:
+                raise ValueError(f"{pq.read_metadata(path).num_rows} rows instead of {task.size}")
+        except (OSError, ValueError) as exc:
+            raise InputError(str(path), None, f"is not a chunk this sweep wrote ({str(exc)[:120]}); delete it and pass "
+                             "--resume to compute it again") from None

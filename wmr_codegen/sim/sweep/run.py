@@ -24,6 +24,7 @@ from wmr_codegen.errors import InputError
 from wmr_codegen.fsutil import check_output_dir, missing_parents, write_file_atomically
 from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
+from wmr_codegen.sim.sweep.checks import check_saved_chunks
 from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, load_spec
 
 CHUNKS = "chunks"
@@ -181,21 +182,6 @@ def _write_parquet(df, path: Path) -> None:
         raise
 
 
-def _check_saved_chunks(out: Path, saved: list) -> None:
-    """Every chunk a resumed sweep keeps must read back: it was written whole and renamed, so one that
-    does not was damaged or put there by something else, and is named rather than trusted."""
-    import pyarrow.parquet as pq
-
-    for task in saved:
-        path = out / CHUNKS / task.name
-        try:
-            if pq.read_metadata(path).num_rows != task.size:
-                raise ValueError(f"{pq.read_metadata(path).num_rows} rows instead of {task.size}")
-        except (OSError, ValueError) as exc:
-            raise InputError(str(path), None, f"is not a chunk this sweep wrote ({str(exc)[:120]}); delete it and pass "
-                             "--resume to compute it again") from None
-
-
 def _check_out(out: Path, spec: Spec, resume: bool) -> None:
     """Refuse an unusable --out before anything is computed or written: the checks of `simulate`
     (for a directory written in place) and those of a sweep to resume."""
@@ -260,7 +246,7 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
         if out is not None:
             _prepare_out(out, spec)
             pending = [t for t in all_tasks if not (out / CHUNKS / t.name).exists()]
-            _check_saved_chunks(out, [t for t in all_tasks if t not in pending])
+            check_saved_chunks(out / CHUNKS, [t for t in all_tasks if t not in pending])
         else:
             pending = list(all_tasks)
         total = spec.points * len(spec.controllers)
@@ -309,10 +295,17 @@ def _dask_client(workers: int | None, scheduler: str | None) -> Iterator:
     _require_dask()
     from dask.distributed import Client, LocalCluster
 
-    cluster = None
+    cluster, scratch = None, None
     if scheduler is None:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
-        client = Client(cluster)
+        # The workers' scratch space in a directory of our own, removed with the cluster (Dask's
+        # default, $TMPDIR/dask-scratch-space, stays behind).
+        import dask
+
+        scratch = tempfile.TemporaryDirectory(prefix="wmr-dask-")
+        with dask.config.set({"temporary-directory": scratch.name}):
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   local_directory=scratch.name)
+            client = Client(cluster)
     else:
         client = _connect(scheduler)
     try:
@@ -321,6 +314,8 @@ def _dask_client(workers: int | None, scheduler: str | None) -> Iterator:
         client.close()
         if cluster is not None:
             cluster.close()
+        if scratch is not None:
+            scratch.cleanup()
 
 
 def _connect(address: str):

@@ -226,6 +226,8 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     for i, c in enumerate(ctrls):
         key = f"controller[{i}]"
         check_keys(c, ("name", "config", "law"), f, prefix=f"{key}.", required=("name",))
+        if not isinstance(c["name"], str) or not c["name"].strip():
+            raise InputError(f, f"{key}.name", f"must be a non-empty string (got {c['name']!r})"[:200])
         law = c.get("law")
         if law is not None and law not in ("proposed", "linear", "world"):
             raise InputError(f, f"{key}.law", f"must be proposed, linear or world (got {law!r})")
