@@ -46,6 +46,8 @@ def _text(scenario='"example1"', vary_extra="", success=SUCCESS, top="") -> str:
     (_text(scenario='"' + "x" * 5000 + '"'), "scenario"),
     (_text().replace('name = "golden"', "name = 5"), "controller[0].name"),
     (_text().replace('name = "golden"', "name = { a = 1 }"), "controller[0].name"),
+    (_text().replace('name = "golden"', 'name = "' + "n" * 100000 + '"'), "controller[0].name"),
+    (_text().replace("max_abs_e = 0.05", "max_abs_e = 1e308"), "success.max_abs_e"),
 ])
 def test_a_spec_value_of_the_wrong_shape_is_one_line(tmp_path, text, key):
     proc = _sweep(tmp_path, spec=text)

@@ -226,8 +226,9 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     for i, c in enumerate(ctrls):
         key = f"controller[{i}]"
         check_keys(c, ("name", "config", "law"), f, prefix=f"{key}.", required=("name",))
-        if not isinstance(c["name"], str) or not c["name"].strip():
-            raise InputError(f, f"{key}.name", f"must be a non-empty string (got {c['name']!r})"[:200])
+        if not isinstance(c["name"], str) or not c["name"].strip() or len(c["name"]) > 80:
+            # It labels the report's tables and figures: a string of at most 80 characters.
+            raise InputError(f, f"{key}.name", f"must be a non-empty string of at most 80 characters (got {c['name']!r})"[:200])
         law = c.get("law")
         if law is not None and law not in ("proposed", "linear", "world"):
             raise InputError(f, f"{key}.law", f"must be proposed, linear or world (got {law!r})")
@@ -261,7 +262,8 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     check_keys(success, ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation"), f,
                prefix="success.", required=("max_abs_e", "max_abs_tau"))
     # a share of clipped samples may be required to be exactly 0; the other bounds must be positive
-    success = {k: number(v, f, f"success.{k}", positive=k != "max_saturated_fraction", nonnegative=True) for k, v in success.items()}
+    success = {k: number(v, f, f"success.{k}", positive=k != "max_saturated_fraction", nonnegative=True, bound=MAX_MAGNITUDE)
+               for k, v in success.items()}
     duration = number(t["duration"], f, "duration", positive=True) if "duration" in t else None
     rate = number(t.get("rate", 1000.0), f, "rate", positive=True)
     sensors = _sensors(t, base, f, vary)
