@@ -41,6 +41,13 @@ Form = Literal["joseph", "plain", "plain_mirrored"]
 _SELECT = {"pos": [0, 1], "pose": [0, 1, 2], "twist": [3, 4]}
 
 
+def initial_covariance(kind: str) -> np.ndarray:
+    """P0 of the slip-aware ("slip") or the generic ("cv") filter: DECISIONS section 13's sigmas."""
+    if kind == "slip":
+        return np.diag(np.array([SIGMA0_POS, SIGMA0_POS, SIGMA0_HEADING, SIGMA0_BIAS, SIGMA0_SLIP, SIGMA0_SLIP]) ** 2)
+    return np.diag(np.array([SIGMA0_POS, SIGMA0_POS, SIGMA0_HEADING, SIGMA0_V, SIGMA0_OMEGA]) ** 2)
+
+
 def encoder_sigma(cpr: int) -> float:
     """Standard deviation of one quantised increment as white noise: (2 pi / cpr) / sqrt(12)."""
     return (2.0 * math.pi / cpr) / math.sqrt(12.0)
@@ -90,7 +97,7 @@ class Estimator:
         """The slip-aware EKF with the sensors' noise (encoder cpr, gyro density) and the random walks."""
         fns = functions if isinstance(functions, EstimatorFunctions) else load_functions(functions)
         noise = np.array([encoder_sigma(cpr), gyro_density])
-        P0 = np.diag(np.array([SIGMA0_POS, SIGMA0_POS, SIGMA0_HEADING, SIGMA0_BIAS, SIGMA0_SLIP, SIGMA0_SLIP]) ** 2)
+        P0 = initial_covariance("slip")
         xi0 = np.array([*pose0, 0.0, 0.0, 0.0])
         return cls("slip", fns, xi0, P0, np.array([*noise, q_b, q_s, q_eta]), noise)
 
@@ -102,7 +109,7 @@ class Estimator:
     ) -> "Estimator":
         """The generic EKF with robot_localization's default process noise unless given."""
         fns = functions if isinstance(functions, EstimatorFunctions) else load_functions(functions)
-        P0 = np.diag(np.array([SIGMA0_POS, SIGMA0_POS, SIGMA0_HEADING, SIGMA0_V, SIGMA0_OMEGA]) ** 2)
+        P0 = initial_covariance("cv")
         xi0 = np.array([*pose0, 0.0, 0.0])
         return cls("cv", fns, xi0, P0, np.array(process_noise, dtype=float), np.array([encoder_sigma(cpr), gyro_density]))
 

@@ -45,7 +45,6 @@ def theta_names(suite: SensorSuite) -> tuple[str, ...]:
     return IDEAL_THETA if suite.ideal else RAW_THETA
 
 
-FIRMWARES = ("ekf", "cv", "hold")
 N_XI = {"ekf": 6, "cv": 5}  # the states of the slip-aware and the generic EKF (generated/estimator_functions.py)
 # The EKF's random walks (wmr_codegen.estimator.filter's defaults, DECISIONS section 13) and the
 # wheel-speed observer's bandwidth (DECISIONS section 12).
@@ -89,12 +88,9 @@ def initial_state(suite: SensorSuite, rate: float, pose, firmware: str = "hold")
     sensors = np.r_[0.0, 0.0, 0.0, 0.0, suite.gyro_bias, np.tile(pose, L)]
     if firmware == "hold":
         return np.r_[sensors, pose]
-    from wmr_codegen.estimator import filter as F
+    from wmr_codegen.estimator.filter import initial_covariance
 
-    if firmware == "ekf":
-        P0 = np.diag(np.array([F.SIGMA0_POS, F.SIGMA0_POS, F.SIGMA0_HEADING, F.SIGMA0_BIAS, F.SIGMA0_SLIP, F.SIGMA0_SLIP]) ** 2)
-    else:
-        P0 = np.diag(np.array([F.SIGMA0_POS, F.SIGMA0_POS, F.SIGMA0_HEADING, F.SIGMA0_V, F.SIGMA0_OMEGA]) ** 2)
+    P0 = initial_covariance("slip" if firmware == "ekf" else "cv")
     xi0 = np.r_[pose, np.zeros(N_XI[firmware] - 3)]
     return np.r_[sensors, xi0, P0.ravel(order="F"), np.tile(pose, L), 0.0, 0.0, 0.0, 0.0]
 

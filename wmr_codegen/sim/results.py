@@ -51,13 +51,20 @@ def summarize(res: SimResult, scenario: Scenario) -> dict:
     }
 
 
+def estimate_minus_truth(meas: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """meas - x, the heading difference wrapped to [-pi, pi) as the loop's accumulator wraps it."""
+    d = meas - x
+    d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
+    return d
+
+
 def estimator_errors(res: SimResult, ss: np.ndarray) -> dict:
     """Steady-state RMS of what the controller saw against the truth: the position (m, the
     distance in the plane) and the heading (rad, wrapped). None without a record of it."""
     if res.meas is None or not ss.any():
         return {"estimator_rms_position_error": None, "estimator_rms_heading_error": None}
-    d = res.meas[:, ss] - res.x[:, ss]
-    heading = (d[2] + np.pi) % (2 * np.pi) - np.pi
+    d = estimate_minus_truth(res.meas[:, ss], res.x[:, ss])
+    heading = d[2]
     return {"estimator_rms_position_error": float(np.sqrt(np.mean(d[0] ** 2 + d[1] ** 2))),
             "estimator_rms_heading_error": float(np.sqrt(np.mean(heading**2)))}
 
@@ -125,8 +132,7 @@ def plot_estimate(res: SimResult, scenario: Scenario, out_dir: Path, title: str)
     """estimate.png: what the controller saw against the plant's truth, every sample (min/max per column)."""
     import matplotlib.pyplot as plt
 
-    d = res.meas - res.x
-    d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
+    d = estimate_minus_truth(res.meas, res.x)
     fig, axes = plt.subplots(3, 1, figsize=(7, 6.4), sharex=True, layout="constrained")
     rows = ((d[0:2] * 1e3, ["x", "y"], "position error (mm)"), (d[2:3] * 1e3, ["theta"], "heading error (mrad)"),
             (d[3:5], ["phi'_R", "phi'_L"], "wheel speed error (rad/s)"))

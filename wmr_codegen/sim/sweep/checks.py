@@ -120,8 +120,9 @@ def check_saved_chunks(chunks: Path, saved: list) -> None:
     for task in saved:
         path = chunks / task.name
         try:
-            if pq.read_metadata(path).num_rows != task.size:
-                raise ValueError(f"{pq.read_metadata(path).num_rows} rows instead of {task.size}")
+            rows = pq.read_metadata(path).num_rows
+            if rows != task.size:
+                raise ValueError(f"{rows} rows instead of {task.size}")
         except (OSError, ValueError) as exc:
             raise InputError(str(path), None, f"is not a chunk this sweep wrote ({str(exc)[:120]}); delete it and pass "
                              "--resume to compute it again") from None
