@@ -39,6 +39,8 @@ class ControllerConfig:
     gamma_hat_0: float = 2.0
     kappa: float = 0.05
     sample_gain: float = 0.0  # rho: chord gains inside the layers <= rho lambda_min(M)/dt; 0 = off
+    damping: float = 0.0  # 1/s: -w_d M s added to (19), M the nominal inertia of (5) (S7); 0 = off
+    torque_filter: float = 0.0  # rad/s: tau_f' = w_tau (tau - tau_f), the torque sent (S7); 0 = off
     # RBF network (6)-(10), (23)
     hidden: int = 20
     input_scale: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 20.0, 20.0)
@@ -62,8 +64,13 @@ class ControllerConfig:
     # Derived quantities --------------------------------------------------
     @property
     def n_adapt(self) -> int:
-        """Length of adapt = [Gamma_hat, gamma_hat, vec(W_hat), (chi_hat)]."""
-        return 2 + self.n_sigma * N_OUTPUTS + (2 if self.estimates_slip else 0)
+        """Length of adapt = [Gamma_hat, gamma_hat, vec(W_hat), (chi_hat), (tau_f)]."""
+        return 2 + self.n_sigma * N_OUTPUTS + (2 if self.estimates_slip else 0) + (2 if self.filters_torque else 0)
+
+    @property
+    def filters_torque(self) -> bool:
+        """Whether the torque sent is (19) through a first-order low-pass (two more states, S7)."""
+        return self.torque_filter > 0
 
     @property
     def estimates_slip(self) -> bool:
@@ -99,7 +106,7 @@ class ControllerConfig:
 
 _SECTIONS: dict[str, tuple[str, ...]] = {
     "kinematic": ("Lambda", "H", "Gamma_hat_0", "psi", "h_at", "slip_gain", "slip_max"),
-    "dynamic": ("K", "alpha", "P", "gamma_hat_0", "kappa", "sample_gain"),
+    "dynamic": ("K", "alpha", "P", "gamma_hat_0", "kappa", "sample_gain", "damping", "torque_filter"),
     "rbf": ("hidden", "input_scale", "centre_span", "width", "Q", "weight_law_sign", "W0_low", "W0_high", "seed"),
     "guard": ("singularity", "mu", "v_max"),
     "adaptation": ("dead_zone", "Gamma_hat_max", "gamma_hat_max", "W_max"),
@@ -206,6 +213,8 @@ def validate(cfg: ControllerConfig, file: str) -> ControllerConfig:
         ("adaptation.Gamma_hat_max", cfg.Gamma_hat_max, False), ("adaptation.gamma_hat_max", cfg.gamma_hat_max, False),
         ("adaptation.W_max", cfg.W_max, False),
         ("kinematic.slip_gain", cfg.slip_gain, False), ("kinematic.slip_max", cfg.slip_max, False),
+        ("dynamic.torque_filter", cfg.torque_filter, False),
+        ("dynamic.damping", cfg.damping, False),
     ):
         if val < 0 or (strict and val == 0):
             raise InputError(file, key, f"must be {'positive' if strict else 'non-negative'} (got {val!r})")
@@ -259,6 +268,7 @@ def _check_sizes_and_magnitudes(cfg: ControllerConfig, file: str) -> None:
         ("dynamic.P", cfg.P), ("dynamic.gamma_hat_0", cfg.gamma_hat_0), ("dynamic.kappa", cfg.kappa),
         ("rbf.Q", cfg.Q), ("rbf.centre_span", cfg.centre_span), ("guard.v_max", cfg.v_max),
         ("rbf.W0_low", cfg.W0_low), ("rbf.W0_high", cfg.W0_high),
+        ("dynamic.torque_filter", cfg.torque_filter), ("dynamic.damping", cfg.damping),
         *((("kinematic.Lambda", x) for x in cfg.Lambda)), *((("dynamic.K", x) for x in cfg.K)),
     ):
         if not abs(val) <= MAX_GAIN:

@@ -130,9 +130,19 @@ def _law_expressions(model: Model, cfg: ControllerConfig, meas, ref, ref_acc, ad
         gain_cap = cfg.sample_gain * lambda_min_M(model) / ca.fmax(dt, 1e-9)
     kappa = laws.sampled_layer(cfg.kappa, gamma_hat, gain_cap)
     tau = laws.dynamic_law(s, f_hat, gamma_hat, K, cfg.alpha, kappa, linear=cfg.law == "linear", gain_cap=gain_cap)
+    if cfg.damping > 0:
+        # -w_d M s: the same bandwidth w_d in the light forward mode and the heavy turning
+        # mode of (5), where a diagonal gain gives 5.6 times less to the latter (S7).
+        tau = tau - cfg.damping * ca.mtimes(ca.DM(model.M()), s)
     s_excess = laws.adaptation_norm(s, kappa, cfg.dead_zone)
     s_adapt = s * (s_excess / laws.safe_norm(s)) if cfg.dead_zone else s  # Slotine's s_Delta
     W_rate = laws.weight_rate(sigma, s_adapt, cfg.Q, cfg.weight_law_sign)
+    if cfg.filters_torque:
+        # The torque sent is (19) through tau_f' = w_tau (tau - tau_f): the loops cross over
+        # below 10 Hz and the sensors' noise reaches (19) above 100 Hz (docs/DECISIONS.md, S7).
+        tau_f = adapt[k : k + 2]
+        extra_rates.append(cfg.torque_filter * (tau - tau_f))
+        tau = tau_f
     adapt_dot = ca.vertcat(Gamma_rate, cfg.P * s_excess, ca.vec(W_rate), *extra_rates)
     diag = ca.vertcat(e, s, v_d, vd_dot, zeta[0])
     return tau, adapt_dot, diag
@@ -180,6 +190,10 @@ def build_controller(model: Model, cfg: ControllerConfig) -> Controller:
     tau_k, adapt_dot_k, diag_k = _law_expressions(model, cfg, meas, ref, acc, adapt_m, dt)
     increment = projected_increment(cfg, adapt_m, dt * adapt_dot_k)
     mem_next = ca.vertcat(adapt_m + increment, pdot_D, 1)
+    if cfg.filters_torque:
+        # The filter's state after this sample's Euler step is what is sent: the command
+        # responds within the sample, by w_tau dt of the change of (19).
+        tau_k = mem_next[n_adapt - 2 : n_adapt]
     step = ca.Function(
         "wmr_step", [meas, ref, mem, dt], [tau_k, mem_next, diag_k],
         ["meas", "ref", "mem", "dt"], ["tau", "mem_next", "diag"],
@@ -188,6 +202,7 @@ def build_controller(model: Model, cfg: ControllerConfig) -> Controller:
     adapt0 = np.concatenate([
         [cfg.Gamma_hat_0, cfg.gamma_hat_0], cfg.W0().ravel(order="F"),
         [0.0, 0.0] if cfg.estimates_slip else [],
+        [0.0, 0.0] if cfg.filters_torque else [],  # tau_f(0) = 0: no torque before the first sample
     ])
     mem0 = np.concatenate([adapt0, [0.0, 0.0, 0.0]])
     # The exported kernel: the step plus the (projected) Euler increment of (15), (20), (23)
