@@ -7,3 +7,5 @@ from __future__ import annotations
 
 # CasADi's code of `wmr_step`, one file per precision.
 SOURCES = {"double": "wmr_step_double.c", "float": "wmr_step_float.c"}
+# CasADi's code of the estimator firmware's two kernels (predict, correct), one file per precision.
+ESTIMATOR_SOURCES = {"double": "wmr_est_double.c", "float": "wmr_est_float.c"}

@@ -111,6 +111,18 @@ def render_controller_c(params: Mapping[str, float], config: ControllerConfig, m
     out.seconds["controller C export"] = time.perf_counter() - t0
 
 
+def render_estimator_c(params: Mapping[str, float], estimator_source: bytes, out: Rendered) -> None:
+    """Add the estimator firmware's C (lab suite at 1 kHz, estimator.cexport) to `out`."""
+    from wmr_codegen.estimator.cexport import banner_lines, config_dict, default_firmware, render_c
+    from wmr_codegen.estimator.functions import from_source
+
+    t0 = time.perf_counter()
+    fw = default_firmware(from_source(estimator_source.decode(), Path("<generated>")).functions)
+    digest = inputs_hash(params, {"estimator": config_dict(fw)})
+    out.files.update(render_c(fw, banner_lines(tool_versions(), digest, fw), digest))
+    out.seconds["estimator C export"] = time.perf_counter() - t0
+
+
 def render_plant_c(params: Mapping[str, float], model_source: bytes, out: Rendered) -> None:
     """Add the plant's C (xdot and one RK4 step, parameters as inputs) to `out`; see plant_export.py."""
     from wmr_codegen.plant_export import render_plant_c as render
@@ -125,6 +137,7 @@ def render_all(params: Mapping[str, float], config: ControllerConfig, source: st
     """Every file of generated/, manifest last (it lists the others' hashes)."""
     out = render_model(params, source)
     render_controller_c(params, config, out.files[MODEL_MODULE], out)
+    render_estimator_c(params, out.files[ESTIMATOR_MODULE], out)
     render_plant_c(params, out.files[MODEL_MODULE], out)
     manifest = {
         "generator": "wmr-codegen",

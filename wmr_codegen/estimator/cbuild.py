@@ -1,0 +1,91 @@
+"""Compile the exported C estimator (estimator.cexport) and call it through ctypes.
+
+Used by the proof tests and the software-in-the-loop run of the raw cut. The library is
+built with the strict flags of the controller's (cbuild.STRICT_FLAGS, and FLOAT_FLAGS for
+float32) and named by a hash of its sources, as cbuild does for the controller.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from wmr_codegen.cbuild import FLOAT_FLAGS, STRICT_FLAGS, CompileError, compiler
+from wmr_codegen.cfiles import ESTIMATOR_SOURCES
+
+_REAL = {"double": ctypes.c_double, "float": ctypes.c_float}
+STATE_BYTES = 1 << 15  # more than any wmr_estimator_state: C owns the layout
+
+
+def compile_estimator(c_dir: Path, precision: str, out_dir: Path | None = None, extra: tuple[Path, ...] = ()) -> Path:
+    """A shared library of the estimator API and kernel of one precision (plus `extra` sources)."""
+    c_dir = Path(c_dir)
+    sources = [c_dir / "wmr_estimator.c", c_dir / ESTIMATOR_SOURCES[precision], *map(Path, extra)]
+    headers = [c_dir / "wmr_estimator.h", c_dir / "wmr_controller.h"]
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in [*sources, *headers])).hexdigest()[:16]
+    out_dir = Path(out_dir) if out_dir else Path(tempfile.gettempdir()) / "wmr-codegen-builds"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lib = out_dir / f"libwmr_estimator_{precision}_{digest}.so"
+    if lib.exists():
+        return lib
+    flags = STRICT_FLAGS + (FLOAT_FLAGS if precision == "float" else [])
+    tmp = lib.with_suffix(f".tmp{np.random.default_rng().integers(1 << 30)}.so")
+    cmd = [compiler(), *flags, "-shared", "-fPIC", "-I", str(c_dir), "-o", str(tmp), *map(str, sources), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise CompileError(f"{' '.join(cmd)}\n{proc.stderr}")
+    tmp.replace(lib)
+    return lib
+
+
+def frame_type(precision: str) -> type[ctypes.Structure]:
+    real = _REAL[precision]
+    fields = [(n, real) for n in ("enc_R", "enc_L", "gyro", "fix_x", "fix_y", "fix_theta")] + [("fix_valid", ctypes.c_int)]
+    return type(f"wmr_est_frame_{precision}", (ctypes.Structure,), {"_fields_": fields})
+
+
+class CEstimator:
+    """The compiled wmr_estimator API, one state struct per instance."""
+
+    def __init__(self, lib_path: Path, precision: str, n_state: int):
+        self.real, self.precision, self.n_state = _REAL[precision], precision, n_state
+        self.lib = ctypes.CDLL(str(lib_path))
+        self._state = ctypes.create_string_buffer(STATE_BYTES)
+        self.Frame = frame_type(precision)
+        self._frame, self._meas, self._pose, self._params = self.Frame(), (self.real * 5)(), (self.real * 3)(), (self.real * 4)()
+        self.lib.wmr_estimator_init.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        self.lib.wmr_estimator_init.restype = ctypes.c_int
+        self.lib.wmr_estimator_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, self.real, ctypes.c_void_p]
+        self.lib.wmr_estimator_step.restype = ctypes.c_int
+        self.lib.wmr_estimator_inputs_hash.restype = ctypes.c_char_p
+
+    def init(self, pose, params) -> int:
+        self._pose[:] = [float(v) for v in pose]
+        self._params[:] = [float(v) for v in params]
+        return self.lib.wmr_estimator_init(self._state, self._pose, self._params)
+
+    def state(self) -> np.ndarray:
+        """The firmware state x (the first member of the struct), in double."""
+        return np.array((self.real * self.n_state).from_buffer(self._state)[:], dtype=float)
+
+    def set_state(self, x) -> None:
+        (self.real * self.n_state).from_buffer(self._state)[:] = [float(v) for v in x]
+
+    def raw_state(self) -> bytes:
+        return bytes(self._state.raw)
+
+    def step(self, frame, dt: float, valid: int | None = None) -> tuple[int, np.ndarray]:
+        """frame: the 7 values of estimator.firmware.FRAME (the flag as int(frame[6]) unless `valid`)."""
+        f = self._frame
+        f.enc_R, f.enc_L, f.gyro, f.fix_x, f.fix_y, f.fix_theta = (float(v) for v in frame[:6])
+        f.fix_valid = int(frame[6]) if valid is None else int(valid)
+        status = self.lib.wmr_estimator_step(self._state, ctypes.byref(f), dt, self._meas)
+        return status, np.array(self._meas[:], dtype=float)
+
+
+def load_estimator(c_dir: Path, precision: str, n_state: int, build_dir: Path | None = None) -> CEstimator:
+    return CEstimator(compile_estimator(c_dir, precision, build_dir), precision, n_state)
