@@ -34,6 +34,7 @@
 #define casadi_s4 CASADI_PREFIX(s4)
 #define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_s6 CASADI_PREFIX(s6)
+#define casadi_s7 CASADI_PREFIX(s7)
 #define casadi_sq CASADI_PREFIX(sq)
 
 casadi_real casadi_sq(casadi_real x) { return x*x;}
@@ -52,10 +53,11 @@ static const casadi_int casadi_s1[3] = {7, 1, 1};
 static const casadi_int casadi_s2[3] = {4, 1, 1};
 static const casadi_int casadi_s3[3] = {1, 1, 1};
 static const casadi_int casadi_s4[3] = {5, 1, 1};
-static const casadi_int casadi_s5[3] = {6, 1, 1};
-static const casadi_int casadi_s6[3] = {36, 1, 1};
+static const casadi_int casadi_s5[3] = {3, 1, 1};
+static const casadi_int casadi_s6[3] = {6, 1, 1};
+static const casadi_int casadi_s7[3] = {36, 1, 1};
 
-/* wmr_est_predict_f:(state[70],frame[7],params[4],dt)->(pred[70],meas_pred[5]) */
+/* wmr_est_predict_f:(state[70],frame[7],params[4],dt)->(pred[70],meas_pred[5],motion[3]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -442,6 +444,15 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res[1][2]=a04;
   res[1][3]=a39;
   res[1][4]=a32;
+  a32=arg[0][60];
+  a18=(a18-a32);
+  res[2][0]=a18;
+  a18=arg[0][61];
+  a03=(a03-a18);
+  res[2][1]=a03;
+  a03=arg[0][62];
+  a04=(a04-a03);
+  res[2][2]=a04;
   return 0;
 }
 
@@ -465,7 +476,7 @@ void wmr_est_predict_f_decref(void) {
 
 casadi_int wmr_est_predict_f_n_in(void) { return 4;}
 
-casadi_int wmr_est_predict_f_n_out(void) { return 2;}
+casadi_int wmr_est_predict_f_n_out(void) { return 3;}
 
 casadi_real wmr_est_predict_f_default_in(casadi_int i) {
   switch (i) {
@@ -487,6 +498,7 @@ const char* wmr_est_predict_f_name_out(casadi_int i) {
   switch (i) {
     case 0: return "pred";
     case 1: return "meas_pred";
+    case 2: return "motion";
     default: return 0;
   }
 }
@@ -505,13 +517,14 @@ const casadi_int* wmr_est_predict_f_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
     case 1: return casadi_s4;
+    case 2: return casadi_s5;
     default: return 0;
   }
 }
 
 int wmr_est_predict_f_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4;
-  if (sz_res) *sz_res = 2;
+  if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
@@ -519,46 +532,45 @@ int wmr_est_predict_f_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *s
 
 int wmr_est_predict_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
   if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* wmr_est_correct_f:(state[70],frame[7],params[4],pred[70])->(xi_u[6],P_u[36]) */
+/* wmr_est_correct_f:(frame[7],params[4],pred[70],motion[3])->(xi_u[6],P_u[36]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
   casadi_real a36, a37, a38, a39, a40, a41, a42, a43, a44, a45, a46, a47;
-  a00=arg[1][3];
+  a00=arg[0][3];
   a01=arg[3][0];
-  a02=arg[0][60];
-  a02=(a01-a02);
-  a00=(a00+a02);
+  a00=(a00+a01);
+  a01=arg[2][0];
   a00=(a00-a01);
-  a02=arg[3][6];
-  a03=arg[3][13];
-  a04=arg[2][2];
+  a02=arg[2][6];
+  a03=arg[2][13];
+  a04=arg[1][2];
   a04=casadi_sq(a04);
   a05=(a03+a04);
-  a06=arg[3][20];
-  a07=arg[2][3];
+  a06=arg[2][20];
+  a07=arg[1][3];
   a07=casadi_sq(a07);
   a08=(a06+a07);
   a09=(a05*a08);
   a10=(a02+a04);
   a11=(a09*a10);
-  a12=arg[3][18];
+  a12=arg[2][18];
   a13=casadi_sq(a12);
   a14=(a05*a13);
   a11=(a11-a14);
-  a14=arg[3][12];
+  a14=arg[2][12];
   a15=casadi_sq(a14);
   a16=(a08*a15);
   a11=(a11-a16);
-  a16=arg[3][19];
+  a16=arg[2][19];
   a17=(2.f*a16);
   a17=(a17*a14);
   a17=(a17*a12);
@@ -582,11 +594,10 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a24=(a22*a23);
   a17=(a17+a24);
   a25=(a00*a17);
-  a26=arg[1][4];
+  a26=arg[0][4];
   a27=arg[3][1];
-  a28=arg[0][61];
-  a28=(a27-a28);
-  a26=(a26+a28);
+  a26=(a26+a27);
+  a27=arg[2][1];
   a26=(a26-a27);
   a28=(a18*a19);
   a08=(a08*a10);
@@ -600,10 +611,9 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a28=(a28+a29);
   a29=(a26*a28);
   a25=(a25+a29);
-  a29=arg[3][2];
-  a30=arg[1][5];
-  a31=arg[0][62];
-  a31=(a29-a31);
+  a29=arg[2][2];
+  a30=arg[0][5];
+  a31=arg[3][2];
   a30=(a30+a31);
   a30=(a29-a30);
   a31=6.2831853071795862e+00f;
@@ -671,15 +681,15 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a31=(a30*a24);
   a29=(a29-a31);
   res[0][2]=a29;
-  a29=arg[3][3];
-  a31=arg[3][25];
+  a29=arg[2][3];
+  a31=arg[2][25];
   a27=(a31/a11);
   a15=(a19*a27);
-  a25=arg[3][26];
+  a25=arg[2][26];
   a32=(a25/a11);
   a33=(a22*a32);
   a15=(a15+a33);
-  a33=arg[3][24];
+  a33=arg[2][24];
   a34=(a33/a11);
   a35=(a34*a09);
   a15=(a15+a35);
@@ -700,15 +710,15 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a32=(a30*a34);
   a29=(a29-a32);
   res[0][3]=a29;
-  a29=arg[3][4];
-  a32=arg[3][31];
+  a29=arg[2][4];
+  a32=arg[2][31];
   a27=(a32/a11);
   a36=(a19*a27);
-  a37=arg[3][32];
+  a37=arg[2][32];
   a38=(a37/a11);
   a39=(a22*a38);
   a36=(a36+a39);
-  a39=arg[3][30];
+  a39=arg[2][30];
   a40=(a39/a11);
   a41=(a40*a09);
   a36=(a36+a41);
@@ -729,15 +739,15 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a38=(a30*a40);
   a29=(a29-a38);
   res[0][4]=a29;
-  a29=arg[3][5];
-  a38=arg[3][37];
+  a29=arg[2][5];
+  a38=arg[2][37];
   a27=(a38/a11);
   a42=(a19*a27);
-  a43=arg[3][38];
+  a43=arg[2][38];
   a44=(a43/a11);
   a45=(a22*a44);
   a42=(a42+a45);
-  a45=arg[3][36];
+  a45=arg[2][36];
   a11=(a45/a11);
   a09=(a09*a11);
   a42=(a42+a09);
@@ -1056,7 +1066,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res[1][18]=a09;
   res[1][19]=a29;
   res[1][20]=a00;
-  a00=arg[3][27];
+  a00=arg[2][27];
   a29=(a33*a15);
   a09=(a31*a35);
   a29=(a29+a09);
@@ -1097,7 +1107,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a13=(a34*a25);
   a00=(a00-a13);
   res[1][21]=a00;
-  a00=arg[3][33];
+  a00=arg[2][33];
   a13=(a39*a15);
   a26=(a32*a35);
   a13=(a13+a26);
@@ -1117,7 +1127,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a13=(a40*a25);
   a00=(a00-a13);
   res[1][22]=a00;
-  a13=arg[3][39];
+  a13=arg[2][39];
   a15=(a45*a15);
   a35=(a38*a35);
   a15=(a15+a35);
@@ -1141,7 +1151,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res[1][25]=a18;
   res[1][26]=a27;
   res[1][27]=a00;
-  a00=arg[3][34];
+  a00=arg[2][34];
   a27=(a39*a36);
   a18=(a32*a41);
   a27=(a27+a18);
@@ -1182,7 +1192,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a25=(a40*a46);
   a00=(a00+a25);
   res[1][28]=a00;
-  a00=arg[3][40];
+  a00=arg[2][40];
   a36=(a45*a36);
   a41=(a38*a41);
   a36=(a36+a41);
@@ -1207,7 +1217,7 @@ static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res[1][32]=a44;
   res[1][33]=a13;
   res[1][34]=a00;
-  a00=arg[3][41];
+  a00=arg[2][41];
   a13=(a45*a42);
   a44=(a38*a19);
   a13=(a13+a44);
@@ -1281,10 +1291,10 @@ casadi_real wmr_est_correct_f_default_in(casadi_int i) {
 
 const char* wmr_est_correct_f_name_in(casadi_int i) {
   switch (i) {
-    case 0: return "state";
-    case 1: return "frame";
-    case 2: return "params";
-    case 3: return "pred";
+    case 0: return "frame";
+    case 1: return "params";
+    case 2: return "pred";
+    case 3: return "motion";
     default: return 0;
   }
 }
@@ -1299,18 +1309,18 @@ const char* wmr_est_correct_f_name_out(casadi_int i) {
 
 const casadi_int* wmr_est_correct_f_sparsity_in(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s0;
-    case 1: return casadi_s1;
-    case 2: return casadi_s2;
-    case 3: return casadi_s0;
+    case 0: return casadi_s1;
+    case 1: return casadi_s2;
+    case 2: return casadi_s0;
+    case 3: return casadi_s5;
     default: return 0;
   }
 }
 
 const casadi_int* wmr_est_correct_f_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
-    case 1: return casadi_s6;
+    case 0: return casadi_s6;
+    case 1: return casadi_s7;
     default: return 0;
   }
 }

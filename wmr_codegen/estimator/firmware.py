@@ -52,8 +52,8 @@ class Firmware:
     q_bias: float
     q_slip: float
     step: ca.Function  # (state, frame, params, dt) -> (meas, state_next)
-    predict: ca.Function  # (state, frame, params, dt) -> (pred, meas_pred): step without a fix
-    correct: ca.Function  # (state, frame, params, pred) -> (xi_u, P_u): the fix's update
+    predict: ca.Function  # (state, frame, params, dt) -> (pred, meas_pred, motion): step without a fix
+    correct: ca.Function  # (frame, params, pred, motion) -> (xi_u, P_u): the fix's update
 
     @property
     def n_xi(self) -> int:
@@ -136,28 +136,31 @@ def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool, bandwi
         state_next = ca.vertcat(xi_n, ca.reshape(P_n, n * n, 1), hist_next, phi_next, w_next, q, ca.SX(1))
         return ca.vertcat(xi_n[:3], w_next), state_next
 
+    # The estimate's motion since the fix's time: computed here, in the graph of xi, because SX
+    # simplifies (x + d) - x to d when `then` is xi itself (L = 0), and the cuts must agree.
+    then = hist[3 * (L - 1) : 3 * L] if L > 0 else xi[:3]
+    motion = xi_p[:3] - then
     meas_p, pred = assemble(xi_p, P_p)
-    predict = ca.Function("wmr_est_predict", [s, fr, p, dt], [pred, meas_p], ["state", "frame", "params", "dt"],
-                          ["pred", "meas_pred"])
+    predict = ca.Function("wmr_est_predict", [s, fr, p, dt], [pred, meas_p, motion], ["state", "frame", "params", "dt"],
+                          ["pred", "meas_pred", "motion"])
 
     # -- correct: the delayed fix, brought to now by the estimate's motion since ---------------
-    pr = ca.SX.sym("pred", pred.numel())
+    pr, mo = ca.SX.sym("pred", pred.numel()), ca.SX.sym("motion", 3)
     xi_pr, P_pr = pr[sl["xi"]], ca.reshape(pr[sl["P"]], n, n)
-    xi_u, P_u = _update(fns, kind, heading_fix, L, xi, hist, fix, p, xi_pr, P_pr)
-    correct = ca.Function("wmr_est_correct", [s, fr, p, pr], [xi_u, ca.reshape(P_u, n * n, 1)],
-                          ["state", "frame", "params", "pred"], ["xi_u", "P_u"])
+    xi_u, P_u = _update(fns, kind, heading_fix, fix, mo, p, xi_pr, P_pr)
+    correct = ca.Function("wmr_est_correct", [fr, p, pr, mo], [xi_u, ca.reshape(P_u, n * n, 1)],
+                          ["frame", "params", "pred", "motion"], ["xi_u", "P_u"])
 
     # -- the step: the two, selected by the fix's flag -------------------------------------------
-    xi_u, P_u = _update(fns, kind, heading_fix, L, xi, hist, fix, p, xi_p, P_p)
+    xi_u, P_u = _update(fns, kind, heading_fix, fix, motion, p, xi_p, P_p)
     meas, state_next = assemble(ca.if_else(valid, xi_u, xi_p), ca.if_else(valid, P_u, P_p))
     step = ca.Function("wmr_est_step", [s, fr, p, dt], [meas, state_next], ["state", "frame", "params", "dt"],
                        ["meas", "state_next"])
     return Firmware(kind, L, bool(heading_fix), wb, float(q_bias), float(q_slip), step, predict, correct)
 
 
-def _update(fns, kind, heading_fix, L, xi, hist, fix, p, xi_p, P_p):
-    then = hist[3 * (L - 1) : 3 * L] if L > 0 else xi[:3]
-    z = fix + (xi_p[:3] - then)
+def _update(fns, kind, heading_fix, fix, motion, p, xi_p, P_p):
+    z = fix + motion
     if heading_fix:
         R = ca.diag(ca.vertcat(p[2] ** 2, p[2] ** 2, p[3] ** 2))
         xi_u, P_u, _, _ = fns[f"{kind}_update_pose"](xi_p, P_p, z, R)
