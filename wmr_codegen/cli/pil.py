@@ -28,7 +28,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--opt", choices=("O2", "Os"), default="O2",
                    help="target optimisation: O2 (default: fewer instructions, less stack) or Os (less text)")
     p.add_argument("--sensors", default=None, metavar="ideal|lab|field|FILE",
-                   help="what the firmware measures (default ideal; see 'wmr-codegen simulate --help')")
+                   help="what the firmware measures (default ideal; see 'wmr-codegen simulate --help'); with raw "
+                        "sensors the target runs the estimator firmware (slip-aware EKF) before the controller")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the sensors' draws (default 0)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     return p
@@ -73,5 +74,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"instructions per step: mean {s['instructions_per_step_mean']:.0f}, max {s['instructions_per_step_max']:.0f}; "
           f"stack {s['stack_bytes_measured']} B measured, {s['stack_bytes_static']} B static; "
           f"controller text {s['controller_text_bytes']} B")
+    if s["cut"] == "raw":
+        print(f"estimator firmware on the target: {s['estimator_instructions_per_step_mean']:.0f} instructions per step (mean); "
+              f"trajectory {s['max_abs_position_diff_vs_host_float'] * 1e3:.3g} mm from the host float loop")
     print(f"wrote {args.out / 'pil' / 'summary.json'} and {args.out / 'report.md'}")
     return 0 if s["status"] == "ok" else 1

@@ -89,3 +89,32 @@ class CEstimator:
 
 def load_estimator(c_dir: Path, precision: str, n_state: int, build_dir: Path | None = None) -> CEstimator:
     return CEstimator(compile_estimator(c_dir, precision, build_dir), precision, n_state)
+
+
+class CFirmwarePair:
+    """The exported estimator and controller in one library, behind the port's raw cut (SIL)."""
+
+    def __init__(self, c_dir: Path, precision: str, build_dir: Path | None = None):
+        from importlib import resources
+
+        from wmr_codegen.cfiles import SOURCES
+
+        c_dir = Path(c_dir)
+        adapter = Path(str(resources.files("wmr_codegen").joinpath("templates", "sil_adapter_raw.c")))
+        path = compile_estimator(c_dir, precision, build_dir, extra=(c_dir / "wmr_controller.c", c_dir / SOURCES[precision], adapter))
+        self.lib = ctypes.CDLL(str(path))
+        self.lib.wmr_sil_pair_size.restype = ctypes.c_int
+        self._state = ctypes.create_string_buffer(self.lib.wmr_sil_pair_size())
+        self.lib.wmr_sil_pair_init.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+        self.lib.wmr_sil_pair_init.restype = ctypes.c_int
+
+    def init(self, pose0, params) -> None:
+        pose = (ctypes.c_double * 3)(*map(float, pose0))
+        p = (ctypes.c_double * 4)(*map(float, params))
+        status = self.lib.wmr_sil_pair_init(self._state, pose, p)
+        if status != 0:
+            raise RuntimeError(f"wmr_estimator_init returned {status}")
+
+    def port(self) -> tuple[int, int]:
+        """(address of wmr_sil_raw, address of the pair's state): the firmware behind the port's raw cut."""
+        return ctypes.cast(self.lib.wmr_sil_raw, ctypes.c_void_p).value, ctypes.addressof(self._state)

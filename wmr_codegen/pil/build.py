@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 
 SECTION_FLAGS = ["-ffunction-sections", "-fdata-sections"]
 CONTROLLER_SOURCES = ("wmr_controller.c", "wmr_step_float.c")
+ESTIMATOR_SOURCES = ("wmr_estimator.c", "wmr_est_float.c")
 TARGET_TEMPLATES = ("pil_target.c", "startup_cortex_m4.c", "mps2_an386.ld")
 HEAP_SYMBOLS = re.compile(r"^(malloc|calloc|realloc|free|_malloc_r|_calloc_r|_realloc_r|_free_r|_sbrk|_sbrk_r)$")
 # The kernel's introspection functions are not on the call chain of a step.
@@ -36,7 +37,7 @@ _NOT_ON_STEP_CHAIN = re.compile(
 @dataclass
 class TargetImage:
     elf: Path
-    controller_linked_text: int  # code and constants of the controller kept in the linked image
+    controller_linked_text: int  # code and constants of the controller (and estimator, raw) kept in the linked image
     controller_sizes: dict[str, int]  # text, data, bss of the controller objects
     image_sizes: dict[str, int]  # text, data, bss of the whole linked image
     stack_frames: dict[str, int]  # -fstack-usage of every controller function
@@ -95,29 +96,46 @@ def linked_bytes(map_text: str, objects: list[str]) -> int:
     return sum(int(m.group(2), 16) for m in _MAP_SECTION_RE.finditer(map_text[start:]) if Path(m.group(3)).name in names)
 
 
-def build_target(c_dir: Path, work: Path, opt: str = "-O2") -> TargetImage:
-    """Compile and link the PIL image from the export in c_dir; returns its figures."""
+def static_estimator_stack_bytes(frames: dict[str, int]) -> int:
+    """The estimator step's chain: API + the deeper of its two kernels (predict, correct) + a leaf helper."""
+    kernels = max(frames.get("wmr_est_predict_f", 0) + frames.get("wmr_est_float_f0", 0),
+                  frames.get("wmr_est_correct_f", 0) + frames.get("wmr_est_float_f1", 0))
+    helpers = [v for k, v in frames.items() if k.startswith("wmr_est_float_") and k not in ("wmr_est_float_f0", "wmr_est_float_f1")
+               and not _NOT_ON_STEP_CHAIN.search(k)]
+    return frames.get("wmr_estimator_step", 0) + kernels + max(helpers, default=0)
+
+
+def build_target(c_dir: Path, work: Path, opt: str = "-O2", raw: bool = False) -> TargetImage:
+    """Compile and link the PIL image from the export in c_dir; returns its figures.
+
+    raw: with the estimator firmware (c_dir holds its export too); the controller's figures
+    then count the estimator's objects as well, and the static stack is the deeper of the two
+    steps' chains (they run one after the other).
+    """
     work.mkdir(parents=True, exist_ok=True)
     for name in TARGET_TEMPLATES:
         (work / name).write_text(template_text(name))
-    cflags = [*STRICT_FLAGS, *FLOAT_FLAGS, *ARM_FLAGS, *SECTION_FLAGS, "-fstack-usage", opt, f"-I{c_dir}"]
+    cflags = [*STRICT_FLAGS, *FLOAT_FLAGS, *ARM_FLAGS, *SECTION_FLAGS, "-fstack-usage", opt, f"-I{c_dir}",
+              *(["-DWMR_PIL_RAW"] if raw else [])]
+    ours = (*CONTROLLER_SOURCES, *(ESTIMATOR_SOURCES if raw else ()))
     objects = []
-    for src in (*(c_dir / s for s in CONTROLLER_SOURCES), work / "pil_target.c", work / "startup_cortex_m4.c"):
+    for src in (*(c_dir / s for s in ours), work / "pil_target.c", work / "startup_cortex_m4.c"):
         obj = work / (src.stem + ".o")
         _run(["arm-none-eabi-gcc", *cflags, "-c", str(src), "-o", str(obj)], work)
         objects.append(obj)
     elf = work / "wmr_pil.elf"
     _run(["arm-none-eabi-gcc", *ARM_FLAGS, "-nostartfiles", "--specs=nano.specs", "-T", str(work / "mps2_an386.ld"),
           "-Wl,--gc-sections", f"-Wl,-Map={work / 'wmr_pil.map'}", "-o", str(elf), *map(str, objects), "-lm", "-lc", "-lgcc"], work)
-    ctl_objs = [str(o) for o in objects[: len(CONTROLLER_SOURCES)]]
+    ctl_objs = [str(o) for o in objects[: len(ours)]]
     controller_sizes = _sizes(_run(["arm-none-eabi-size", "-t", *ctl_objs], work), r"\(TOTALS\)")
     image_sizes = _sizes(_run(["arm-none-eabi-size", str(elf)], work), re.escape(str(elf)))
     frames: dict[str, int] = {}
-    for src in CONTROLLER_SOURCES:
+    for src in ours:
         for line in (work / (Path(src).stem + ".su")).read_text().splitlines():
             where, size, _kind = line.split("\t")
             frames[where.rsplit(":", 1)[-1]] = int(size)
     symbols = _run(["arm-none-eabi-nm", str(elf)], work).split()
     heap = sorted({s for s in symbols if HEAP_SYMBOLS.match(s)})
     linked = linked_bytes((work / "wmr_pil.map").read_text(), ctl_objs)
-    return TargetImage(elf, linked, controller_sizes, image_sizes, frames, static_stack_bytes(frames), heap)
+    static = max(static_stack_bytes(frames), static_estimator_stack_bytes(frames)) if raw else static_stack_bytes(frames)
+    return TargetImage(elf, linked, controller_sizes, image_sizes, frames, static, heap)

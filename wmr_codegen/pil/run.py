@@ -4,7 +4,10 @@ The plant runs on the host (the sampled runner's RK4 step), the controller runs 
 mps2-an386, and the two exchange binary frames every sample (templates/pil_target.c). The
 same closed loop then runs with the host float build (SIL) and with CasADi in double, and
 the three are compared: torques, trajectories, and the target's instruction count, stack
-and code size.
+and code size. With raw sensors the loop is cut at the raw frame (controller_port(cut="raw")):
+the host sends encoders, gyro and fix, the target runs the estimator firmware's C
+(estimator.cexport) and then the controller, and the host SIL reference runs the same two
+in float on the host.
 """
 from __future__ import annotations
 
@@ -32,6 +35,9 @@ if TYPE_CHECKING:
 # The goals of the PIL issue, checked and reported (not enforced) in the summary.
 GOALS = {"max_rel_diff_vs_host_float": 1e-4, "instructions_per_step_mean": 2500,
          "controller_text_bytes": 8192, "stack_bytes_measured": 512}
+# With raw sensors, estimator and controller together (issue 14, item 6).
+GOALS_RAW = {"instructions_per_step_mean": 8000, "controller_text_bytes": 24576, "stack_bytes_measured": 1024,
+             "max_abs_position_diff_vs_host_float": 1e-3}
 
 
 def rel_diff(a: np.ndarray, b: np.ndarray) -> float:
@@ -62,6 +68,22 @@ def host_float_replay(controller: Controller, c_dir: Path, res: SimResult, targe
     return out
 
 
+def host_float_estimator_replay(c_dir: Path, target: PilTarget, suite, rate: float, pose0, n_state: int) -> np.ndarray:
+    """The host float estimator (estimator.cbuild) on exactly the frames the target saw: meas (5 x n)."""
+    from wmr_codegen.estimator.cbuild import load_estimator
+    from wmr_codegen.sensors.stage import firmware_param_values
+
+    est = load_estimator(c_dir, "float", n_state)
+    if est.init(pose0, firmware_param_values(suite, rate)) != 0:
+        raise RuntimeError("wmr_estimator_init refused the suite's figures")
+    out = np.empty((5, len(target.frames)))
+    for k, f in enumerate(target.frames):
+        status, out[:, k] = est.step(f, 1.0 / rate)
+        if status != 0:
+            raise RuntimeError(f"wmr_estimator_step returned {status} on the host at sample {k}")
+    return out
+
+
 def casadi_replay(controller: Controller, res: SimResult, target: PilTarget, dt: float) -> np.ndarray:
     """CasADi's double step on exactly what the target saw: its inputs and its memory before each step."""
     n = res.t.size
@@ -73,24 +95,45 @@ def casadi_replay(controller: Controller, res: SimResult, target: PilTarget, dt:
 
 def pil_closed_loop(model: Model, controller: Controller, scenario: Scenario, tmp: Path, rate: float = 1000.0,
                     say: Callable[[str], None] = lambda msg: None, opt: str = "-O2", sensors=None, seed: int = 0,
-                    ) -> tuple[SimResult, PilTarget, TargetImage, Path]:
-    """Export, cross-compile and run the closed loop on the target; (result, target, image, c_dir)."""
+                    firmware: str = "ekf") -> tuple[SimResult, PilTarget, TargetImage, Path]:
+    """Export, cross-compile and run the closed loop on the target; (result, target, image, c_dir).
+
+    With raw sensors the target runs the estimator firmware (`firmware`: "ekf" or "cv") too.
+    """
     from wmr_codegen.controller.core import N_DIAG
     from wmr_codegen.sim.runner import simulate_sil
 
     require_tools()
+    raw = sensors is not None and not sensors.ideal
     c_dir = export_c(model, controller, tmp)
-    say("cross-compiling the float32 controller and the target program")
-    image = build_target(c_dir, tmp / "build", opt=opt)
+    if raw:
+        export_firmware(model, sensors, rate, firmware, tmp)
+    say(f"cross-compiling the float32 {'estimator, ' if raw else ''}controller and the target program")
+    image = build_target(c_dir, tmp / "build", opt=opt, raw=raw)
     say(f"closed loop on the emulated Cortex-M4F, {scenario.duration:g} s")
-    target = PilTarget(image.elf, tmp / "run", controller.n_mem, N_DIAG)
+    target = PilTarget(image.elf, tmp / "run", controller.n_mem, N_DIAG, raw=raw)
     t0 = time.perf_counter()
     try:
-        pil = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate, stepper=target, sensors=sensors, seed=seed)
+        if raw:
+            from wmr_codegen.sensors.stage import firmware_param_values
+
+            target.init_estimator(scenario.initial_pose, firmware_param_values(sensors, rate))
+        pil = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate, stepper=target, sensors=sensors, seed=seed,
+                           firmware=firmware, cut="raw" if raw else "meas")
     finally:
         target.exit_status = target.close()
     pil.mode, pil.wall_s = "pil-cortex-m4f", time.perf_counter() - t0
     return pil, target, image, c_dir
+
+
+def export_firmware(model: Model, suite, rate: float, firmware: str, dest: Path) -> Path:
+    """The C of the estimator firmware for this suite and rate, under dest/c beside the controller's."""
+    from wmr_codegen.estimator.cexport import export_c as export_estimator
+    from wmr_codegen.estimator.firmware import build_firmware
+    from wmr_codegen.estimator.functions import load_functions
+
+    fw = build_firmware(load_functions(model.source).functions, firmware, suite.latency_samples(rate), suite.fix_heading_sigma > 0)
+    return export_estimator(fw, model.params, dest)
 
 
 def measure_on_target(model: Model, controller: Controller, scenario: Scenario) -> dict:
@@ -114,15 +157,23 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
     from wmr_codegen.sim.runner import simulate_sil
 
     suite = IDEAL if sensors is None else sensors
+    raw = not suite.ideal
     say = progress or (lambda msg: None)
     dt = 1.0 / rate
     with tempfile.TemporaryDirectory(prefix="wmr-pil-") as tmp_name:
         pil, target, image, c_dir = pil_closed_loop(model, controller, scenario, Path(tmp_name), rate, say, opt, suite, seed)
         exit_status = target.exit_status
         say("host float SIL and CasADi double, same closed loop")
-        host = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate, sensors=suite, seed=seed)
+        host = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate, sensors=suite, seed=seed,
+                            cut="raw" if raw else "meas")
         dbl = run_one(model, controller, scenario, RunInputs(seed=seed), rate=rate, sensors=suite).result
         tau_host_same = host_float_replay(controller, c_dir, pil, target, dt)
+        if raw:
+            from wmr_codegen.estimator.firmware import state_size
+
+            n_state = state_size("ekf", suite.latency_samples(rate))
+            meas_host_same = host_float_estimator_replay(c_dir, target, suite, rate, scenario.initial_pose, n_state)
+            meas_target = np.array(target.inputs)[:, :5].T
     tau_casadi = casadi_replay(controller, pil, target, dt)
     n = min(pil.t.size, host.t.size, dbl.t.size)
     instr = target.instructions()[: pil.t.size]
@@ -131,6 +182,8 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
         "scenario": scenario.name,
         "law": controller.config.law,
         "sensors": suite.name,
+        "estimator": "ekf" if raw else "none",
+        "cut": "raw" if raw else "meas",
         "duration_s": scenario.duration,
         "rate_hz": rate,
         "steps": int(pil.t.size),
@@ -146,14 +199,22 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
         "max_abs_diff_vs_host_float_same_inputs": float(np.max(np.abs(pil.tau - tau_host_same))) if n else 0.0,
         "max_rel_diff_vs_host_float_same_inputs": rel_diff(pil.tau, tau_host_same),
         "max_abs_diff_vs_casadi": float(np.max(np.abs(pil.tau - tau_casadi))) if n else 0.0,
+        "max_abs_meas_position_diff_vs_host_float_same_frames":
+            float(np.max(np.abs(meas_target[:2] - meas_host_same[:2]))) if raw and n else 0.0,
+        "max_abs_meas_heading_diff_vs_host_float_same_frames":
+            float(np.max(np.abs(meas_target[2] - meas_host_same[2]))) if raw and n else 0.0,
         "max_rel_diff_vs_casadi": rel_diff(pil.tau, tau_casadi),
         "max_abs_state_diff_vs_host_float": float(np.max(np.abs(pil.x[:, :n] - host.x[:, :n]))) if n else 0.0,
+        "max_abs_position_diff_vs_host_float": float(np.max(np.abs(pil.x[:2, :n] - host.x[:2, :n]))) if n else 0.0,
+        "max_abs_position_diff_vs_casadi": float(np.max(np.abs(pil.x[:2, :n] - dbl.x[:2, :n]))) if n else 0.0,
         "max_abs_state_diff_vs_casadi": float(np.max(np.abs(pil.x[:, :n] - dbl.x[:, :n]))) if n else 0.0,
         "max_abs_tau_diff_closed_loop_vs_casadi": float(np.max(np.abs(pil.tau[:, :n] - dbl.tau[:, :n]))) if n else 0.0,
         "instructions_per_step_mean": float(np.mean(instr)),
         "instructions_per_step_median": float(np.median(instr)),
         "instructions_per_step_max": float(np.max(instr)),
         "instructions_per_step_min": float(np.min(instr)),
+        "estimator_instructions_per_step_mean": float(np.mean(target.estimator_instructions())) if raw else 0.0,
+        "estimator_instructions_per_step_max": float(np.max(target.estimator_instructions())) if raw else 0.0,
         "instructions_per_systick_tick": target.instructions_per_tick,
         "timing_overhead_instructions": target.overhead_instructions,
         "stack_bytes_measured": int(max(target.stack)),
@@ -167,7 +228,7 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
         "heap_symbols_in_image": image.heap_symbols,
         "pil_wall_s": pil.wall_s,
     }
-    summary["goals"] = {k: {"goal": g, "measured": summary[k], "met": summary[k] <= g} for k, g in GOALS.items()}
+    summary["goals"] = {k: {"goal": g, "measured": summary[k], "met": summary[k] <= g} for k, g in (GOALS_RAW if raw else GOALS).items()}
     summary["goals"]["no_heap_in_image"] = {"goal": [], "measured": image.heap_symbols, "met": not image.heap_symbols}
 
     def fill(d: Path) -> None:
@@ -188,12 +249,20 @@ def report_markdown(s: dict) -> str:
     g = s["goals"]
 
     def mark(key: str) -> str:
-        return "met" if g[key]["met"] else "**not met**"
+        if key not in g:
+            return "no goal"
+        return ("met" if g[key]["met"] else "**not met**")
+
+    def goal(key: str, unit: str = "") -> str:
+        return f"<= {g[key]['goal']:g}{unit}: {mark(key)}" if key in g else ""
+
+    raw = s.get("cut") == "raw"
+    what = "estimator firmware and controller" if raw else "controller"
 
     return f"""# Processor in the loop: {s['scenario']}, law '{s['law']}'
 
 {s['steps']} samples at {s['rate_hz']:g} Hz ({s['duration_s']:g} s). The plant runs on the host; the float32
-controller runs on {s['target']} ({s['qemu']}), one binary frame each way per sample.
+{what} run on {s['target']} ({s['qemu']}), one binary frame each way per sample.
 
 Relative differences are normwise: max over samples of |tau_a - tau_b|_inf / max(1 N m, |tau_b|_inf).
 
@@ -202,15 +271,18 @@ Relative differences are normwise: max over samples of |tau_a - tau_b|_inf / max
 | target torque vs host float SIL (closed loop) | {s['max_abs_diff_vs_host_float']:.3g} N m | {s['max_rel_diff_vs_host_float']:.3g} (wheel by wheel: {s['max_rel_diff_vs_host_float_elementwise']:.3g}) |
 | target torque vs host float build (same inputs and memory) | {s['max_abs_diff_vs_host_float_same_inputs']:.3g} N m | {s['max_rel_diff_vs_host_float_same_inputs']:.3g} |
 | target torque vs CasADi double step (same inputs and memory) | {s['max_abs_diff_vs_casadi']:.3g} N m | {s['max_rel_diff_vs_casadi']:.3g} |
+| target estimate vs host float estimator (same raw frames): position, heading | {s['max_abs_meas_position_diff_vs_host_float_same_frames']:.3g} m, {s['max_abs_meas_heading_diff_vs_host_float_same_frames']:.3g} rad | |
 | trajectory vs host float SIL | {s['max_abs_state_diff_vs_host_float']:.3g} | |
 | trajectory vs CasADi double closed loop | {s['max_abs_state_diff_vs_casadi']:.3g} | |
 
 | target figure | value | goal |
 | --- | --- | --- |
-| instructions per step, mean / median / max | {s['instructions_per_step_mean']:.0f} / {s['instructions_per_step_median']:.0f} / {s['instructions_per_step_max']:.0f} | mean <= 2500: {mark('instructions_per_step_mean')} |
-| stack, measured by painting (incl. libm) | {s['stack_bytes_measured']} B | <= 512 B: {mark('stack_bytes_measured')} |
+| instructions per step, mean / median / max | {s['instructions_per_step_mean']:.0f} / {s['instructions_per_step_median']:.0f} / {s['instructions_per_step_max']:.0f} | mean {goal('instructions_per_step_mean')} |
+| of which the estimator, mean / max | {s['estimator_instructions_per_step_mean']:.0f} / {s['estimator_instructions_per_step_max']:.0f} | |
+| trajectory vs host float SIL, position | {s['max_abs_position_diff_vs_host_float']:.3g} m | {goal('max_abs_position_diff_vs_host_float', ' m')} |
+| stack, measured by painting (incl. libm) | {s['stack_bytes_measured']} B | {goal('stack_bytes_measured', ' B')} |
 | stack, static chain from -fstack-usage (libm excluded) | {s['stack_bytes_static']} B | |
-| controller code and constants kept in the linked image (--gc-sections) | {s['controller_text_bytes']} B | <= 8192 B: {mark('controller_text_bytes')} |
+| {what}: code and constants kept in the linked image (--gc-sections) | {s['controller_text_bytes']} B | {goal('controller_text_bytes', ' B')} |
 | controller objects text / data / bss (incl. CasADi's unused introspection functions) | {s['controller_object_text_bytes']} / {s['controller_data_bytes']} / {s['controller_bss_bytes']} B | |
 | controller state struct (caller-owned) | {s['controller_state_bytes']} B | |
 | whole image text (with libm) | {s['image_text_bytes']} B | |

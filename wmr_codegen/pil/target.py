@@ -17,7 +17,8 @@ import numpy as np
 
 MAGIC = 0x50524D57
 VERSION = 1
-STEP, STOP = 1, 2
+VERSION_RAW = 2  # the target runs the estimator firmware too (pil_target.c built with -DWMR_PIL_RAW)
+STEP, STOP, INIT = 1, 2, 3
 QEMU_ARGS = ["-machine", "mps2-an386", "-cpu", "cortex-m4", "-icount", "shift=0",
              "-semihosting-config", "enable=on,target=native",
              "-display", "none", "-serial", "null", "-monitor", "none", "-nodefaults"]
@@ -28,10 +29,15 @@ class TargetError(RuntimeError):
 
 
 class PilTarget:
-    """One QEMU process running the controller; step() is one sample, as CController.step."""
+    """One QEMU process running the controller; step() is one sample, as CController.step.
 
-    def __init__(self, elf: Path, work: Path, n_mem: int, n_diag: int, timeout_s: float = 30.0):
-        self.work, self.n_mem, self.n_diag, self.timeout_s = Path(work), n_mem, n_diag, timeout_s
+    raw: the target runs the estimator and the controller; step() takes the raw sensor frame
+    (estimator.firmware.FRAME) and returns (tau, diag, meas); init_estimator() first.
+    """
+
+    def __init__(self, elf: Path, work: Path, n_mem: int, n_diag: int, timeout_s: float = 30.0, raw: bool = False):
+        self.work, self.n_mem, self.n_diag, self.timeout_s, self.raw = Path(work), n_mem, n_diag, timeout_s, raw
+        self._request = struct.Struct("<I12f" if raw else "<I10f")
         self.work.mkdir(parents=True, exist_ok=True)
         for name in ("to_target.fifo", "from_target.fifo"):
             path = self.work / name
@@ -43,11 +49,13 @@ class PilTarget:
         self._log = open(self.work / "qemu.log", "wb")
         self.proc = subprocess.Popen(["qemu-system-arm", *QEMU_ARGS, "-kernel", str(elf)], cwd=self.work,
                                      stdin=subprocess.DEVNULL, stdout=self._log, stderr=subprocess.STDOUT)
-        self._reply = struct.Struct(f"<iII{2 + n_diag + n_mem}f")
+        self._reply = struct.Struct(f"<iIII{2 + n_diag + n_mem + 5}f" if raw else f"<iII{2 + n_diag + n_mem}f")
         self.ticks: list[int] = []
+        self.est_ticks: list[int] = []
         self.stack: list[int] = []
         self.mem_before: list[np.ndarray] = []
-        self.inputs: list[np.ndarray] = []  # [meas (5), ref (4)] of each step: what the target saw
+        self.inputs: list[np.ndarray] = []  # [meas (5), ref (4)] of each step: what the target's controller saw
+        self.frames: list[np.ndarray] = []  # the raw frames sent (raw only)
         try:
             self._hello()
         except BaseException:
@@ -76,7 +84,7 @@ class PilTarget:
     def _hello(self) -> None:
         head = struct.unpack("<9I", self._read(36))
         magic, version, real_size, n_mem, n_diag, state_bytes, cal_iters, cal_ticks, overhead = head
-        if magic != MAGIC or version != VERSION:
+        if magic != MAGIC or version != (VERSION_RAW if self.raw else VERSION):
             raise TargetError(f"bad hello frame from the target: magic {magic:#x}, version {version}")
         if (real_size, n_mem, n_diag) != (4, self.n_mem, self.n_diag):
             raise TargetError(f"target has sizeof(wmr_real) {real_size}, {n_mem} memory, {n_diag} diagnostics; "
@@ -92,25 +100,39 @@ class PilTarget:
         """The controller memory before the next step, as the target holds it."""
         return self._mem.copy()
 
-    def step(self, meas, ref, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        os.write(self._to, struct.pack("<I10f", STEP, *map(float, meas), *map(float, ref), float(dt)))
+    def init_estimator(self, pose0, params) -> None:
+        """wmr_estimator_init on the target (raw only): the initial pose and wmr_est_params."""
+        os.write(self._to, self._request.pack(INIT, *map(float, pose0), *map(float, params), *([0.0] * (self._request.size // 4 - 8))))
+        status = self._reply.unpack(self._read(self._reply.size))[0]
+        if status != 0:
+            raise RuntimeError(f"wmr_estimator_init returned {status} on the target")
+
+    def step(self, meas, ref, dt: float) -> tuple[np.ndarray, ...]:
+        """One sample: meas (or the raw frame) and ref in; (tau, diag), with raw (tau, diag, meas)."""
+        os.write(self._to, self._request.pack(STEP, *map(float, meas), *map(float, ref), float(dt)))
         fields = self._reply.unpack(self._read(self._reply.size))
         status, ticks, stack = fields[:3]
         if status != 0:
-            raise RuntimeError(f"wmr_controller_step returned {status} on the target")
-        vals = np.array(fields[3:], dtype=float)
+            raise RuntimeError(f"wmr_{'estimator' if self.raw else 'controller'}_step returned {status} on the target")
+        head = 4 if self.raw else 3
+        vals = np.array(fields[head:], dtype=float)
         self.mem_before.append(self._mem)
-        self.inputs.append(np.r_[np.asarray(meas, float), np.asarray(ref, float)])
+        seen = vals[2 + self.n_diag + self.n_mem :] if self.raw else np.asarray(meas, float)
+        self.inputs.append(np.r_[seen, np.asarray(ref, float)])
         self.ticks.append(ticks)
         self.stack.append(stack)
-        self._mem = vals[2 + self.n_diag :]
+        self._mem = vals[2 + self.n_diag : 2 + self.n_diag + self.n_mem]
+        if self.raw:
+            self.est_ticks.append(fields[3])
+            self.frames.append(np.asarray(meas, float))
+            return vals[:2], vals[2 : 2 + self.n_diag], seen
         return vals[:2], vals[2 : 2 + self.n_diag]
 
     def close(self) -> int | None:
         """Tell the target to stop and wait for QEMU; returns its exit status."""
         if self.proc.poll() is None:
             try:
-                os.write(self._to, struct.pack("<I10f", STOP, *([0.0] * 10)))
+                os.write(self._to, self._request.pack(STOP, *([0.0] * (self._request.size // 4 - 1))))
                 self.proc.wait(timeout=10)
             except (OSError, subprocess.TimeoutExpired):
                 self.proc.kill()
@@ -126,3 +148,7 @@ class PilTarget:
     def instructions(self) -> np.ndarray:
         """Instructions of each step: SysTick ticks times the calibrated ratio, minus the timing overhead."""
         return np.array(self.ticks, dtype=float) * self.instructions_per_tick - self.overhead_instructions
+
+    def estimator_instructions(self) -> np.ndarray:
+        """The estimator's share of each step (raw only)."""
+        return np.array(self.est_ticks, dtype=float) * self.instructions_per_tick - self.overhead_instructions

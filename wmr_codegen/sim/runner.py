@@ -78,12 +78,16 @@ def simulate_sil(
     sensors=None,
     seed: int = 0,
     firmware: str = "ekf",
+    cut: str = "meas",
 ) -> SimResult:
     """Software in the loop: the loop definition's stages, compiled, with the C controller behind their port.
 
     `stepper`, when given, replaces the library compiled from c_dir: any object with
     mem() and step(meas, ref, dt) -> (tau, diag), such as the PIL target (wmr_codegen.pil).
     sensors: a sensors.suite.SensorSuite (default ideal); seed: of its draws.
+    cut "raw" (raw sensors, firmware "ekf" or "cv"): the stages stop at the raw frame and the
+    C estimator exported into c_dir (estimator.cexport) runs before the C controller (or the
+    stepper runs both, as the PIL target does).
     """
     from wmr_codegen.cbuild import find_compiler, load_controller
     from wmr_codegen.sim.loop.executors import key_inputs
@@ -93,23 +97,35 @@ def simulate_sil(
     from wmr_codegen.sim.compiled import ClosedLoop, RunInputs, _neutral
 
     suite = IDEAL if sensors is None else sensors
-    lib = stepper if stepper is not None else load_controller(c_dir, precision, controller.n_mem, N_DIAG)
+    if cut == "raw" and (suite.ideal or firmware not in ("ekf", "cv")):
+        raise ValueError("the raw cut needs raw sensors and an EKF firmware ('ekf' or 'cv')")
+    if stepper is not None:
+        lib = stepper
+    elif cut == "raw":
+        from wmr_codegen.estimator.cbuild import CFirmwarePair
+
+        lib = CFirmwarePair(c_dir, precision)
+        lib.init(scenario.initial_pose, stage.firmware_param_values(suite, rate))
+    else:
+        lib = load_controller(c_dir, precision, controller.n_mem, N_DIAG)
     neutral = _neutral(scenario)
     loop = ClosedLoop(model, controller, neutral, rate=rate, substeps=substeps, backend="sx", sensors=suite, firmware=firmware)
     cc = find_compiler()
     # The scalar build's vector math (sim.compiled), so that the stages compute what the compiled loop does.
     inputs = key_inputs(model, controller.config, neutral, rate, substeps, 1, "native", cc, loop.vmath, sensors=suite,
                         vmath_width=min(loop.lanes, 4), firmware=loop.firmware)
-    stages = port_library(inputs, cc, lambda: loop.definition, scenario.name)
+    stages = port_library(inputs, cc, lambda: loop.definition, scenario.name, cut)
     run = RunInputs(tau_max=scenario.tau_max, tau_dist=scenario.tau_dist, seed=seed)
     draws = None if suite.ideal else np.random.default_rng(seed).standard_normal((loop.n, loop.layout.n_noise))
     t0 = time.perf_counter()
-    Y = stages.run(loop.theta(run), np.asarray(scenario.initial_state(), float),
-                   stage.initial_state(suite, rate, scenario.initial_pose, loop.firmware), loop.n, loop.dt, lib, draws,
+    sens0 = (stage.sensor_initial_state(suite, rate, scenario.initial_pose) if cut == "raw" else
+             stage.initial_state(suite, rate, scenario.initial_pose, loop.firmware))
+    Y = stages.run(loop.theta(run), np.asarray(scenario.initial_state(), float), sens0, loop.n, loop.dt, lib, draws,
                    progress=progress)
     wall = time.perf_counter() - t0
     return _sampled_result(Y, loop.times[: Y.shape[1]], controller, wall, f"sil-{precision}",
-                           {"rate": rate, "substeps": substeps, "controller_impl": "c" if precision == "double" else "c-float"})
+                           {"rate": rate, "substeps": substeps, "controller_impl": "c" if precision == "double" else "c-float",
+                            **({"cut": cut} if cut != "meas" else {})})
 
 
 def integrator_options(name: str, chunk: float, max_steps: int) -> dict:

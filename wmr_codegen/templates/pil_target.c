@@ -11,6 +11,16 @@
  *   request:       u32 command (1 step, 2 stop), f32 meas[5], f32 ref[4], f32 dt
  *   reply:         i32 status, u32 SysTick ticks of the step, u32 stack bytes used by the
  *                  step, f32 tau[2], f32 diag[WMR_DIAG_SIZE], f32 mem[WMR_MEM_SIZE] (after)
+ * Built with -DWMR_PIL_RAW (version 2), the target runs the estimator firmware too
+ * (wmr_estimator.h): the host sends the raw sensor frame, the target runs the estimator's
+ * step and then the controller's on its measurement, and the sizeof(wmr_controller_state)
+ * field of the hello frame holds both states' sizes:
+ *   request:       u32 command (1 step, 2 stop, 3 init), f32 frame[7] (enc_R, enc_L, gyro,
+ *                  fix_x, fix_y, fix_theta, fix_valid), f32 ref[4], f32 dt; for init, f32
+ *                  pose0[3] and f32 params[4] (wmr_est_params) in place of the frame
+ *   reply:         i32 status, u32 ticks of both steps, u32 stack bytes, u32 ticks of the
+ *                  estimator's step, f32 tau[2], f32 diag[WMR_DIAG_SIZE], f32 mem[WMR_MEM_SIZE],
+ *                  f32 meas[5] (what the controller saw)
  *
  * Instructions are counted with SysTick on the processor clock: under -icount shift=0 QEMU
  * retires one instruction per virtual nanosecond and SysTick ticks at 25 MHz, so one tick
@@ -22,6 +32,9 @@
 #include <string.h>
 
 #include "wmr_controller.h"
+#ifdef WMR_PIL_RAW
+#include "wmr_estimator.h"
+#endif
 
 #ifndef WMR_USE_FLOAT
 #error "the PIL target runs the float32 controller: build with -DWMR_USE_FLOAT"
@@ -31,18 +44,27 @@
 #define SYST_RVR (*(volatile uint32_t*)0xE000E014u)
 #define SYST_CVR (*(volatile uint32_t*)0xE000E018u)
 #define WMR_MAGIC 0x50524D57u /* "WMRP" */
-#define WMR_VERSION 1u
 #define WMR_CAL_ITERS 100000u
 #define WMR_OVERHEAD_REPS 1000u
 #define WMR_PAINT_BYTES 4096u
 #define WMR_PAINT 0xA5C3E10Fu
+#ifdef WMR_PIL_RAW
+#define WMR_VERSION 2u
+#define WMR_REQ_SIZE (4 * 13)
+#define WMR_REPLY_SIZE (4 * (4 + 2 + WMR_DIAG_SIZE + WMR_MEM_SIZE + 5))
+#else
+#define WMR_VERSION 1u
 #define WMR_REQ_SIZE (4 * 11)
 #define WMR_REPLY_SIZE (4 * (3 + 2 + WMR_DIAG_SIZE + WMR_MEM_SIZE))
+#endif
 #define WMR_HELLO_SIZE (4 * 9 + 64 + 4 * WMR_MEM_SIZE)
 
 void wmr_pil_exit(int code);
 
 static wmr_controller_state ctl; /* caller-owned controller memory, in .bss */
+#ifdef WMR_PIL_RAW
+static wmr_estimator_state est; /* caller-owned estimator memory, in .bss */
+#endif
 static unsigned char frame[WMR_HELLO_SIZE > WMR_REPLY_SIZE ? WMR_HELLO_SIZE : WMR_REPLY_SIZE];
 
 static int semihost(int op, void* arg) {
@@ -136,8 +158,41 @@ static uint32_t timing_overhead(void) {
     return total;
 }
 
+#ifdef WMR_PIL_RAW
+/* One timed, stack-measured sample: the estimator's step, then the controller's. noinline: its
+ * own frame is above the painted area. */
+__attribute__((noinline)) static int measured_raw_step(const wmr_est_frame* f, const wmr_ref* r, wmr_real dt, wmr_real* tau,
+                                                       wmr_real* diag, wmr_meas* m, uint32_t* ticks, uint32_t* est_ticks,
+                                                       uint32_t* stack) {
+    volatile uint32_t* const top = (volatile uint32_t*)(uintptr_t)read_sp();
+    volatile uint32_t* const bottom = top - WMR_PAINT_BYTES / 4;
+    volatile uint32_t* p;
+    uint32_t t0, t1, t2;
+    int status;
+    for (p = bottom; p < top; ++p) {
+        *p = WMR_PAINT;
+    }
+    t0 = SYST_CVR;
+    status = wmr_estimator_step(&est, f, dt, m);
+    t1 = SYST_CVR;
+    if (status == 0) {
+        status = wmr_controller_step_diag(&ctl, m, r, dt, tau, diag);
+    } else {
+        tau[0] = (wmr_real)WMR_SAFE_TAU;
+        tau[1] = (wmr_real)WMR_SAFE_TAU;
+    }
+    t2 = SYST_CVR;
+    for (p = bottom; p < top && *p == WMR_PAINT; ++p) {
+    }
+    *ticks = (t0 - t2) & 0xFFFFFFu;
+    *est_ticks = (t0 - t1) & 0xFFFFFFu;
+    *stack = (uint32_t)((uintptr_t)top - (uintptr_t)p);
+    return status;
+}
+#endif
+
 /* One timed, stack-measured step. noinline: its own frame is above the painted area. */
-__attribute__((noinline)) static int measured_step(const wmr_meas* m, const wmr_ref* r, wmr_real dt, wmr_real* tau,
+__attribute__((unused, noinline)) static int measured_step(const wmr_meas* m, const wmr_ref* r, wmr_real dt, wmr_real* tau,
                                                    wmr_real* diag, uint32_t* ticks, uint32_t* stack) {
     volatile uint32_t* const top = (volatile uint32_t*)(uintptr_t)read_sp();
     volatile uint32_t* const bottom = top - WMR_PAINT_BYTES / 4;
@@ -180,7 +235,11 @@ int main(void) {
     p = put_u32(p, (uint32_t)sizeof(wmr_real));
     p = put_u32(p, WMR_MEM_SIZE);
     p = put_u32(p, WMR_DIAG_SIZE);
+#ifdef WMR_PIL_RAW
+    p = put_u32(p, (uint32_t)(sizeof(wmr_controller_state) + sizeof(wmr_estimator_state)));
+#else
     p = put_u32(p, (uint32_t)sizeof(wmr_controller_state));
+#endif
     p = put_u32(p, WMR_CAL_ITERS);
     p = put_u32(p, cal);
     p = put_u32(p, timing_overhead());
@@ -199,6 +258,53 @@ int main(void) {
         int status;
         read_all(in, req, WMR_REQ_SIZE);
         memcpy(&cmd, req, 4);
+#ifdef WMR_PIL_RAW
+        if (cmd == 3u) {
+            wmr_real pose[3];
+            wmr_est_params ep;
+            for (i = 0; i < 3; ++i) {
+                pose[i] = get_f32(req + 4 + 4 * i);
+            }
+            ep.encoder_sigma = get_f32(req + 16);
+            ep.gyro_density = get_f32(req + 20);
+            ep.fix_position_sigma = get_f32(req + 24);
+            ep.fix_heading_sigma = get_f32(req + 28);
+            memset(frame, 0, WMR_REPLY_SIZE);
+            p = put_u32(frame, (uint32_t)wmr_estimator_init(&est, pose, &ep));
+            write_all(out, frame, WMR_REPLY_SIZE);
+            continue;
+        }
+        if (cmd == 1u) {
+            wmr_est_frame f;
+            uint32_t est_ticks;
+            f.enc_R = get_f32(req + 4); f.enc_L = get_f32(req + 8); f.gyro = get_f32(req + 12);
+            f.fix_x = get_f32(req + 16); f.fix_y = get_f32(req + 20); f.fix_theta = get_f32(req + 24);
+            f.fix_valid = get_f32(req + 28) != 0.0f;
+            r.x_D = get_f32(req + 32); r.y_D = get_f32(req + 36);
+            r.xdot_D = get_f32(req + 40); r.ydot_D = get_f32(req + 44);
+            dt = get_f32(req + 48);
+            memset(&m, 0, sizeof m);
+            memset(diag, 0, sizeof diag);
+            status = measured_raw_step(&f, &r, dt, tau, diag, &m, &ticks, &est_ticks, &stack);
+            p = frame;
+            p = put_u32(p, (uint32_t)status);
+            p = put_u32(p, ticks);
+            p = put_u32(p, stack);
+            p = put_u32(p, est_ticks);
+            p = put_f32(p, tau[0]);
+            p = put_f32(p, tau[1]);
+            for (i = 0; i < WMR_DIAG_SIZE; ++i) {
+                p = put_f32(p, diag[i]);
+            }
+            for (i = 0; i < WMR_MEM_SIZE; ++i) {
+                p = put_f32(p, ctl.mem[i]);
+            }
+            p = put_f32(p, m.x_M); p = put_f32(p, m.y_M); p = put_f32(p, m.theta);
+            p = put_f32(p, m.phidot_R); p = put_f32(p, m.phidot_L);
+            write_all(out, frame, (uint32_t)(p - frame));
+            continue;
+        }
+#endif
         if (cmd != 1u) {
             return cmd == 2u ? 0 : 7;
         }

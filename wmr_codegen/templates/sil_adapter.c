@@ -4,10 +4,10 @@
 #include "wmr_controller.h"
 
 int wmr_sil_controller(void* user, const double* meas, const double* ref, double dt, double* tau,
-                       double* diag, double* mem_before);
+                       double* diag, double* mem_before, double* seen);
 
 int wmr_sil_controller(void* user, const double* meas, const double* ref, double dt, double* tau,
-                       double* diag, double* mem_before)
+                       double* diag, double* mem_before, double* seen)
 {
     wmr_controller_state* state = (wmr_controller_state*)user;
     wmr_meas m;
@@ -15,6 +15,7 @@ int wmr_sil_controller(void* user, const double* meas, const double* ref, double
     wmr_real t[2], d[WMR_DIAG_SIZE];
     int i, status;
     for (i = 0; i < WMR_MEM_SIZE; ++i) mem_before[i] = (double)state->mem[i];
+    for (i = 0; i < 5; ++i) seen[i] = meas[i];
     m.x_M = (wmr_real)meas[0];
     m.y_M = (wmr_real)meas[1];
     m.theta = (wmr_real)meas[2];

@@ -107,6 +107,7 @@ class LoopDefinition:
                                             firmware, ekf)
         self.sensors = ca.Function("sensors", [x, sens, noise, k, th], [meas, sens_mid], ["x", "sens", "noise", "k", "theta"],
                                    ["meas", "sens_mid"])
+        self.yaw_rate = ca.Function("yaw_rate", [x, k, th], [yaw_rate])  # for the port's raw cut
         x_next_s = ca.SX.sym("x_next", N_X)
         self.advance = ca.Function("sensors_advance", [sens, x, x_next_s], [sensor_stage.advance(sensors, self.rate, sens, x, x_next_s)])
         self.clip = ca.Function("clip", [tau, th], [ca.if_else(th[n_par + 3] > 0, ca.fmin(ca.fmax(tau, -th[n_par + 3]), th[n_par + 3]), tau)],
@@ -156,24 +157,39 @@ class LoopDefinition:
                                   ["s", "k", "noise", "theta", "q"], ["s_next", "y"])
         self.layout = Layout(N_X, n_mem, n_sens, n_acc, self.n_draws, th.numel(), q.numel(), y.numel(), self.n_w, tuple(self.param_keys))
 
-    def controller_port(self) -> tuple[ca.Function, ca.Function]:
+    def controller_port(self, cut: str = "meas") -> tuple[ca.Function, ca.Function]:
         """The stages around the controller, for an executor that brings its own controller.
 
         before(x, sens, noise, k, theta) -> (meas, ref, sens'), after(x, tau, mem, sens', k, ref,
         theta) -> (applied, e_true, x_next, sens_next): the sensors and the reference ahead of
         it, the clip, the true error, the plant and the sensors' own advance behind it (the SIL
         and PIL executors).
+
+        cut "raw" (raw suites): the stages stop at the raw sensor frame (estimator.firmware.FRAME)
+        and the executor brings the firmware too; before gives the frame in place of meas, and
+        sens is the sensors' own state only (sensors.stage.n_sensor_state: the firmware's state
+        lives with the executor's firmware).
         """
         lay = self.layout
         x, noise, k = ca.SX.sym("x", N_X), ca.SX.sym("noise", lay.n_noise), ca.SX.sym("k")
         th, tau, mem, ref = ca.SX.sym("theta", lay.n_theta), ca.SX.sym("tau", 2), ca.SX.sym("mem", lay.n_mem), ca.SX.sym("ref", 4)
-        sens = ca.SX.sym("sens", lay.n_sens)
-        meas, sens_mid = self.sensors(x, sens, noise, k, th)
+        if cut == "raw":
+            if self.suite.ideal:
+                raise ValueError("the raw cut needs a raw sensor suite")
+            sens = ca.SX.sym("sens", sensor_stage.n_sensor_state(self.suite, self.rate))
+            stage_theta = th[self.n_par + len(THETA_TAIL) :]
+            meas, sens_mid = sensor_stage.raw_frame(self.suite, self.rate, x, sens, noise, k, stage_theta, self.yaw_rate(x, k, th))
+        elif cut == "meas":
+            sens = ca.SX.sym("sens", lay.n_sens)
+            meas, sens_mid = self.sensors(x, sens, noise, k, th)
+        else:
+            raise ValueError(f"cut must be 'meas' or 'raw' (got {cut!r})")
         before = ca.Function("wmr_cl_before", [x, sens, noise, k, th], [meas, self.reference(k), sens_mid])
         applied = self.clip(tau, th)
         x_next = self.plant(x, applied, k, th)
         after = ca.Function("wmr_cl_after", [x, tau, mem, sens, k, ref, th],
-                            [applied, self.truth_error(x, ref, mem), x_next, self.advance(sens, x, x_next)])
+                            [applied, self.truth_error(x, ref, mem), x_next,
+                             sensor_stage.advance(self.suite, self.rate, sens, x, x_next) if cut == "raw" else self.advance(sens, x, x_next)])
         return before, after
 
     def initial_state(self, pose: tuple[float, float, float]) -> np.ndarray:

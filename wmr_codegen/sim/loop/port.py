@@ -22,38 +22,47 @@ from wmr_codegen.sim.loop import lanes_c, library
 from wmr_codegen.sim.loop.definition import LoopDefinition
 
 _DP = ctypes.POINTER(ctypes.c_double)
-PORT = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, _DP, _DP, ctypes.c_double, _DP, _DP, _DP)
+PORT = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, _DP, _DP, ctypes.c_double, _DP, _DP, _DP, _DP)
 CALLBACK_FAILED = 99  # the status a host callback returns when it raised
 
 
 class Stepper(Protocol):
-    """A controller behind the port from Python: the PIL target, or anything with these two."""
+    """A controller behind the port from Python: the PIL target, or anything with these two.
+
+    step gets what the port delivers (meas, or the raw frame with cut "raw") and returns
+    (tau, diag), or (tau, diag, meas) when it ran a firmware: the measurement its controller saw.
+    """
 
     def mem(self) -> np.ndarray: ...
 
-    def step(self, meas: np.ndarray, ref: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]: ...
+    def step(self, meas: np.ndarray, ref: np.ndarray, dt: float) -> tuple[np.ndarray, ...]: ...
 
 
-def render_c(defn: LoopDefinition, title: str, vmath: str = "libm", width: int = 4) -> tuple[str, dict]:
+N_IN = {"meas": 5, "raw": 7}  # what the controller port receives: meas, or the raw frame (estimator.firmware.FRAME)
+
+
+def render_c(defn: LoopDefinition, title: str, vmath: str = "libm", width: int = 4, cut: str = "meas") -> tuple[str, dict]:
     from wmr_codegen.cexport import render_template
     from wmr_codegen.provenance import tool_versions
 
-    before, after = defn.controller_port()
+    before, after = defn.controller_port(cut)
     lay = defn.layout
+    n_sens = before.nnz_in(1)
     text = render_template(
-        "sil_driver.c", version=tool_versions()["wmr-codegen"], title=title, prelude=lanes_c.prelude(1, vmath, width), n_x=lay.n_x, n_mem=lay.n_mem, n_sens=lay.n_sens, n_w=lay.n_w,
+        "sil_driver.c", version=tool_versions()["wmr-codegen"], title=title, prelude=lanes_c.prelude(1, vmath, width), n_x=lay.n_x,
+        n_in=N_IN[cut], n_mem=lay.n_mem, n_sens=n_sens, n_w=lay.n_w,
         n_theta=lay.n_theta, n_noise=lay.n_noise, n_diag=N_DIAG, n_y=lay.n_y,
         before=lanes_c.emit_function(before, "wmr_cl_before", 1, shared=frozenset({3}), vmath=vmath).code,
         after=lanes_c.emit_function(after, "wmr_cl_after", 1, shared=frozenset({4}), vmath=vmath).code,
     )
-    return text, {"layout": lay.to_dict(), "mem0": defn.controller.mem0.tolist()}
+    return text, {"layout": lay.to_dict(), "mem0": defn.controller.mem0.tolist(), "cut": cut, "n_in": N_IN[cut]}
 
 
 class PortLibrary:
     """`wmr_sil_run` of a compiled stages library."""
 
-    def __init__(self, path, n_y: int, n_mem: int):
-        self.path, self.n_y, self.n_mem = path, n_y, n_mem
+    def __init__(self, path, n_y: int, n_mem: int, n_in: int = 5):
+        self.path, self.n_y, self.n_mem, self.n_in = path, n_y, n_mem, n_in
         self._lib = ctypes.CDLL(str(path))
         self._run = self._lib.wmr_sil_run
         self._run.restype = ctypes.c_long
@@ -76,7 +85,7 @@ class PortLibrary:
         if hasattr(controller, "port"):
             fn, user, keep = *controller.port(), None
         else:
-            keep = PORT(_callback(controller, self.n_mem, n, progress, errors))
+            keep = PORT(_callback(controller, self.n_mem, self.n_in, n, progress, errors))
             fn, user = ctypes.cast(keep, ctypes.c_void_p), None
         got = self._run(n, dt, th.ctypes.data, x.ctypes.data, s0.ctypes.data, None if nz is None else nz.ctypes.data, fn, user,
                         y.ctypes.data)
@@ -87,18 +96,23 @@ class PortLibrary:
         return y[:got].T
 
 
-def _callback(stepper: Stepper, n_mem: int, n: int, progress, errors: list) -> Callable:
+def _callback(stepper: Stepper, n_mem: int, n_in: int, n: int, progress, errors: list) -> Callable:
     count = [0]
 
-    def call(_user, meas, ref, dt, tau, diag, mem) -> int:
+    def call(_user, inp, ref, dt, tau, diag, mem, seen) -> int:
         try:
             m = stepper.mem()
             for i in range(n_mem):
                 mem[i] = float(m[i])
-            t, d = stepper.step(np.ctypeslib.as_array(meas, (5,)).copy(), np.ctypeslib.as_array(ref, (4,)).copy(), dt)
+            got = np.ctypeslib.as_array(inp, (n_in,)).copy()
+            out = stepper.step(got, np.ctypeslib.as_array(ref, (4,)).copy(), dt)
+            t, d = out[0], out[1]
+            s = out[2] if len(out) > 2 else got[:5]
             tau[0], tau[1] = float(t[0]), float(t[1])
             for i in range(N_DIAG):
                 diag[i] = float(d[i])
+            for i in range(5):
+                seen[i] = float(s[i])
             if progress and count[0] % 1000 == 0:
                 progress(count[0] / n)
             count[0] += 1
@@ -110,9 +124,13 @@ def _callback(stepper: Stepper, n_mem: int, n: int, progress, errors: list) -> C
     return call
 
 
-def port_library(inputs: dict, cc: str, definition: Callable[[], LoopDefinition], title: str) -> PortLibrary:
-    """The cached stages library for the loop's inputs, or a new one built from definition()."""
-    inputs = {**inputs, "variant": "controller port", "lanes": 1}
-    entry = library.lookup(inputs) or library.build(inputs, cc, lambda: render_c(definition(), title, inputs["vmath"], inputs["vmath_width"]))
+def port_library(inputs: dict, cc: str, definition: Callable[[], LoopDefinition], title: str, cut: str = "meas") -> PortLibrary:
+    """The cached stages library for the loop's inputs, or a new one built from definition().
+
+    cut: where the stages stop (LoopDefinition.controller_port): "meas" or "raw".
+    """
+    inputs = {**inputs, "variant": "controller port", "lanes": 1, **({"cut": cut} if cut != "meas" else {})}
+    entry = library.lookup(inputs) or library.build(
+        inputs, cc, lambda: render_c(definition(), title, inputs["vmath"], inputs["vmath_width"], cut))
     lay = entry.meta["layout"]
-    return PortLibrary(entry.library, lay["n_y"], lay["n_mem"])
+    return PortLibrary(entry.library, lay["n_y"], lay["n_mem"], N_IN[cut])

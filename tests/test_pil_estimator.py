@@ -1,0 +1,99 @@
+"""The loop cut at the raw sensor frame: the C estimator and controller in SIL and on the Cortex-M4F.
+
+controller_port(cut="raw") stops the stages at the raw frame (encoders, gyro, fix); the
+executor brings the firmware. In SIL that is the exported C estimator and controller on the
+host (estimator.cbuild.CFirmwarePair), in PIL the target runs both (pil_target.c with
+-DWMR_PIL_RAW). Skips, with the reason, where the cross toolchain or QEMU is missing.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from wmr_codegen import Model
+from wmr_codegen.controller.config import load_config
+from wmr_codegen.controller.core import build_controller
+from wmr_codegen.pil.toolchain import DEBIAN_PACKAGES, missing_tools
+from wmr_codegen.sensors.suite import load_suite
+from wmr_codegen.sim.loop.definition import LoopDefinition
+from wmr_codegen.sim.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def model():
+    return Model.load()
+
+
+@pytest.fixture(scope="module")
+def controller(model):
+    return build_controller(model, load_config())
+
+
+@pytest.fixture(scope="module")
+def pil_lab(model, controller, tmp_path_factory):
+    """1 s of Example 1 on lab sensors: the estimator and the controller on the emulated target."""
+    if missing_tools():
+        pytest.skip(f"{', '.join(missing_tools())} missing (Debian packages {DEBIAN_PACKAGES})")
+    from wmr_codegen.pil.run import run_pil
+
+    scenario = load_scenario("example1").replace(duration=1.0, steady_state_from=0.5)
+    out = tmp_path_factory.mktemp("pil_raw") / "run"
+    return run_pil(model, controller, scenario, out, sensors=load_suite("lab")), out
+
+
+def test_the_raw_cut_stops_at_the_frame_and_needs_raw_sensors(model, controller):
+    sc = load_scenario("example1")
+    lab = LoopDefinition(model, controller, sc, 1000.0, sensors=load_suite("lab"), firmware="ekf")
+    before, after = lab.controller_port("raw")
+    assert before.size1_out(0) == 7 and before.nnz_in(1) == 3 + 3 * 7  # the frame; phi, bias and the delay line
+    assert lab.controller_port("meas")[0].size1_out(0) == 5
+    with pytest.raises(ValueError):
+        LoopDefinition(model, controller, sc, 1000.0).controller_port("raw")
+    with pytest.raises(ValueError):
+        lab.controller_port("firmware")
+
+
+def test_sil_with_the_c_estimator_follows_the_loop_with_the_firmware_inline(model, controller, tmp_path):
+    """1 s, lab sensors, double: the C estimator + C controller behind the raw cut against the same
+    firmware run inside the compiled stages (meas cut). They differ only by the stages' vector
+    libm (libmvec) against the estimator's libm, so they agree to far below an encoder count."""
+    from wmr_codegen.pil.run import export_firmware
+    from wmr_codegen.sim.runner import simulate_sil
+    from wmr_codegen.sim.sil import export_c
+
+    lab = load_suite("lab")
+    sc = load_scenario("example1").replace(duration=1.0, steady_state_from=0.5)
+    c_dir = export_c(controller, model, tmp_path)
+    export_firmware(model, lab, 1000.0, "ekf", tmp_path)
+    raw = simulate_sil(model, controller, sc, c_dir, "double", sensors=lab, seed=2, cut="raw")
+    inline = simulate_sil(model, controller, sc, c_dir, "double", sensors=lab, seed=2)
+    assert raw.status == "ok" and raw.t.size == 1000 and raw.meta["cut"] == "raw"
+    assert np.abs(raw.x[:2] - inline.x[:2]).max() < 1e-6
+    assert np.abs(raw.meas[:3] - inline.meas[:3]).max() < 1e-6
+    flt = simulate_sil(model, controller, sc, c_dir, "float", sensors=lab, seed=2, cut="raw")
+    assert flt.status == "ok" and np.abs(flt.x[:2] - raw.x[:2]).max() < 1e-4
+
+
+@pytest.mark.skipif(bool(missing_tools()), reason="the cross toolchain or QEMU is missing")
+def test_pil_with_the_estimator_meets_the_target_goals_and_says_so(pil_lab):
+    s, out = pil_lab
+    assert s["status"] == "ok" and s["steps"] == 1000 and s["target_exit_status"] == 0
+    assert (s["sensors"], s["estimator"], s["cut"]) == ("lab", "ekf", "raw")
+    assert 0 < s["estimator_instructions_per_step_mean"] < s["instructions_per_step_mean"] <= 8000
+    assert s["stack_bytes_measured"] <= 1024 and s["controller_text_bytes"] <= 24 * 1024
+    assert s["heap_symbols_in_image"] == []
+    assert all(s["goals"][k]["met"] for k in ("instructions_per_step_mean", "stack_bytes_measured", "controller_text_bytes"))
+    assert json.loads((out / "pil" / "summary.json").read_text()) == s
+    assert "estimator firmware and controller" in (out / "report.md").read_text()
+
+
+@pytest.mark.skipif(bool(missing_tools()), reason="the cross toolchain or QEMU is missing")
+def test_pil_estimator_equals_the_host_float_build_on_the_same_frames(pil_lab):
+    """Sample by sample on the frames the target saw, only libm differs (newlib against glibc):
+    a few ULP of position; over 1 s the closed loops stay far within 1 mm of each other."""
+    s, _ = pil_lab
+    assert s["max_abs_meas_position_diff_vs_host_float_same_frames"] <= 1e-5
+    assert s["max_abs_meas_heading_diff_vs_host_float_same_frames"] <= 1e-6
+    assert s["max_abs_position_diff_vs_host_float"] <= 1e-6
