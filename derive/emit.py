@@ -59,6 +59,7 @@ def function_specs(model: DerivedModel) -> list[FunctionSpec]:
             model.xdot,
             "Plant: pose rates from (3) with (1)-(2), wheel accelerations from (5).",
         ),
+        *payload_specs(model),
         ("h", [("zeta", zeta)], model.target.h, "h(zeta) of (12)."),
         (
             "det_h",
@@ -72,6 +73,21 @@ def function_specs(model: DerivedModel) -> list[FunctionSpec]:
             model.target.chi,
             "Slip term chi(zeta, slip) of (12).",
         ),
+    ]
+
+
+def payload_specs(model: DerivedModel) -> list[FunctionSpec]:
+    """The payload's share of (5) (issue 15), derived by Euler-Lagrange (derive/lagrange.py):
+    the loaded robot is (M + dM) v' + (B + dB(v)) v + tau_slip + dtau_slip = tau. The payload
+    [m_p, I_p, d_x, d_y] is an input, so the plant takes it at run time; 0 is today's robot."""
+    if model.payload is None:
+        return []
+    pay = ("payload", list(S.PAYLOAD))
+    v, slip, rate = ("v", list(S.v)), ("slip", list(S.slip)), ("slip_rate", list(S.slip_rate))
+    return [
+        ("payload_M", [pay], model.payload.M, "Payload's share dM of the inertia matrix of (5); constant."),
+        ("payload_B", [v, pay], model.payload.B, "Payload's share dB(v) of the Coriolis matrix of (5); skew."),
+        ("payload_tau_slip", [v, slip, rate, pay], model.payload.tau_slip, "Payload's share of the slip torque of (5)."),
     ]
 
 
@@ -158,6 +174,18 @@ def _fmt(x: sp.Expr) -> str:
     return f"{float(x):.10g}"
 
 
+def _payload_report(model: DerivedModel) -> list[str]:
+    """The payload's share of M and B (issue 15), as LaTeX."""
+    if model.payload is None:
+        return []
+    dM = model.payload.M.applyfunc(sp.factor)
+    dB = model.payload.B.applyfunc(sp.factor)
+    return ["## A payload's share of (5)", "",
+            "Mass m_p and inertia I_p about its own centre of mass, d_x ahead of G and d_y to its left "
+            "(derived by Euler-Lagrange like the robot; `payload_M`, `payload_B`, `payload_tau_slip`):", "",
+            f"$$\\Delta M = {sp.latex(dM)}$$", "", f"$$\\Delta B(v) = {sp.latex(dB)}$$", ""]
+
+
 def report_markdown(
     model: DerivedModel, params: Mapping[str, float], header_lines: Sequence[str]
 ) -> str:
@@ -196,6 +224,7 @@ def report_markdown(
         "",
         f"$$\\det h = {sp.latex(sp.factor(model.target.h.det()))}$$",
         "",
+        *_payload_report(model),
         "## M for this parameter set",
         "",
         "| | col 1 | col 2 |",

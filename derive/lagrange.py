@@ -64,9 +64,26 @@ class FullDynamics:
     E: sp.Matrix
 
 
-def euler_lagrange() -> FullDynamics:
-    """Form the Euler-Lagrange operator of T and split it into Mbar q'' + Cbar q'."""
-    T = kinetic_energy()
+def payload_position() -> sp.Matrix:
+    """World position of a payload's centre of mass: d_x ahead of G and d_y to its left."""
+    heading = sp.Matrix([sp.cos(S.theta), sp.sin(S.theta)])
+    left = sp.Matrix([-sp.sin(S.theta), sp.cos(S.theta)])
+    return platform_and_wheel_positions()["G"] + S.d_x * heading + S.d_y * left
+
+
+def payload_kinetic_energy() -> sp.Expr:
+    """T of a payload rigidly fixed to the platform (issue 15): m_p at payload_position(),
+    I_p about its own centre of mass (the vertical axis). Added to kinetic_energy() it is the
+    loaded robot; T is linear in the bodies, so its reduction is the payload's share of (5)."""
+    vel = payload_position().diff(S.t)
+    thd = S.theta.diff(S.t)
+    return sp.expand(sp.Rational(1, 2) * S.m_p * (vel.T * vel)[0] + sp.Rational(1, 2) * S.I_p * thd**2)
+
+
+def euler_lagrange(T: sp.Expr | None = None) -> FullDynamics:
+    """Form the Euler-Lagrange operator of T (default: the robot's kinetic_energy()) and split
+    it into Mbar q'' + Cbar q'."""
+    T = kinetic_energy() if T is None else T
     el = sp.Matrix(
         [sp.expand(T.diff(S.qd[i]).diff(S.t) - T.diff(S.q[i])) for i in range(5)]
     )

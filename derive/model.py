@@ -18,7 +18,7 @@ from derive.kinematics import (
     derive_target_kinematics,
     solve_slip_kinematics,
 )
-from derive.lagrange import FullDynamics, ReducedDynamics, euler_lagrange, reduce_dynamics
+from derive.lagrange import FullDynamics, ReducedDynamics, euler_lagrange, payload_kinetic_energy, reduce_dynamics
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,8 @@ class DerivedModel:
     M_inv: sp.Matrix
     xdot: sp.Matrix  # plant right-hand side in x = [x_M, y_M, theta, v_R, v_L]
     eigenvalues: tuple[sp.Expr, sp.Expr]  # of M: along [1, -1] and along [1, 1]
+    # The payload's share of (5) (issue 15): Delta M, Delta B(v), Delta tau_slip, linear in m_p, I_p.
+    payload: ReducedDynamics | None = None
     seconds: dict[str, float] = field(default_factory=dict, compare=False)
 
 
@@ -68,4 +70,8 @@ def derive_model() -> DerivedModel:
     lam_minus = sp.factor(M[0, 0] - M[0, 1])
     eig = (lam_minus, lam_plus)
     seconds["plant right-hand side"] = time.perf_counter() - t0
-    return DerivedModel(kin, target, full, reduced, M_inv, xdot, eig, seconds)
+
+    t0 = time.perf_counter()
+    payload = reduce_dynamics(euler_lagrange(payload_kinetic_energy()), kin)
+    seconds["payload's share of (5)"] = time.perf_counter() - t0
+    return DerivedModel(kin, target, full, reduced, M_inv, xdot, eig, payload, seconds)

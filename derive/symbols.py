@@ -18,6 +18,12 @@ a = sp.Symbol("a", real=True)
 PARAMETERS: tuple[sp.Symbol, ...] = (m_c, I_c, a, c, m_w, I_w, I_D, b, r)
 PARAMETER_NAMES: tuple[str, ...] = tuple(s.name for s in PARAMETERS)
 
+# A payload (issue 15): mass m_p and inertia I_p about its own centre of mass, which sits
+# d_x ahead of G and d_y to the left of it (body axes). Run-time inputs of the plant, 0 = none.
+m_p, I_p = sp.symbols("m_p I_p", nonnegative=True)
+d_x, d_y = sp.symbols("d_x d_y", real=True)
+PAYLOAD: tuple[sp.Symbol, ...] = (m_p, I_p, d_x, d_y)
+
 # Generalized coordinates q = [x_M, y_M, theta, phi_R, phi_L] as functions of time.
 x_M, y_M, theta, phi_R, phi_L = dynamicsymbols("x_M y_M theta phi_R phi_L")
 q = sp.Matrix([x_M, y_M, theta, phi_R, phi_L])
