@@ -121,8 +121,16 @@ def render_plant_c(params: Mapping[str, float], model_source: bytes, out: Render
     out.seconds["plant C export"] = time.perf_counter() - t0
 
 
-def render_all(params: Mapping[str, float], config: ControllerConfig, source: str = "parameters") -> Rendered:
-    """Every file of generated/, manifest last (it lists the others' hashes)."""
+def render_all(params: Mapping[str, float], config: ControllerConfig, source: str = "parameters",
+               unmodeled: Mapping[str, float] | None = None) -> Rendered:
+    """Every file of generated/, manifest last (it lists the others' hashes).
+
+    unmodeled: the table's optional plant keys (wmr_codegen.unmodeled). They do not enter the
+    derivation; the manifest records them (only when there are any, so a table without them
+    writes what it always wrote) and the C controller's v_max derives from motor_top_speed."""
+    from wmr_codegen.unmodeled import robot_config
+
+    config = robot_config(config, unmodeled)
     out = render_model(params, source)
     render_controller_c(params, config, out.files[MODEL_MODULE], out)
     render_plant_c(params, out.files[MODEL_MODULE], out)
@@ -134,6 +142,7 @@ def render_all(params: Mapping[str, float], config: ControllerConfig, source: st
         "config": config.to_dict(),
         "inputs_sha256": inputs_hash(params, {"config": config.to_dict()}),
         "files": {name: hashlib.sha256(data).hexdigest() for name, data in sorted(out.files.items())},
+        **({"unmodeled": dict(unmodeled)} if unmodeled else {}),
     }
     out.files[MANIFEST] = canonical_json(manifest).encode()
     return out

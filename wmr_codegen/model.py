@@ -49,11 +49,14 @@ class Model:
     theta, phi_R', phi_L'].
     """
 
-    def __init__(self, functions: dict[str, ca.Function], params: dict[str, float], source: Path, text: str | None = None):
+    def __init__(self, functions: dict[str, ca.Function], params: dict[str, float], source: Path, text: str | None = None,
+                 unmodeled: dict[str, float] | None = None):
         self.functions = functions
         self.params = dict(params)
         self.source = source
         self.text = text  # the model_functions.py the functions were built from, as checked
+        # The robot table's optional plant keys (wmr_codegen.unmodeled), as `generate` recorded them.
+        self.unmodeled = dict(unmodeled or {})
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> "Model":
@@ -76,6 +79,12 @@ class Model:
         model = cls.from_source(text, directory)
         if manifest.get("params") != model.params:
             raise InputError(str(directory), None, "manifest and model_functions.py disagree on the parameters; regenerate")
+        if "unmodeled" in manifest:
+            from wmr_codegen.tomlio import table
+            from wmr_codegen.unmodeled import KEYS, validate_unmodeled
+
+            recorded = table(manifest["unmodeled"], str(directory / "manifest.json"), "unmodeled", KEYS)
+            model.unmodeled = validate_unmodeled(recorded, str(directory / "manifest.json"))
         return model
 
     @classmethod

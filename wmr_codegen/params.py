@@ -43,8 +43,14 @@ def load_params(path: str | Path | None = None) -> dict[str, float]:
 
 
 def validate_params(table: Mapping[str, object], source: str) -> dict[str, float]:
-    """The checks of load_params on a table already in memory (a TOML file's or a Python dict)."""
-    check_keys(table, PARAMETER_KEYS, source, required=PARAMETER_KEYS)
+    """The checks of load_params on a table already in memory (a TOML file's or a Python dict).
+
+    The optional plant keys of wmr_codegen.unmodeled (friction, payload, motor) are allowed and
+    checked, but not returned: they never enter the derivation (see load_unmodeled)."""
+    from wmr_codegen.unmodeled import KEYS as OPTIONAL, validate_unmodeled
+
+    check_keys(table, PARAMETER_KEYS + OPTIONAL, source, required=PARAMETER_KEYS)
+    validate_unmodeled(table, source)
     out = {}
     for key in PARAMETER_KEYS:
         x = number(table[key], source, key, positive=key not in _SIGNED, bound=MAX_MAGNITUDE)
@@ -52,6 +58,16 @@ def validate_params(table: Mapping[str, object], source: str) -> dict[str, float
             raise InputError(source, key, f"must be at least {MIN_MAGNITUDE:g} in magnitude (got {table[key]!r})")
         out[key] = x
     return out
+
+
+def load_unmodeled(path: str | Path | None = None) -> dict[str, float]:
+    """The optional plant keys (wmr_codegen.unmodeled) of a parameter file, checked; {} when it has none."""
+    from wmr_codegen.unmodeled import validate_unmodeled
+
+    p = default_params_path() if path is None else Path(path)
+    table = read_toml(p)
+    validate_params(table, str(p))
+    return validate_unmodeled(table, str(p))
 
 
 @functools.lru_cache(maxsize=1)

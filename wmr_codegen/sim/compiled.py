@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from wmr_codegen import unmodeled as um
 from wmr_codegen.controller.core import Controller
 from wmr_codegen.sim.loop import accumulator, executors
 from wmr_codegen.sim.loop.definition import IDEAL, NOISE_ROWS, LoopDefinition, initial_state
@@ -70,6 +71,9 @@ class RunInputs:
     seed: int = 0  # of the sensor noise
     initial_pose: tuple[float, float, float] | None = None
     tau_max: float | None = None  # N m per wheel, 0 = no limit
+    # The plant's unmodeled dynamics (wmr_codegen.unmodeled keys; missing = 0 = none), None = the
+    # model's table. Runs only on the unmodeled variant of the loop (run_one picks it).
+    unmodeled: dict[str, float] | None = None
 
 
 def noise_matrix(noise: tuple[float, float, float], seed: int, n: int) -> np.ndarray:
@@ -89,10 +93,11 @@ class ClosedLoop:
 
     def __init__(self, model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0,
                  substeps: int = 1, backend: str = "auto", lanes: int | None = None, isa: str = "native",
-                 vmath: str | None = None, sensors: SensorSuite = IDEAL, firmware: str = "ekf"):
+                 vmath: str | None = None, sensors: SensorSuite = IDEAL, firmware: str = "ekf", unmodeled: bool = False):
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS} (got {backend!r})")
         self.model, self.controller, self.scenario, self.sensors = model, controller, scenario, sensors
+        self.unmodeled = bool(unmodeled)  # the variant with the motor, friction and a payload (issue 15)
         self.firmware = "hold" if sensors.ideal else firmware
         self.rate, self.dt, self.substeps = rate, 1.0 / rate, substeps
         self.n = int(round(scenario.duration * rate))
@@ -123,7 +128,7 @@ class ClosedLoop:
         """The CasADi graph of the sample: built only when an executor needs it (a cache miss, or SX)."""
         if self._definition is None:
             self._definition = LoopDefinition(self.model, self.controller, self.scenario, self.rate, self.substeps, self.sensors,
-                                              self.firmware)
+                                              self.firmware, self.unmodeled)
         return self._definition
 
     def _executor(self, lanes: int) -> LaneLibrary:
@@ -135,6 +140,8 @@ class ClosedLoop:
             inputs = executors.key_inputs(self.model, self.controller.config, self.scenario, self.rate, self.substeps,
                                           lanes, self.isa, self._cc, self.vmath, self.sensors, vmath_width=width,
                                           firmware=self.firmware)
+            if self.unmodeled:
+                inputs["unmodeled"] = list(um.KEYS)  # the variant (absent from the plain loop's key)
             entry = executors.compiled_entry(inputs, self._cc, lambda: self.definition, self.scenario.name)
             from wmr_codegen.sim.loop.definition import Layout
 
@@ -168,13 +175,19 @@ class ClosedLoop:
         if any(run.noise) and not self.sensors.ideal:
             raise ValueError(f"white noise applies to the ideal sensors only; the {self.sensors.name!r} suite models its own")
         stage = sensor_stage.theta_values(self.sensors, self.rate, run.noise)
-        return np.array([*(params[k] for k in self.param_keys), run.slip_scale, *dist, tau_max, sc.steady_state_from, *stage],
-                        dtype=float)
+        extra: list[float] = []
+        if self.unmodeled:
+            extra = list(um.complete(self.model.unmodeled if run.unmodeled is None else run.unmodeled).values())
+        elif run.unmodeled and any(run.unmodeled.values()):
+            raise ValueError("unmodeled dynamics need the unmodeled variant of the loop (closed_loop(..., unmodeled=True))")
+        return np.array([*(params[k] for k in self.param_keys), run.slip_scale, *dist, tau_max, sc.steady_state_from, *stage,
+                         *extra], dtype=float)
 
     def state0(self, run: RunInputs) -> np.ndarray:
         """The lane state at k = 0: pose, wheel speeds, the controller's memory, fresh figures."""
         pose = self.scenario.initial_pose if run.initial_pose is None else run.initial_pose
-        return initial_state(pose, self.scenario, self.controller.mem0, self.sensors, self.rate, self.firmware)
+        return initial_state(pose, self.scenario, self.controller.mem0, self.sensors, self.rate, self.firmware,
+                             getattr(self.layout, "n_act", 0))
 
     def noise(self, run: RunInputs) -> np.ndarray:
         """The 5 x n noise the run's sensors add (noise_matrix)."""
@@ -213,7 +226,7 @@ class ClosedLoop:
             return []
         TH, (S, _) = self._run(runs, False, threads, self.lanes if lanes is None else lanes)
         off = self.layout.n_x + self.layout.n_mem + self.layout.n_sens
-        return [self.figures(S[off:, j], TH[:, j]) for j in range(len(runs))]
+        return [self.figures(S[off:off + self.layout.n_acc, j], TH[:, j]) for j in range(len(runs))]
 
     def figures(self, acc: np.ndarray, theta: np.ndarray) -> dict:
         """The keys of results.summarize (and metrics.torque_metrics) from the accumulator."""
@@ -240,14 +253,16 @@ def _neutral(scenario: Scenario) -> Scenario:
 
 
 def closed_loop(model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0, backend: str = "auto",
-                sensors: SensorSuite = IDEAL, firmware: str = "ekf") -> ClosedLoop:
-    """A ClosedLoop for (model, controller configuration, scenario signals, rate), built once per process."""
+                sensors: SensorSuite = IDEAL, firmware: str = "ekf", unmodeled: bool = False) -> ClosedLoop:
+    """A ClosedLoop for (model, controller configuration, scenario signals, rate), built once per process.
+    unmodeled: the variant with the motor, friction and a payload as run-time inputs (issue 15)."""
     import json
 
     key = (str(model.source), tuple(sorted(model.params.items())), json.dumps(controller.config.to_dict(), sort_keys=True),
-           _neutral(scenario), float(rate), backend, sensors, firmware)
+           _neutral(scenario), float(rate), backend, sensors, firmware, bool(unmodeled))
     if key not in _LOOPS:
-        _LOOPS[key] = ClosedLoop(model, controller, _neutral(scenario), rate=rate, backend=backend, sensors=sensors, firmware=firmware)
+        _LOOPS[key] = ClosedLoop(model, controller, _neutral(scenario), rate=rate, backend=backend, sensors=sensors, firmware=firmware,
+                                 unmodeled=unmodeled)
     return _LOOPS[key]
 
 
@@ -274,7 +289,8 @@ def run_one(model: Model, controller: Controller, scenario: Scenario, run: RunIn
     """One closed loop with every sample, on the compiled (or SX) parametric loop."""
     from wmr_codegen.sim.results import summarize
 
-    loop = closed_loop(model, controller, scenario, rate, backend, sensors, firmware)
+    unmodeled = bool(model.unmodeled) if run.unmodeled is None else bool(run.unmodeled)
+    loop = closed_loop(model, controller, scenario, rate, backend, sensors, firmware, unmodeled)
     run = resolved_inputs(scenario, run)
     sc = effective_scenario(scenario, run)
     res = loop.run_full(run)
@@ -352,10 +368,15 @@ def simulate(
     cfg = load_config(config)
     if controller:
         cfg = cfg.replace(law=controller)
-    check_reachable(sc, m.params, cfg, rate)
     # The checks generate makes, M of (5) included, naming the keyword (or the file).
     plant = None if params is None else plant_params(params, m, "wmr_codegen.simulate(params=...)")
-    run = RunInputs(params=dict(plant) if plant else None, slip_scale=float(slip_scale), noise=tuple(float(v) for v in noise),
+    from wmr_codegen.sim.plant import plant_unmodeled
+    from wmr_codegen.unmodeled import robot_config
+
+    unmodeled = None if params is None else plant_unmodeled(params, "wmr_codegen.simulate(params=...)")
+    cfg = robot_config(cfg, m.unmodeled if unmodeled is None else unmodeled)  # v_max from motor_top_speed
+    check_reachable(sc, m.params, cfg, rate)
+    run = RunInputs(params=dict(plant) if plant else None, unmodeled=unmodeled, slip_scale=float(slip_scale), noise=tuple(float(v) for v in noise),
                     seed=int(seed), tau_max=tau_max, initial_pose=None if initial_pose is None else tuple(initial_pose),
                     tau_dist=None if tau_dist is None else tuple(tau_dist))
     from wmr_codegen.sensors.suite import load_suite

@@ -74,6 +74,17 @@ def plant_params(path: str | Path | Mapping[str, float], model: Model, source: s
     return params
 
 
+def plant_unmodeled(path: str | Path | Mapping[str, object], source: str | None = None) -> dict[str, float]:
+    """The optional plant keys (wmr_codegen.unmodeled: friction, payload, motor) of the plant's table
+    (`simulate --params FILE`, or a dict named `source`), checked; {} when it has none."""
+    from wmr_codegen.tomlio import read_toml
+    from wmr_codegen.unmodeled import validate_unmodeled
+
+    if isinstance(path, Mapping):
+        return validate_unmodeled(path, source or "params")
+    return validate_unmodeled(read_toml(path), str(path))
+
+
 def source_digest(model: Model) -> str:
     return hashlib.sha256(model_source(model).encode()).hexdigest()
 

@@ -7,6 +7,8 @@ the command line calls this.
 """
 from __future__ import annotations
 
+from wmr_codegen.errors import InputError
+
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -79,6 +81,16 @@ def run_single(
     rate = DEFAULT_RATE if rate is None else rate
     samples = limits.check_sample_count(sc.duration, rate, mode, duration_from, rate_from, (own_duration, DEFAULT_RATE))
     m = Model.load(model)
+    # The plant's unmodeled dynamics (issue 15): the --params table's optional keys, else the model's.
+    from wmr_codegen.sim.plant import plant_unmodeled
+    from wmr_codegen.unmodeled import robot_config
+
+    unmodeled = plant_unmodeled(params) if params else None
+    robot = m.unmodeled if unmodeled is None else unmodeled
+    if robot and (mode != "sampled" or controller_impl != "casadi"):
+        raise InputError(str(params or m.source), next(iter(robot)), "unmodeled dynamics need --mode sampled with "
+                         "--controller-impl casadi (the parametric loop's unmodeled variant)")
+    cfg = robot_config(cfg, robot)  # v_max from the robot's motor_top_speed, when it has one
     check_reachable(sc, m.params, cfg, rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT)
     controller = build_controller(m, cfg)
     # The C runs keep a CasADi run beside the C one, to compare them; the sampled
@@ -100,7 +112,7 @@ def run_single(
 
         run = RunInputs(params=plant_params(params, m) if params else None,
                         slip_scale=1.0 if slip_scale is None else slip_scale, noise=noise or (0.0, 0.0, 0.0),
-                        seed=seed or 0, initial_pose=initial_pose, tau_dist=tau_dist)
+                        seed=seed or 0, initial_pose=initial_pose, tau_dist=tau_dist, unmodeled=unmodeled)
         one = run_one(m, controller, sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator)
         res, sc = one.result, one.scenario
     else:

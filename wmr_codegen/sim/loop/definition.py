@@ -17,10 +17,14 @@ Signals of one sample k (t_k = k dt):
   mem     the controller's memory (adaptive states of (15), (20), (23), ...)
   tau     the commanded torque; applied = clip(tau, tau_max)
   theta   run-time inputs: [plant parameters (Table 1 keys), slip scale, tau_dist (2), tau_max,
-          steady_state_from, the sensor stage's numbers (sensors.stage.theta_names)]
+          steady_state_from, the sensor stage's numbers (sensors.stage.theta_names)], and in the
+          unmodeled variant the plant's unmodeled dynamics (wmr_codegen.unmodeled.KEYS) after them
+  act     the unmodeled variant's actuator state: the motor's torque (2), empty otherwise
 
-and the lane state s = [x, mem, sens, acc], with acc the in-loop figures of
-summary.json (loop.accumulator). The recorded y is
+and the lane state s = [x, mem, sens, acc, act], with acc the in-loop figures of
+summary.json (loop.accumulator). The unmodeled variant (issue 15) puts the motor (lag, rate
+limit, torque-speed curve) between the clip and the plant, and friction and a payload in
+the plant; with every one of them at 0 it computes what the plain loop computes. The recorded y is
 [x, tau, applied, e_true, diag[2:], mem[:n_w], meas]: e_true is the tracking error
 of the plant's true pose, not of the measurement.
 """
@@ -31,6 +35,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from wmr_codegen import unmodeled as um
 from wmr_codegen.controller.core import N_DIAG, Controller, desired_velocity_function
 from wmr_codegen.sim.loop import accumulator
 from wmr_codegen.model import Model
@@ -43,6 +48,7 @@ NOISE_ROWS = sensor_stage.IDEAL_DRAWS  # the ideal suite's white noise on x_M, y
 N_X = 5
 THETA_TAIL = ("slip_scale", "tau_dist_R", "tau_dist_L", "tau_max", "steady_state_from")
 IDEAL = SensorSuite("ideal")
+N_ACT = 2  # the unmodeled variant's actuator state: the motor's torque on each wheel
 
 
 @dataclass(frozen=True)
@@ -59,10 +65,11 @@ class Layout:
     n_y: int
     n_w: int
     param_keys: tuple[str, ...]
+    n_act: int = 0  # the unmodeled variant's motor torque (2); the state ends with it
 
     @property
     def n_s(self) -> int:
-        return self.n_x + self.n_mem + self.n_sens + self.n_acc
+        return self.n_x + self.n_mem + self.n_sens + self.n_acc + self.n_act
 
     def to_dict(self) -> dict:
         return {**self.__dict__, "param_keys": list(self.param_keys)}
@@ -76,8 +83,9 @@ class LoopDefinition:
     """The stages of one (model, controller, scenario signals, rate) and their composition."""
 
     def __init__(self, model: Model, controller: Controller, scenario: Scenario, rate: float, substeps: int = 1,
-                 sensors: SensorSuite = IDEAL, firmware: str = "hold"):
+                 sensors: SensorSuite = IDEAL, firmware: str = "hold", unmodeled: bool = False):
         self.model, self.controller, self.scenario, self.suite = model, controller, scenario, sensors
+        self.unmodeled, self.n_act = bool(unmodeled), N_ACT if unmodeled else 0
         self.firmware = firmware
         self.rate, self.dt, self.substeps = float(rate), 1.0 / float(rate), substeps
         fns, self.param_keys = parametric_functions(model)
@@ -86,6 +94,8 @@ class LoopDefinition:
         self.n_w = 2 + 2 * controller.config.n_sigma
         dt, sc = self.dt, scenario
         self.n_theta = n_par + len(THETA_TAIL) + len(sensor_stage.theta_names(sensors))
+        self.u0 = self.n_theta  # where the unmodeled inputs start in theta (the variant only)
+        self.n_theta += len(um.KEYS) if unmodeled else 0
         self.n_sens, self.n_draws = sensor_stage.n_state(sensors, self.rate, firmware), sensor_stage.n_draws(sensors)
         x, tau, k = ca.SX.sym("x", N_X), ca.SX.sym("tau", 2), ca.SX.sym("k")
         noise, th = ca.SX.sym("noise", self.n_draws), ca.SX.sym("theta", self.n_theta)
@@ -111,31 +121,93 @@ class LoopDefinition:
         self.advance = ca.Function("sensors_advance", [sens, x, x_next_s], [sensor_stage.advance(sensors, self.rate, sens, x, x_next_s)])
         self.clip = ca.Function("clip", [tau, th], [ca.if_else(th[n_par + 3] > 0, ca.fmin(ca.fmax(tau, -th[n_par + 3]), th[n_par + 3]), tau)],
                                 ["tau", "theta"], ["applied"])
+        if self.unmodeled:
+            self._unmodeled_plant(fns, x, tau, k, th, t)
+        else:
+            def xdot(xx, uu, tt, p):
+                slip = p[n_par] * sc.slip_values(tt), p[n_par] * sc.slip_values(tt, 1)
+                return fns["xdot"](p[:n_par], xx, uu, *slip, p[n_par + 1 : n_par + 3])
 
-        def xdot(xx, uu, tt, p):
-            slip = p[n_par] * sc.slip_values(tt), p[n_par] * sc.slip_values(tt, 1)
-            return fns["xdot"](p[:n_par], xx, uu, *slip, p[n_par + 1 : n_par + 3])
-
-        rk4 = rk4_step(xdot, n_par + 3, dt, substeps)
-        self.plant = ca.Function("plant", [x, tau, k, th], [rk4(x, tau, t, th[: n_par + 3])], ["x", "applied", "k", "theta"], ["x_next"])
+            rk4 = rk4_step(xdot, n_par + 3, dt, substeps)
+            self.plant = ca.Function("plant", [x, tau, k, th], [rk4(x, tau, t, th[: n_par + 3])], ["x", "applied", "k", "theta"], ["x_next"])
         mem, ref = ca.SX.sym("mem", controller.n_mem), ca.SX.sym("ref", 4)
         _, e_true = desired_velocity_function(model, controller.config)(x[:3], ref[:2], ref[2:], mem[0])
         self.truth_error = ca.Function("truth_error", [x, ref, mem], [e_true], ["x", "ref", "mem"], ["e"])
         self._compose()
 
+    def _unmodeled_plant(self, fns: dict, x: ca.SX, tau: ca.SX, k: ca.SX, th: ca.SX, t: ca.SX) -> None:
+        """The variant's motor (`actuator`) and plant with friction and a payload (`plant`).
+
+        The motor, per sample: m_k = m_{k-1} + d with d = (1 - exp(-dt/T))(applied - m_{k-1})
+        (the first-order lag T sampled exactly), |d| <= R dt (the rate limit R), or m_k = applied
+        when T = R = 0; then the wheel gets m_k limited to the torque-speed line of a
+        voltage-limited drive, tau_max (1 - phi'/w_top) above and -tau_max (1 + phi'/w_top)
+        below (w_top = motor_top_speed; none when it or tau_max is 0), held over the sample.
+        The plant: (5) with the payload's share and friction,
+        (M + dM) v' = tau - f(v) - (B + dB) v - tau_slip - dtau_slip - tau_dist, f_i = c_i tanh(v_i/eps) + b_i v_i,
+        solved as v' = (I + M^-1 dM)^-1 (v'_0 - M^-1 (dB v + dtau_slip)) around v'_0, today's xdot at
+        tau - f(v): with no payload and no friction that is v'_0 itself, bit for bit.
+        """
+        n_par, sc, dt, n_u = self.n_par, self.scenario, self.dt, len(um.KEYS)
+        for name in ("payload_M", "payload_B", "payload_tau_slip"):
+            if name not in fns:
+                from wmr_codegen.errors import InputError
+
+                raise InputError(str(self.model.source), None, f"its model_functions.py has no {name} (written before issue 15); "
+                                 "regenerate it with 'wmr-codegen generate' for the unmodeled dynamics")
+        u, act = th[self.u0 : self.u0 + n_u], ca.SX.sym("act", N_ACT)
+        lag, rate, top, tau_max = u[8], u[9], u[10], th[n_par + 3]
+        alpha = 1 - ca.exp(-dt / ca.if_else(lag > 0, lag, 1.0))
+        step = ca.if_else(lag > 0, alpha, 1.0) * (tau - act)
+        step = ca.if_else(rate > 0, ca.fmin(ca.fmax(step, -rate * dt), rate * dt), step)
+        motor = ca.if_else(ca.logic_or(lag > 0, rate > 0), act + step, tau)
+        w = x[3:5] / ca.if_else(top > 0, top, 1.0)
+        curve = ca.fmin(ca.fmax(motor, -tau_max * (1 + w)), tau_max * (1 - w))
+        wheel = ca.if_else(ca.logic_and(top > 0, tau_max > 0), curve, motor)
+        self.actuator = ca.Function("actuator", [act, tau, x, th], [wheel, motor], ["act", "applied", "x", "theta"],
+                                    ["wheel", "act_next"])
+
+        def smooth_sign(z: ca.SX) -> ca.SX:
+            """tanh(z) as 1 - 2/(1 + exp(2z)): exp has a vector form (libmvec), tanh has not; +-1 at +-inf."""
+            return 1 - 2 / (1 + ca.exp(2 * z))
+
+        def xdot(xx, uu, tt, p):
+            par, uu_, slip = p[:n_par], p[n_par + 3 :], (p[n_par] * sc.slip_values(tt), p[n_par] * sc.slip_values(tt, 1))
+            v = xx[3:5]
+            fric = ca.vertcat(*(uu_[i] * smooth_sign(v[i] / um.FRICTION_EPS) + uu_[2 + i] * v[i] for i in range(2)))
+            f0 = fns["xdot"](par, xx, uu - fric, *slip, p[n_par + 1 : n_par + 3])
+            pay = uu_[4:8]
+            M = fns["M"](par)
+            Minv = ca.vertcat(ca.horzcat(M[1, 1], -M[0, 1]), ca.horzcat(-M[1, 0], M[0, 0])) / (M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0])
+            dh = ca.mtimes(fns["payload_B"](par, v, pay), v) + fns["payload_tau_slip"](par, v, *slip, pay)
+            A = ca.SX.eye(2) + ca.mtimes(Minv, fns["payload_M"](par, pay))
+            rhs = f0[3:5] - ca.mtimes(Minv, dh)
+            det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+            vdot = ca.vertcat(A[1, 1] * rhs[0] - A[0, 1] * rhs[1], A[0, 0] * rhs[1] - A[1, 0] * rhs[0]) / det
+            return ca.vertcat(f0[:3], vdot)
+
+        p = ca.vertcat(th[: n_par + 3], u)
+        rk4 = rk4_step(xdot, n_par + 3 + n_u, dt, self.substeps)
+        self.plant = ca.Function("plant", [x, tau, k, th], [rk4(x, tau, t, p)], ["x", "wheel", "k", "theta"], ["x_next"])
+
     def _compose(self) -> None:
         """sample(s, k, noise, theta, q) -> (s_next, y): the stages in order, and the figures."""
         ctl, n_par = self.controller, self.n_par
         n_mem, n_sens, n_acc = ctl.n_mem, self.n_sens, accumulator.N_ACC
-        s, k = ca.SX.sym("s", N_X + n_mem + n_sens + n_acc), ca.SX.sym("k")
+        n_act = self.n_act
+        s, k = ca.SX.sym("s", N_X + n_mem + n_sens + n_acc + n_act), ca.SX.sym("k")
         noise, th = ca.SX.sym("noise", self.n_draws), ca.SX.sym("theta", self.n_theta)
         x, mem = s[:N_X], s[N_X : N_X + n_mem]
-        sens, acc = s[N_X + n_mem : N_X + n_mem + n_sens], s[N_X + n_mem + n_sens :]
+        sens, acc = s[N_X + n_mem : N_X + n_mem + n_sens], s[N_X + n_mem + n_sens : N_X + n_mem + n_sens + n_acc]
         ref = self.reference(k)
         meas, sens_mid = self.sensors(x, sens, noise, k, th)
         tau, mem_next, diag = ctl.step(meas, ref, mem, self.dt)
         applied = self.clip(tau, th)
-        x_next = self.plant(x, applied, k, th)
+        if n_act:  # the unmodeled variant: the motor between the clip and the plant
+            wheel, act_next = self.actuator(s[N_X + n_mem + n_sens + n_acc :], applied, x, th)
+            x_next = self.plant(x, wheel, k, th)
+        else:
+            x_next = self.plant(x, applied, k, th)
         diag = ca.vertcat(self.truth_error(x, ref, mem), diag[2:])
         y = ca.vertcat(x, tau, applied, diag, mem[: self.n_w], meas)
         W = mem[2 : self.n_w]
@@ -145,7 +217,7 @@ class LoopDefinition:
         acc_next = accumulator.update(acc, k * self.dt, accumulator.all_finite(y), tau, applied, diag[0:2], diag[4:6],
                                       diag[8], gains, th[n_par + 3], th[n_par + 4],
                                       ca.vertcat(d_meas[0] ** 2 + d_meas[1] ** 2, heading_err**2))
-        s_next = ca.vertcat(x_next, mem_next, self.advance(sens_mid, x, x_next), acc_next)
+        s_next = ca.vertcat(x_next, mem_next, self.advance(sens_mid, x, x_next), acc_next, *([act_next] if n_act else []))
         # What depends on theta alone (the plant's parameter arithmetic) is computed once per
         # run, not once per sample; shared subexpressions once per sample.
         (s_next, y), q_syms, q_exprs = ca.extract_parametric([s_next, y], th)
@@ -154,7 +226,8 @@ class LoopDefinition:
         s_next, y = ca.cse([s_next, y])
         self.sample = ca.Function("wmr_cl_sample", [s, k, noise, th, q], [s_next, y],
                                   ["s", "k", "noise", "theta", "q"], ["s_next", "y"])
-        self.layout = Layout(N_X, n_mem, n_sens, n_acc, self.n_draws, th.numel(), q.numel(), y.numel(), self.n_w, tuple(self.param_keys))
+        self.layout = Layout(N_X, n_mem, n_sens, n_acc, self.n_draws, th.numel(), q.numel(), y.numel(), self.n_w, tuple(self.param_keys),
+                             n_act)
 
     def controller_port(self) -> tuple[ca.Function, ca.Function]:
         """The stages around the controller, for an executor that brings its own controller.
@@ -178,12 +251,13 @@ class LoopDefinition:
 
     def initial_state(self, pose: tuple[float, float, float]) -> np.ndarray:
         """s at k = 0 for an initial pose: the scenario's wheel speeds, the controller's memory, fresh figures."""
-        return initial_state(pose, self.scenario, self.controller.mem0, self.suite, self.rate, self.firmware)
+        return initial_state(pose, self.scenario, self.controller.mem0, self.suite, self.rate, self.firmware, self.n_act)
 
 
 def initial_state(pose, scenario: Scenario, mem0: np.ndarray, suite: SensorSuite = IDEAL, rate: float = 1000.0,
-                  firmware: str = "hold") -> np.ndarray:
+                  firmware: str = "hold", n_act: int = 0) -> np.ndarray:
+    """The lane state at k = 0; the motor (unmodeled variant) starts at zero torque."""
     return np.r_[np.asarray(pose, float), scenario.initial_wheel_speeds, mem0,
-                 sensor_stage.initial_state(suite, rate, pose, firmware), accumulator.ACC0]
+                 sensor_stage.initial_state(suite, rate, pose, firmware), accumulator.ACC0, np.zeros(n_act)]
 
 
