@@ -74,8 +74,16 @@ def check_spec(spec, duration_given: bool, param_keys: tuple[str, ...] | None) -
 
     model = Model.load(spec.model)
     check_factor_box(spec, model)
-    for cfg in configs:
-        check_reachable(scenario, model.params, cfg, spec.rate)
+    from wmr_codegen.unmodeled import robot_config
+
+    top = spec.factors.get("motor_top_speed")
+    robot = {**model.unmodeled, **({"motor_top_speed": top.a} if top is not None else {})}
+    for name in spec.scenarios or (spec.scenario,):
+        sc = scenario if name == spec.scenario else load_scenario(name)
+        if spec.duration is not None:
+            sc = sc.replace(duration=spec.duration, steady_state_from=min(sc.steady_state_from, spec.duration / 2))
+        for cfg in configs:
+            check_reachable(sc, model.params, robot_config(cfg, robot), spec.rate)
 
 
 def check_factor_box(spec, model) -> None:

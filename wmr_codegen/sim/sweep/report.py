@@ -25,12 +25,15 @@ def _bins(x: np.ndarray, n: int = N_BINS) -> np.ndarray:
     return np.linspace(lo, hi if hi > lo else lo + 1.0, n + 1)
 
 
-def plot_success_vs_factors(df, spec: Spec, path: Path) -> bool:
+def plot_success_vs_factors(df, spec: Spec, path: Path, feasible_only: bool = False) -> bool:
+    """Success rate per bin of each swept input, one line per controller; the grey bars are the share
+    of infeasible runs in the bin (sim.feasibility). feasible_only: the rate among the feasible runs."""
     import matplotlib.pyplot as plt
 
     swept = spec.swept()
-    if not swept:
+    if not swept or (feasible_only and ("feasible" not in df or not df["feasible"].any())):
         return False
+    infeasible = ~df["feasible"].astype(bool) if "feasible" in df else None
     cols = min(3, len(swept))
     rows = -(-len(swept) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), squeeze=False)
@@ -39,19 +42,26 @@ def plot_success_vs_factors(df, spec: Spec, path: Path) -> bool:
     for ax, col in zip(axes.flat, swept):
         edges = _bins(df[col].to_numpy())
         mid = 0.5 * (edges[1:] + edges[:-1])
+        if infeasible is not None and infeasible.any():
+            idx_all = np.clip(np.digitize(df[col].to_numpy(), edges) - 1, 0, len(mid) - 1)
+            share = [infeasible.to_numpy()[idx_all == i].mean() if np.any(idx_all == i) else 0.0 for i in range(len(mid))]
+            ax.bar(mid, share, width=np.diff(edges), color="0.85", edgecolor="0.7", hatch="//", label="infeasible share", zorder=0)
         for k, (name, g) in enumerate(df.groupby("controller", sort=False)):
+            if feasible_only:
+                g = g[g["feasible"].astype(bool)]
             idx = np.clip(np.digitize(g[col].to_numpy(), edges) - 1, 0, len(mid) - 1)
             rate = [g["success"].to_numpy()[idx == i].mean() if np.any(idx == i) else np.nan for i in range(len(mid))]
             marker, dash, size = styles[k % len(styles)]
             ax.plot(mid, rate, marker=marker, ls=dash, label=name, ms=size, lw=1.2, mfc="none" if k % 2 else None)
-        ax.set(xlabel=_label(col), ylabel="success rate", ylim=(-0.05, 1.05))
+        ax.set(xlabel=_label(col), ylabel="success among feasible runs" if feasible_only else "success rate", ylim=(-0.05, 1.05))
         ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3))
         ax.locator_params(axis="x", nbins=5)
         ax.grid(alpha=0.3)
     for ax in list(axes.flat)[len(swept):]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=8)
-    fig.suptitle(f"{spec.name}: success rate against each swept input ({N_BINS} bins)")
+    what = "success among feasible runs" if feasible_only else "success rate"
+    fig.suptitle(f"{spec.name}: {what} against each swept input ({N_BINS} bins; hatched grey: share of infeasible runs)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -88,9 +98,18 @@ def plot_heatmap(df, spec: Spec, path: Path) -> bool:
         ax.set_facecolor("white")
         ax.fill_between([ex[0], ex[-1]], ey[0], ey[-1], hatch="//", facecolor="none", edgecolor="0.8", lw=0)
         im = ax.pcolormesh(ex, ey, np.ma.masked_invalid(grid), norm=LogNorm(vmin, vmax), cmap="viridis")
+        if "feasible" in df:  # cells where most runs are infeasible: outlined in red
+            inf = ~df.loc[g, "feasible"].astype(bool).to_numpy()
+            for i in range(N_BINS):
+                for j in range(N_BINS):
+                    sel = (ix == i) & (iy == j)
+                    if sel.any() and inf[sel].mean() > 0.5:
+                        ax.add_patch(plt.Rectangle((ex[i], ey[j]), ex[i + 1] - ex[i], ey[j + 1] - ey[j], fill=False,
+                                                   hatch="xx", edgecolor="red", lw=0.8))
         ax.set(xlabel="m_c factor", ylabel="slip factor on (31)", title=name)
     fig.colorbar(im, ax=axes.ravel().tolist(), label="median steady-state max|e| (m)")
-    fig.suptitle(f"{spec.name}: steady-state error over mass x slip (a diverged run is the top of the scale; hatched: no run)")
+    fig.suptitle(f"{spec.name}: steady-state error over mass x slip (a diverged run is the top of the scale; grey hatch: no run; "
+                 "red hatch: mostly infeasible)")
     fig.savefig(path, dpi=110)  # the constrained layout fits it; bbox_inches="tight" would draw it twice
     plt.close(fig)
     return True
@@ -115,7 +134,8 @@ def plot_cdf(df, spec: Spec, path: Path) -> None:
 def rerun_command(row, spec: Spec, params_file: str | None) -> str:
     """The `simulate` command line that reruns one sweep row alone and gives the same numbers."""
     c = next(c for c in spec.controllers if c.name == row["controller"])
-    args = ["wmr-codegen", "simulate", "--scenario", spec.scenario, "--config", c.config]
+    scenario = row["scenario"] if "scenario" in row and isinstance(row["scenario"], str) else spec.scenario
+    args = ["wmr-codegen", "simulate", "--scenario", scenario, "--config", c.config]
     if c.law:
         args += ["--controller", c.law]
     if spec.model:
@@ -140,15 +160,46 @@ def rerun_command(row, spec: Spec, params_file: str | None) -> str:
 
 def write_params_file(row, model_params: dict, path: Path) -> bool:
     """The plant's parameter table of one row (TOML, the Table 1 keys); False if it is the nominal one."""
+    from wmr_codegen.unmodeled import KEYS
+
     factors = {k: float(row[f"{k}_factor"]) for k in model_params if f"{k}_factor" in row}
-    if not factors:
+    drawn = {k: float(row[k]) for k in KEYS if k in row}  # the plant's unmodeled dynamics, absolute
+    if not factors and not drawn:
         return False
     lines = [f"# plant parameters of sweep run {int(row['run_id'])}: the model's table times the drawn factors"]
     for k, v in model_params.items():
         lines.append(f"{k} = {float(v) * factors.get(k, 1.0)!r}")
+    lines += [f"{k} = {v!r}" for k, v in drawn.items() if v or k != "motor_top_speed"]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n")
     return True
+
+
+def feasibility_lines(df) -> list[str]:
+    """Success among the feasible runs and overall, per controller (and scenario): sim.feasibility
+    judges whether any controller within the robot's wheel-speed bound and torque limit can track."""
+    if "feasible" not in df:
+        return []
+    from wmr_codegen.sim.feasibility import SPEED_MARGIN, TORQUE_MARGIN
+
+    keys = ["controller", "scenario"] if "scenario" in df else ["controller"]
+    lines = ["", "## Success among the feasible runs", "",
+             f"A run is feasible when perfect tracking needs no wheel faster than {SPEED_MARGIN:g} x the wheel-speed bound "
+             f"(0.9 x the motor's top speed, else the configuration's v_max) and no more than {TORQUE_MARGIN:g} of the torque "
+             "available at the wheel's speed, in the steady-state window (wmr_codegen/sim/feasibility.py, DECISIONS section 15). "
+             "An infeasible run fails for every controller bounded like these, so it says nothing about the controller.", "",
+             "| " + " | ".join(keys) + " | runs | feasible | success overall | success among feasible | "
+             "median steady-state max\\|e\\| of the feasible (m) |", "| " + " | ".join("---" for _ in keys) + " | ---: | ---: | ---: | ---: | ---: |"]
+    for name, g in df.groupby(keys, sort=False):
+        name = name if isinstance(name, tuple) else (name,)
+        feas = g["feasible"].astype(bool)
+        e = _err(g[feas])
+        fin = e[np.isfinite(e)]
+        among = f"{100 * g.loc[feas, 'success'].mean():.1f} %" if feas.any() else "none feasible"
+        lines.append("| " + " | ".join(str(n if not isinstance(n, str) or "/" not in n else Path(n).stem) for n in name)
+                     + f" | {len(g)} | {int(feas.sum())} | {100 * g['success'].mean():.1f} % | {among} | "
+                     f"{(np.median(fin) if len(fin) else float('nan')):.4g} |")
+    return lines
 
 
 def write_report(df, spec: Spec, out: Path, model_params: dict, wall_s: float, computed_chunks: int) -> Path:
@@ -159,21 +210,25 @@ def write_report(df, spec: Spec, out: Path, model_params: dict, wall_s: float, c
     figs = []
     if plot_success_vs_factors(df, spec, out / "success_vs_factors.png"):
         figs.append(("Success rate against each swept input", "success_vs_factors.png"))
+    if plot_success_vs_factors(df, spec, out / "feasible_success_vs_factors.png", feasible_only=True):
+        figs.append(("Success among the feasible runs against each swept input", "feasible_success_vs_factors.png"))
     if plot_heatmap(df, spec, out / "error_heatmap_mass_slip.png"):
         figs.append(("Steady-state error over mass factor x slip factor", "error_heatmap_mass_slip.png"))
     plot_cdf(df, spec, out / "error_cdf.png")
     figs.append(("Error distribution per controller", "error_cdf.png"))
 
     s = spec.success
-    crit = [f"status ok (every sample finite)", f"steady-state max|e| of both components <= {s['max_abs_e']:g} m",
+    crit = [f"status ok (every sample finite)", (f"steady-state max|e| of both components <= {s['max_abs_e']:g} m" if "max_abs_e_2" not in s else
+                                                   f"steady-state max|e| <= [{s['max_abs_e']:g}, {s['max_abs_e_2']:g}] m"),
             f"steady-state peak |tau| (applied) <= {s['max_abs_tau']:g} N m"]
     if "max_saturated_fraction" in s:
         crit.append(f"steady-state share of clipped samples <= {s['max_saturated_fraction']:g}")
     if "max_tau_variation" in s:
         crit.append(f"steady-state tau variation <= {s['max_tau_variation']:g} N m per sample")
     lines = [f"# Sweep `{spec.name}`", "",
-             f"{len(df)} closed loops: {spec.points} design points x {len(spec.controllers)} controllers, scenario "
-             f"`{Path(spec.scenario).name}`, {df['backend'].iloc[0] if len(df) else '?'} loop, rate {spec.rate:g} Hz. "
+             f"{len(df)} closed loops: {spec.points} design points x {len(spec.controllers)} controllers"
+             f"{f' x {len(spec.scenarios)} scenarios' if spec.scenarios else ''}, scenario "
+             f"{', '.join(f'`{Path(n).name}`' for n in (spec.scenarios or (spec.scenario,)))}, {df['backend'].iloc[0] if len(df) else '?'} loop, rate {spec.rate:g} Hz. "
              f"Design: scrambled Sobol (scipy.stats.qmc), seed {spec.seed}. This call computed {computed_chunks} chunks in {wall_s:.1f} s.",
              "", "## Success", "", "A run succeeds when: " + "; ".join(crit) + ". The share of steady-state samples at "
              "the actuator limit and the torque variation per sample (metrics.py) tell a controller that works from one "
@@ -188,6 +243,7 @@ def write_report(df, spec: Spec, out: Path, model_params: dict, wall_s: float, c
                      f"{(np.median(fin) if len(fin) else float('nan')):.4g} | {(np.percentile(fin, 95) if len(fin) else float('nan')):.4g} | "
                      f"{g['steady_state_saturated_fraction'].astype(float).median():.3g} | "
                      f"{np.maximum(g['tau_variation_R'], g['tau_variation_L']).median():.3g} |")
+    lines += feasibility_lines(df)
     lines += ["", "## What varied", "", "| input | distribution |", "| --- | --- |"]
     for k, d in spec.factors.items():
         lines.append(f"| {_label(k)} | {d.describe()} |")

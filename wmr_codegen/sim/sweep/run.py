@@ -25,7 +25,8 @@ from wmr_codegen.fsutil import check_output_dir, missing_parents, write_file_ato
 from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
 from wmr_codegen.sim.sweep.checks import check_saved_chunks
-from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, load_spec
+from wmr_codegen.sim.sweep.judge import feasibility_columns, resolve_spec, success  # noqa: F401 (this module's API)
+from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design
 
 CHUNKS = "chunks"
 RESULTS = "results.parquet"
@@ -50,9 +51,12 @@ class ChunkTask:
     start: int
     stop: int
     rows: dict  # design column -> values of the points start..stop-1
+    scenario: int = 0  # index into the spec's scenarios (a spec with several runs every point in each)
 
     @property
     def name(self) -> str:
+        if len(self.spec.get("scenarios", ())) > 1:
+            return f"chunk-c{self.controller}-s{self.scenario}-p{self.start:07d}.parquet"
         return f"chunk-c{self.controller}-p{self.start:07d}.parquet"
 
     @property
@@ -63,30 +67,43 @@ class ChunkTask:
 _SETUP: dict = {}
 
 
-def _setup(spec: dict, controller: int):
-    """(model, controller, scenario, ClosedLoop) of one spec controller, built once per process."""
+def scenario_of(spec: dict, index: int) -> str:
+    """The spec's scenario `index` (a packaged name or an absolute path)."""
+    return spec["scenarios"][index] if len(spec.get("scenarios", ())) > 1 else spec["scenario"]
+
+
+def _setup(spec: dict, controller: int, scenario: int = 0):
+    """(model, controller, scenario, ClosedLoop) of one spec controller, built once per process.
+
+    With unmodeled dynamics in the spec or the model, the loop is the unmodeled variant and the
+    controller's v_max derives from the robot's motor_top_speed (wmr_codegen.unmodeled)."""
+    from wmr_codegen import unmodeled as um
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import build_controller
     from wmr_codegen.model import Model
     from wmr_codegen.sim.compiled import closed_loop
     from wmr_codegen.sim.scenario import load_scenario
 
-    key = (json.dumps({k: spec.get(k) for k in ("scenario", "model", "duration", "rate", "sensors")}, sort_keys=True),
-           json.dumps(spec["controllers"][controller], sort_keys=True))
+    key = (json.dumps({k: spec.get(k) for k in ("scenario", "model", "duration", "rate", "sensors", "factors")}, sort_keys=True),
+           json.dumps(spec["controllers"][controller], sort_keys=True), scenario_of(spec, scenario))
     if key not in _SETUP:
         model = Model.load(spec["model"])
         c = spec["controllers"][controller]
         cfg = load_config(c["config"])
         if c.get("law"):
             cfg = cfg.replace(law=c["law"])
+        swept = {k: v for k, v in spec.get("factors", {}).items() if k in um.KEYS}
+        nominal = {**model.unmodeled, **({"motor_top_speed": swept["motor_top_speed"]} if "motor_top_speed" in swept else {})}
+        cfg = um.robot_config(cfg, nominal)
         ctl = build_controller(model, cfg)
-        sc = load_scenario(spec["scenario"])
+        sc = load_scenario(scenario_of(spec, scenario))
         if spec.get("duration"):
             sc = sc.replace(duration=spec["duration"], steady_state_from=min(sc.steady_state_from, spec["duration"] / 2))
         from wmr_codegen.sensors.suite import load_suite
 
         suite = load_suite(spec.get("sensors"))
-        _SETUP[key] = (model, ctl, sc, closed_loop(model, ctl, sc, rate=spec["rate"], sensors=suite))
+        _SETUP[key] = (model, ctl, sc, closed_loop(model, ctl, sc, rate=spec["rate"], sensors=suite,
+                                                   unmodeled=bool(swept or model.unmodeled)))
     return _SETUP[key]
 
 
@@ -98,8 +115,13 @@ def run_inputs(model, scenario, row: dict):
     pose = tuple(float(row.get(f"initial_pose_{k}", v)) for k, v in zip(POSE_KEYS, scenario.initial_pose))
     dist = tuple(float(row.get(f"tau_dist_{k}", v)) for k, v in zip(DIST_KEYS, scenario.tau_dist))
     noise = tuple(float(row.get(f"noise_{k}", 0.0)) for k in NOISE_KEYS)
+    from wmr_codegen.unmodeled import KEYS
+
+    drawn = {k: float(row[k]) for k in KEYS if k in row}  # absolute values (vary.unmodeled)
+    unmodeled = {**model.unmodeled, **drawn} if drawn else None
     return RunInputs(params=params or None, slip_scale=float(row.get("slip_scale", 1.0)), tau_dist=dist, noise=noise,
-                     seed=int(row["seed"]), initial_pose=pose, tau_max=float(row.get("tau_max", scenario.tau_max)))
+                     seed=int(row["seed"]), initial_pose=pose, tau_max=float(row.get("tau_max", scenario.tau_max)),
+                     unmodeled=unmodeled)
 
 
 def flatten(figures: dict) -> dict:
@@ -124,7 +146,7 @@ def run_chunk(task: ChunkTask, threads: int = 1):
     """The rows of one chunk: its inputs (as drawn and as resolved), status and figures."""
     import pandas as pd
 
-    model, ctl, sc, loop = _setup(task.spec, task.controller)
+    model, ctl, sc, loop = _setup(task.spec, task.controller, task.scenario)
     n = task.size
     rows = [{k: task.rows[k][i] for k in task.rows} for i in range(n)]
     runs = [run_inputs(model, sc, r) for r in rows]
@@ -136,12 +158,15 @@ def run_chunk(task: ChunkTask, threads: int = 1):
     for i in range(0, n, step):
         figures += loop.run_metrics(runs[i:i + step], threads=threads)
         check_signals()
-    ncon = len(task.spec["controllers"])
+    n_sc = max(1, len(task.spec.get("scenarios", ())))
+    points = math.ceil(task.spec["runs"] / (len(task.spec["controllers"]) * n_sc))
+    feasible = feasibility_columns(model, ctl, sc, runs)
     records = []
     for i, (row, run, fig) in enumerate(zip(rows, runs, figures)):
         point = task.start + i
-        rec = {"run_id": task.controller * math.ceil(task.spec["runs"] / ncon) + point, "point": point,
+        rec = {"run_id": (task.controller * n_sc + task.scenario) * points + point, "point": point,
                "controller": task.spec["controllers"][task.controller]["name"], **row,
+               **({"scenario": scenario_of(task.spec, task.scenario)} if n_sc > 1 else {}), **feasible[i],
                "x0": run.initial_pose[0], "y0": run.initial_pose[1], "theta0": run.initial_pose[2],
                "tau_max_applied": run.tau_max, "tau_dist_R_applied": run.tau_dist[0], "tau_dist_L_applied": run.tau_dist[1],
                "backend": loop.backend}
@@ -163,9 +188,10 @@ def tasks(spec: Spec) -> list[ChunkTask]:
     sj = spec.to_json()
     out = []
     for c in range(len(spec.controllers)):
-        for start in range(0, spec.points, spec.chunk):
-            stop = min(start + spec.chunk, spec.points)
-            out.append(ChunkTask(sj, c, start, stop, {k: v[start:stop].tolist() for k, v in cols.items()}))
+        for s in range(max(1, len(spec.scenarios))):  # every point in every scenario: the same robots in each
+            for start in range(0, spec.points, spec.chunk):
+                stop = min(start + spec.chunk, spec.points)
+                out.append(ChunkTask(sj, c, start, stop, {k: v[start:stop].tolist() for k, v in cols.items()}, s))
     return out
 
 
@@ -249,7 +275,7 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
             check_saved_chunks(out / CHUNKS, [t for t in all_tasks if t not in pending])
         else:
             pending = list(all_tasks)
-        total = spec.points * len(spec.controllers)
+        total = spec.points * len(spec.controllers) * max(1, len(spec.scenarios))
         done_runs = total - sum(t.size for t in pending)
         frames: dict[str, pd.DataFrame] = {}
         bar = stack.enter_context(tqdm(total=total, initial=done_runs, unit="run", disable=not progress, file=sys.stderr,
@@ -362,32 +388,3 @@ def _run_dask(pending: list[ChunkTask], finished, client) -> None:
     except BaseException:
         client.cancel(futures)  # an interrupt: what is saved stays saved, the rest is not run
         raise
-
-
-def success(df, spec: Spec):
-    """The stated criterion: finite, steady-state max|e| and peak |tau| (and saturation, tau variation) under their bounds."""
-    s = spec.success
-    ok = (df["status"] == "ok") & df["steady_state_max_abs_e_1"].notna()
-    ok &= np.maximum(df["steady_state_max_abs_e_1"], df["steady_state_max_abs_e_2"]) <= s["max_abs_e"]
-    ok &= np.maximum(df["steady_state_peak_abs_tau_R"], df["steady_state_peak_abs_tau_L"]) <= s["max_abs_tau"]
-    if "max_saturated_fraction" in s:
-        sat = df["steady_state_saturated_fraction"].astype(float).fillna(0.0)
-        ok &= sat <= s["max_saturated_fraction"]
-    if "max_tau_variation" in s:
-        ok &= np.maximum(df["tau_variation_R"], df["tau_variation_L"]) <= s["max_tau_variation"]
-    return ok
-
-
-def resolve_spec(spec, runs: int | None = None) -> Spec:
-    """A Spec from a name, path or Spec, checked against the model's parameter keys."""
-    from wmr_codegen.model import Model
-
-    sp = spec if isinstance(spec, Spec) else load_spec(spec)
-    keys = tuple(Model.load(sp.model).params)
-    if not isinstance(spec, Spec):
-        sp = load_spec(spec, param_keys=keys)
-    if runs is not None:
-        if runs < 1:
-            raise InputError("command line", "--runs", f"must be at least 1 (got {runs})")
-        sp = sp.with_runs(runs)
-    return sp

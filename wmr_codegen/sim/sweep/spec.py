@@ -1,6 +1,7 @@
 """SPEC.toml of a sweep: scenario, controllers, run count, what varies and how, success criterion.
 
-    scenario = "example1"          # packaged name or a scenario TOML (relative to this file)
+    scenario = "example1"          # packaged name or a scenario TOML (relative to this file), or a list
+                                   # of them: every design point then runs in each (the same robots)
     runs = 1000                    # closed loops in total, shared equally between the controllers
     seed = 2024                    # of the Sobol design and of the sensor noise
     model = "build/my_robot"       # optional: a directory `generate` wrote (default: packaged Table 1)
@@ -21,9 +22,11 @@
     [vary.initial_pose]            # absolute: x (m), y (m), theta (rad); default the scenario's
     [vary.tau_dist]                # R, L (N m)
     [vary.noise]                   # standard deviations: position (m), heading (rad), wheel_speed (rad/s)
+    [vary.unmodeled]               # absolute values of the plant's unmodeled dynamics (wmr_codegen.unmodeled:
+                                   # friction, payload, motor); motor_top_speed one value (v_max derives from it)
 
     [success]                      # a run succeeds when it is finite and ...
-    max_abs_e = 0.05               # m: steady-state max|e| of both components at most this
+    max_abs_e = 0.05               # m: steady-state max|e| of both components at most this ([e_1, e_2]: each its own)
     max_abs_tau = 30.0             # N m: steady-state peak |tau| (applied) at most this
     max_saturated_fraction = 0.5   # optional: steady-state share of clipped samples at most this (0 allowed)
     max_tau_variation = 0.05       # optional: N m per sample, steady-state mean |tau_k - tau_k-1| at most this
@@ -46,7 +49,7 @@ from wmr_codegen.sim.scenario import MAX_MAGNITUDE
 from wmr_codegen.sim.sweep.checks import check_runs, check_spec
 from wmr_codegen.tomlio import check_keys, number, read_toml, table
 
-PACKAGED = ("robustness", "postures")
+PACKAGED = ("robustness", "postures", "unmodeled")
 # How far a Gaussian factor reaches: the design's coordinates are clipped to [1e-12, 1 - 1e-12].
 _GAUSS_REACH = 7.1
 # Every input a run takes, in the order of the design's dimensions (the swept ones only).
@@ -104,11 +107,12 @@ class Spec:
     chunk: int = 50
     extra: dict = field(default_factory=dict, compare=False)
     sensors: str | None = None  # packaged suite name or absolute path; None is ideal
+    scenarios: tuple[str, ...] = ()  # when the spec names several: every point runs in each
 
     @property
     def points(self) -> int:
-        """Design points: every point runs with every controller (a paired comparison)."""
-        return math.ceil(self.runs / len(self.controllers))
+        """Design points: every point runs with every controller (a paired comparison), in every scenario."""
+        return math.ceil(self.runs / (len(self.controllers) * max(1, len(self.scenarios))))
 
     def swept(self) -> list[str]:
         return [k for k, d in self.factors.items() if d.swept]
@@ -120,6 +124,7 @@ class Spec:
             "success": self.success, "model": self.model, "duration": self.duration, "rate": self.rate, "chunk": self.chunk,
             # Only when given, so that the digest of a spec without sensors (and its --resume) stays as it was.
             **({"sensors": self.sensors} if self.sensors is not None else {}),
+            **({"scenarios": list(self.scenarios)} if len(self.scenarios) > 1 else {}),
         }
 
     def digest(self) -> str:
@@ -189,6 +194,27 @@ def _sensors(t: dict, base: Path, f: str, vary: dict) -> str | None:
     return name
 
 
+def _unmodeled(vary: dict, f: str) -> dict[str, Dist]:
+    """vary.unmodeled: absolute values of wmr_codegen.unmodeled's keys, in range like the robot table's."""
+    from wmr_codegen import unmodeled as um
+
+    group = table(vary.get("unmodeled", {}), f, "vary.unmodeled", um.KEYS)
+    um.require_known(group, f)
+    out = {}
+    for key, unit, signed, bound in um.SPEC:
+        if key not in group:
+            continue
+        key_name = f"vary.unmodeled.{key}"
+        d = _dist(group[key], f, key_name, nonnegative=not signed, positive=key == "motor_top_speed")
+        for x in ((d.a, d.b) if d.kind == "uniform" else (d.a,)):
+            if abs(x) > bound:
+                raise InputError(f, key_name, f"must be at most {bound:g} {unit} in magnitude (got {x:g})")
+        if key == "motor_top_speed" and d.swept:
+            raise InputError(f, key_name, "the controller's v_max derives from it: give one value, not a range")
+        out[key] = d
+    return out
+
+
 def spec_path(name_or_path: str | Path) -> Path:
     text = str(name_or_path)
     if text in PACKAGED:
@@ -211,7 +237,11 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     chunk = t.get("chunk", 50)
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise InputError(f, "chunk", f"must be a whole number of at least 1 (got {chunk!r})")
-    scenario = _resolve(str(t["scenario"]), base, "scenarios/", BUILTIN, f, "scenario")
+    names = t["scenario"] if isinstance(t["scenario"], list) else [t["scenario"]]
+    if not names or len(names) > 16 or len(set(map(str, names))) != len(names):
+        raise InputError(f, "scenario", f"a scenario or a list of 1 to 16 different ones (got {t['scenario']!r})"[:200])
+    scenarios = tuple(_resolve(str(n), base, "scenarios/", BUILTIN, f, "scenario") for n in names)
+    scenario = scenarios[0]
     model = None
     if "model" in t:
         mp = Path(str(t["model"]))
@@ -239,7 +269,7 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     vary = t.get("vary", {})
     if not isinstance(vary, dict):
         raise InputError(f, "vary", "must be a table")
-    check_keys(vary, ("params", "slip_scale", "initial_pose", "tau_dist", "noise", "tau_max"), f, prefix="vary.")
+    check_keys(vary, ("params", "slip_scale", "initial_pose", "tau_dist", "noise", "tau_max", "unmodeled"), f, prefix="vary.")
     factors: dict[str, Dist] = {}
     params = table(vary.get("params", {}), f, "vary.params", param_keys or ("m_c", "I_c", "..."))
     if param_keys is not None:
@@ -258,17 +288,23 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
                 factors[f"{group}_{k}"] = _dist(group_table[k], f, f"vary.{group}.{k}", nonnegative=group == "noise")
     if "tau_max" in vary:
         factors["tau_max"] = _dist(vary["tau_max"], f, "vary.tau_max", nonnegative=True)
+    factors.update(_unmodeled(vary, f))
     success = table(t.get("success", {}), f, "success", ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation"))
     check_keys(success, ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation"), f,
                prefix="success.", required=("max_abs_e", "max_abs_tau"))
     # a share of clipped samples may be required to be exactly 0; the other bounds must be positive
+    pair = success.get("max_abs_e")
+    if isinstance(pair, list):  # per component, [e_1, e_2] (the sensors issue's rows): kept as max_abs_e, max_abs_e_2
+        if len(pair) != 2:
+            raise InputError(f, "success.max_abs_e", f"is a bound or [e_1, e_2] (got {pair!r})")
+        success = {**success, "max_abs_e": pair[0], "max_abs_e_2": pair[1]}
     success = {k: number(v, f, f"success.{k}", positive=k != "max_saturated_fraction", nonnegative=True, bound=MAX_MAGNITUDE)
                for k, v in success.items()}
     duration = number(t["duration"], f, "duration", positive=True) if "duration" in t else None
     rate = number(t.get("rate", 1000.0), f, "rate", positive=True)
     sensors = _sensors(t, base, f, vary)
     spec = Spec(path.stem, f, scenario, runs, seed, tuple(controllers), factors, success, model, duration, rate, chunk,
-                sensors=sensors)
+                sensors=sensors, scenarios=scenarios if len(scenarios) > 1 else ())
     check_spec(spec, duration is not None, param_keys)
     return spec
 

@@ -1,0 +1,58 @@
+"""What a sweep's rows mean: the stated success criterion, feasibility (issue 15), the spec resolved."""
+from __future__ import annotations
+
+import numpy as np
+
+from wmr_codegen.errors import InputError
+from wmr_codegen.sim.sweep.spec import Spec, load_spec
+
+
+def success(df, spec: Spec):
+    """The stated criterion: finite, steady-state max|e| and peak |tau| (and saturation, tau variation) under their bounds."""
+    s = spec.success
+    ok = (df["status"] == "ok") & df["steady_state_max_abs_e_1"].notna()
+    ok &= df["steady_state_max_abs_e_1"] <= s["max_abs_e"]
+    ok &= df["steady_state_max_abs_e_2"] <= s.get("max_abs_e_2", s["max_abs_e"])
+    ok &= np.maximum(df["steady_state_peak_abs_tau_R"], df["steady_state_peak_abs_tau_L"]) <= s["max_abs_tau"]
+    if "max_saturated_fraction" in s:
+        sat = df["steady_state_saturated_fraction"].astype(float).fillna(0.0)
+        ok &= sat <= s["max_saturated_fraction"]
+    if "max_tau_variation" in s:
+        ok &= np.maximum(df["tau_variation_R"], df["tau_variation_L"]) <= s["max_tau_variation"]
+    return ok
+
+
+def feasibility_columns(model, ctl, sc, runs) -> list[dict]:
+    """`feasible` (sim.feasibility: can any controller bounded like this one track this run?), the wheel
+    speed and the share of the torque available that perfect tracking needs, one dict per run."""
+    from wmr_codegen.sim import feasibility
+
+    out: list[dict] = [{}] * len(runs)
+    plants = [{**model.params, **(r.params or {})} for r in runs]
+    groups: dict[tuple, list[int]] = {}
+    for j, p in enumerate(plants):  # the geometry (r, b, c) is shared by the runs of one assessment
+        groups.setdefault((p["r"], p["b"], p["c"]), []).append(j)
+    for idx in groups.values():
+        verdicts = feasibility.assess(sc, model, [plants[j] for j in idx], [runs[j].slip_scale for j in idx],
+                                      [runs[j].initial_pose[2] for j in idx], [runs[j].tau_max for j in idx],
+                                      [runs[j].tau_dist for j in idx],
+                                      [model.unmodeled if runs[j].unmodeled is None else runs[j].unmodeled for j in idx],
+                                      ctl.config.v_max)
+        for j, v in zip(idx, verdicts):
+            out[j] = {"feasible": v.feasible, "feasible_wheel_speed": v.wheel_speed, "feasible_torque_share": v.torque_share}
+    return out
+
+
+def resolve_spec(spec, runs: int | None = None) -> Spec:
+    """A Spec from a name, path or Spec, checked against the model's parameter keys."""
+    from wmr_codegen.model import Model
+
+    sp = spec if isinstance(spec, Spec) else load_spec(spec)
+    keys = tuple(Model.load(sp.model).params)
+    if not isinstance(spec, Spec):
+        sp = load_spec(spec, param_keys=keys)
+    if runs is not None:
+        if runs < 1:
+            raise InputError("command line", "--runs", f"must be at least 1 (got {runs})")
+        sp = sp.with_runs(runs)
+    return sp
