@@ -131,9 +131,7 @@ def _law_expressions(model: Model, cfg: ControllerConfig, meas, ref, ref_acc, ad
     kappa = laws.sampled_layer(cfg.kappa, gamma_hat, gain_cap)
     tau = laws.dynamic_law(s, f_hat, gamma_hat, K, cfg.alpha, kappa, linear=cfg.law == "linear", gain_cap=gain_cap)
     if cfg.damping > 0:
-        # -w_d M s: the same bandwidth w_d in the light forward mode and the heavy turning
-        # mode of (5), where a diagonal gain gives 5.6 times less to the latter (S7).
-        tau = tau - cfg.damping * ca.mtimes(ca.DM(model.M()), s)
+        tau = tau + laws.inertia_damping(s, ca.DM(model.M()), cfg.damping, cfg.damping_max)
     s_excess = laws.adaptation_norm(s, kappa, cfg.dead_zone)
     s_adapt = s * (s_excess / laws.safe_norm(s)) if cfg.dead_zone else s  # Slotine's s_Delta
     W_rate = laws.weight_rate(sigma, s_adapt, cfg.Q, cfg.weight_law_sign)

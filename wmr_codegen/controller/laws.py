@@ -155,6 +155,21 @@ def world_frame_law(pose: ca.SX, p_D: ca.SX, pdot_D: ca.SX, Lambda: ca.SX, c: fl
     return ca.vertcat(speeds[0] + b * speeds[1], speeds[0] - b * speeds[1]) / r
 
 
+def inertia_damping(s: ca.SX, M: ca.DM, rate: float, torque_max: float) -> ca.SX:
+    """-w_d M s, scaled down to norm torque_max when larger (S7); torque_max = 0: no bound.
+
+    With the nominal inertia M of (5) the dynamic loop gets the same bandwidth w_d in the
+    light forward mode (lambda_min(M)) and the heavy turning mode (lambda_max(M)), where a
+    diagonal gain gives the latter lambda_max/lambda_min = 5.6 times less. s^T M s > 0 and
+    the scale is positive, so the term only adds -w_d c s^T M s <= 0 to V' of (25): the
+    proof's bound is kept. The bound keeps it inside the torque budget of a transient.
+    """
+    d = -rate * ca.mtimes(M, s)
+    if torque_max <= 0:
+        return d
+    return d * ca.fmin(1, torque_max / safe_norm(d))
+
+
 def fractional_sign(s: ca.SX, alpha: float) -> ca.SX:
     """sgn^alpha(s) = [|s_1|^alpha sign(s_1), |s_2|^alpha sign(s_2)] of (19)."""
     return ca.fabs(s) ** alpha * ca.sign(s)
