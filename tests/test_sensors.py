@@ -143,3 +143,17 @@ def test_the_slip_aware_ekf_estimates_the_pose_better_than_the_generic_one(suite
     assert err["ekf"]["estimator_rms_heading_error"] < err["cv"]["estimator_rms_heading_error"]
     if suite == "lab":  # the issue's accuracy goal for lab sensors: steady-state RMS <= 1 mm
         assert err["ekf"]["estimator_rms_position_error"] <= 1e-3
+
+
+def test_the_ekf_firmware_does_not_diverge_when_the_fixes_get_better():
+    """Fixes of 1 um with the lab suite's 7 ms latency: the shifted fix's error (the delay times
+    the slips' error) is in R, so the filter stays at a fraction of a millimetre. Without it the
+    estimate left by kilometres within a second (DECISIONS section 13)."""
+    import dataclasses
+
+    import wmr_codegen
+    from wmr_codegen.sensors.suite import load_suite
+
+    suite = dataclasses.replace(load_suite("lab"), fix_position_sigma=1e-6)
+    s = wmr_codegen.simulate("example1", sensors=suite, tau_max=30.0, seed=1, duration=6.0).summary
+    assert s["status"] == "ok" and s["estimator_rms_position_error"] < 5e-4

@@ -24,7 +24,7 @@
 /* The CasADi kernels (wmr_est_double.c, wmr_est_float.c), the two cuts of the firmware step:
  * predict: (state, frame, params, dt) -> (pred, meas_pred, motion), the step as if there were
  * no fix, and the estimate's motion since the fix's time;
- * correct: (frame, params, pred, motion) -> (xi_u, P_u), the update by the fix. */
+ * correct: (frame, params, pred, motion, dt) -> (xi_u, P_u), the update by the fix. */
 int WMR_EST_PREDICT(const wmr_real** arg, wmr_real** res, int* iw, wmr_real* w, int mem);
 int WMR_EST_CORRECT(const wmr_real** arg, wmr_real** res, int* iw, wmr_real* w, int mem);
 
@@ -128,6 +128,7 @@ int wmr_estimator_step(wmr_estimator_state* state, const wmr_est_frame* frame, w
         state->arg[1] = state->params;
         state->arg[2] = state->pred;
         state->arg[3] = state->motion;
+        state->arg[4] = &state->dt;
         state->res[0] = state->upd;
         state->res[1] = state->upd + WMR_EST_NXI;
         if (WMR_EST_CORRECT(state->arg, state->res, state->iw, state->w, 0) != 0) {

@@ -4,7 +4,7 @@
  * pose fixes (position and heading) 7 samples late, wheel-speed observer at 80 rad/s.
  * Parameters and configuration SHA-256: f4ad7ce1604e1dba9d16e26a71c5c2863af9706261b6c3a43c92b13a93a8ae9a
  * Do not edit: regenerate with `wmr-codegen generate`.
- * Operations: predict 241 (every sample), correct 632 (samples with a valid fix).
+ * Operations: predict 241 (every sample), correct 639 (samples with a valid fix).
  *
  * Build with wmr_est_double.c, or with -DWMR_USE_FLOAT and wmr_est_float.c, beside the
  * controller (wmr_controller.h gives wmr_real, wmr_meas and the status codes). Nothing is
@@ -27,10 +27,10 @@ extern "C" {
 #define WMR_EST_HIST 42 /* where the pose history starts in the state */
 #define WMR_EST_UPD_SIZE 42
 #define WMR_EST_FRAME_SIZE 7
-#define WMR_EST_SZ_ARG 4
+#define WMR_EST_SZ_ARG 5
 #define WMR_EST_SZ_RES 3
 #define WMR_EST_SZ_IW 1
-#define WMR_EST_SZ_W 48
+#define WMR_EST_SZ_W 51
 
 /* What the hardware delivers each sample. */
 typedef struct {

@@ -53,7 +53,7 @@ class Firmware:
     q_slip: float
     step: ca.Function  # (state, frame, params, dt) -> (meas, state_next)
     predict: ca.Function  # (state, frame, params, dt) -> (pred, meas_pred, motion): step without a fix
-    correct: ca.Function  # (frame, params, pred, motion) -> (xi_u, P_u): the fix's update
+    correct: ca.Function  # (frame, params, pred, motion, dt) -> (xi_u, P_u): the fix's update
 
     @property
     def n_xi(self) -> int:
@@ -145,26 +145,39 @@ def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool, bandwi
                           ["pred", "meas_pred", "motion"])
 
     # -- correct: the delayed fix, brought to now by the estimate's motion since ---------------
-    pr, mo = ca.SX.sym("pred", pred.numel()), ca.SX.sym("motion", 3)
+    pr, mo, dt_c = ca.SX.sym("pred", pred.numel()), ca.SX.sym("motion", 3), ca.SX.sym("dt")
     xi_pr, P_pr = pr[sl["xi"]], ca.reshape(pr[sl["P"]], n, n)
-    xi_u, P_u = _update(fns, kind, heading_fix, fix, mo, p, xi_pr, P_pr)
-    correct = ca.Function("wmr_est_correct", [fr, p, pr, mo], [xi_u, ca.reshape(P_u, n * n, 1)],
-                          ["frame", "params", "pred", "motion"], ["xi_u", "P_u"])
+    xi_u, P_u = _update(fns, kind, heading_fix, fix, mo, p, xi_pr, P_pr, L * dt_c)
+    correct = ca.Function("wmr_est_correct", [fr, p, pr, mo, dt_c], [xi_u, ca.reshape(P_u, n * n, 1)],
+                          ["frame", "params", "pred", "motion", "dt"], ["xi_u", "P_u"])
 
     # -- the step: the two, selected by the fix's flag -------------------------------------------
-    xi_u, P_u = _update(fns, kind, heading_fix, fix, motion, p, xi_p, P_p)
+    xi_u, P_u = _update(fns, kind, heading_fix, fix, motion, p, xi_p, P_p, L * dt)
     meas, state_next = assemble(ca.if_else(valid, xi_u, xi_p), ca.if_else(valid, P_u, P_p))
     step = ca.Function("wmr_est_step", [s, fr, p, dt], [meas, state_next], ["state", "frame", "params", "dt"],
                        ["meas", "state_next"])
     return Firmware(kind, L, bool(heading_fix), wb, float(q_bias), float(q_slip), step, predict, correct)
 
 
-def _update(fns, kind, heading_fix, fix, motion, p, xi_p, P_p):
+# The states whose error moves the pose over the fix's delay: (position, heading) rates.
+_RATE_STATES = {"ekf": ((4, 5), (3,)), "cv": ((3,), (4,))}
+
+
+def _update(fns, kind, heading_fix, fix, motion, p, xi_p, P_p, lag):
+    """The fix's update. z = fix + motion brings a fix of `lag` seconds ago to now by the estimate's
+    own motion since, and that motion is wrong by lag times the error of the rate states (the
+    slips, or the gyro's offset for the heading): its variance is added to R. Without it, fixes
+    far better than that (1-30 um) made the filter diverge within 25 ms: the gain, computed for a
+    measurement of now, over-corrected the slips by about the delay in samples (DECISIONS 13).
+    """
     z = fix + motion
+    pos_rates, head_rates = _RATE_STATES[kind]
+    shift_pos = lag**2 * sum(P_p[i, i] for i in pos_rates)
+    shift_head = lag**2 * sum(P_p[i, i] for i in head_rates)
     if heading_fix:
-        R = ca.diag(ca.vertcat(p[2] ** 2, p[2] ** 2, p[3] ** 2))
+        R = ca.diag(ca.vertcat(p[2] ** 2 + shift_pos, p[2] ** 2 + shift_pos, p[3] ** 2 + shift_head))
         xi_u, P_u, _, _ = fns[f"{kind}_update_pose"](xi_p, P_p, z, R)
     else:
-        R = ca.diag(ca.vertcat(p[2] ** 2, p[2] ** 2))
+        R = ca.diag(ca.vertcat(p[2] ** 2 + shift_pos, p[2] ** 2 + shift_pos))
         xi_u, P_u, _, _ = fns[f"{kind}_update_pos"](xi_p, P_p, z[:2], R)
     return xi_u, P_u
