@@ -63,6 +63,28 @@ def test_pil_summary_has_the_issue_keys_and_plausible_target_figures(pil_example
     assert s["heap_symbols_in_image"] == []  # no malloc anywhere in the linked image
 
 
+
+@needs_tools
+def test_the_controller_alone_keeps_the_figures_of_decisions_9(pil_example2, tmp_path):
+    """Issue 14, item 6: the controller alone keeps issue 9's goals in view (<= 2500 instructions,
+    <= 8 kB of text, <= 512 B of stack at one set of flags). Measured with the S7 default: -O2
+    3429 instructions over these 2 s (3328 / 3383 over 10 s of Examples 1 / 2), 512 B, 10069 B;
+    -Os 7991 B of text (and 520 B of stack, 3401 / 3458 instructions, measured by a run).
+    The instruction goal is met by neither flag, the text goal only at -Os, the stack only at -O2:
+    the bands hold the figures where they are, deterministic on the target."""
+    from wmr_codegen.pil.build import build_target, export_c
+
+    s, _ = pil_example2
+    assert s["target_opt"] == "-O2" and s["stack_bytes_measured"] <= 512 and s["goals"]["stack_bytes_measured"]["met"]
+    assert 3200 <= s["instructions_per_step_mean"] <= 3650, s["instructions_per_step_mean"]
+    assert 9500 <= s["controller_text_bytes"] <= 10600, s["controller_text_bytes"]
+    assert s["controller_state_bytes"] == 1268  # sizeof(wmr_controller_state) in float on the M4
+    model = Model.load()
+    c_dir = export_c(model, build_controller(model, load_config()), tmp_path)
+    small = build_target(c_dir, tmp_path / "os", opt="-Os")
+    assert 7500 <= small.controller_linked_text <= 8192, small.controller_linked_text
+    assert small.stack_bytes_static <= 512 and not small.heap_symbols
+
 def test_pil_without_the_tools_is_one_line_naming_the_packages_and_exit_2(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("PATH", str(tmp_path))  # no arm-none-eabi-gcc, no qemu-system-arm
     assert main(["pil", "--duration", "1", "--out", str(tmp_path / "out")]) == 2

@@ -33,12 +33,13 @@ def controller(model):
 
 @pytest.fixture(scope="module")
 def pil_lab(model, controller, tmp_path_factory):
-    """1 s of Example 1 on lab sensors: the estimator and the controller on the emulated target."""
+    """Example 1 on lab sensors for 10 s (the issue's PIL row and DECISIONS section 14's command, seed 0):
+    the estimator and the controller on the emulated target."""
     if missing_tools():
         pytest.skip(f"{', '.join(missing_tools())} missing (Debian packages {DEBIAN_PACKAGES})")
     from wmr_codegen.pil.run import run_pil
 
-    scenario = load_scenario("example1").replace(duration=1.0, steady_state_from=0.5)
+    scenario = load_scenario("example1").replace(duration=10.0)
     out = tmp_path_factory.mktemp("pil_raw") / "run"
     return run_pil(model, controller, scenario, out, sensors=load_suite("lab")), out
 
@@ -78,22 +79,43 @@ def test_sil_with_the_c_estimator_follows_the_loop_with_the_firmware_inline(mode
 
 @pytest.mark.skipif(bool(missing_tools()), reason="the cross toolchain or QEMU is missing")
 def test_pil_with_the_estimator_meets_the_target_goals_and_says_so(pil_lab):
+    """Issue 14's PIL row: <= 8000 instructions a step (mean), stack <= 1 kB, text <= 24 kB. The
+    target's figures are deterministic (-icount, one toolchain); the bands around DECISIONS
+    section 14's measurements (4958 / 1621 instructions, 512 B, 16677 B) catch a regression
+    long before it reaches a goal."""
     s, out = pil_lab
-    assert s["status"] == "ok" and s["steps"] == 1000 and s["target_exit_status"] == 0
+    assert s["status"] == "ok" and s["steps"] == 10_000 and s["target_exit_status"] == 0
     assert (s["sensors"], s["estimator"], s["cut"]) == ("lab", "ekf", "raw")
     assert 0 < s["estimator_instructions_per_step_mean"] < s["instructions_per_step_mean"] <= 8000
+    assert 4700 <= s["instructions_per_step_mean"] <= 5200, s["instructions_per_step_mean"]
+    assert 1500 <= s["estimator_instructions_per_step_mean"] <= 1750, s["estimator_instructions_per_step_mean"]
     assert s["stack_bytes_measured"] <= 1024 and s["controller_text_bytes"] <= 24 * 1024
+    assert s["stack_bytes_measured"] <= 576 and 15_000 <= s["controller_text_bytes"] <= 18_000, s["controller_text_bytes"]
     assert s["heap_symbols_in_image"] == []
-    assert all(s["goals"][k]["met"] for k in ("instructions_per_step_mean", "stack_bytes_measured", "controller_text_bytes"))
+    assert all(g["met"] for g in s["goals"].values()), s["goals"]
     assert json.loads((out / "pil" / "summary.json").read_text()) == s
     assert "estimator firmware and controller" in (out / "report.md").read_text()
 
 
 @pytest.mark.skipif(bool(missing_tools()), reason="the cross toolchain or QEMU is missing")
+def test_pil_trajectory_stays_within_1_mm_of_the_host_float_loop_over_10_s(pil_lab):
+    """The trajectory goal of the issue's PIL row. Measured 0.086 mm (DECISIONS section 14): the
+    loops part at the last bit (newlib's libm against glibc's) and the gap grows until the wheel
+    angles differ by a fraction of an encoder count (4.5 s), then stays there; the float
+    host loop is as far from the double one (0.14 mm)."""
+    s, _ = pil_lab
+    assert s["max_abs_position_diff_vs_host_float"] <= 1e-3, s["max_abs_position_diff_vs_host_float"]
+    assert s["max_abs_position_diff_vs_host_float"] <= 2e-4  # half an encoder count at the rim is 1.2e-4 m
+    assert s["max_abs_position_diff_vs_casadi"] <= 1e-3
+    assert s["goals"]["max_abs_position_diff_vs_host_float"]["met"]
+
+
+@pytest.mark.skipif(bool(missing_tools()), reason="the cross toolchain or QEMU is missing")
 def test_pil_estimator_equals_the_host_float_build_on_the_same_frames(pil_lab):
     """Sample by sample on the frames the target saw, only libm differs (newlib against glibc):
-    a few ULP of position; over 1 s the closed loops stay far within 1 mm of each other."""
+    a few ULP of position, over all 10 s."""
     s, _ = pil_lab
     assert s["max_abs_meas_position_diff_vs_host_float_same_frames"] <= 1e-5
     assert s["max_abs_meas_heading_diff_vs_host_float_same_frames"] <= 1e-6
-    assert s["max_abs_position_diff_vs_host_float"] <= 1e-6
+    # The controller on the target's inputs and memory: 1-ULP libm differences through the laws.
+    assert s["max_abs_diff_vs_host_float_same_inputs"] <= 1e-4
