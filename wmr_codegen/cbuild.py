@@ -20,7 +20,9 @@ import numpy as np
 
 from wmr_codegen.cfiles import SOURCES
 
-STRICT_FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+# -ffp-contract=off: no fused multiply-add, so the host builds (SIL) and the Cortex-M4F (PIL, which
+# has vfma) round alike. GCC's -std=c99 already implies it; clang's default is "on" in every mode.
+STRICT_FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-ffp-contract=off"]
 FLOAT_FLAGS = ["-DWMR_USE_FLOAT", "-Wdouble-promotion", "-Wfloat-conversion"]
 _REAL = {"double": (ctypes.c_double, 8), "float": (ctypes.c_float, 4)}
 
@@ -58,13 +60,15 @@ def compile_shared(c_dir: Path, precision: str, out_dir: Path | None = None) -> 
     # The SIL adapter puts the controller behind the loop's controller port (loop.port).
     adapter = Path(str(resources.files("wmr_codegen").joinpath("templates", "sil_adapter.c")))
     sources = [c_dir / "wmr_controller.c", c_dir / SOURCES[precision], adapter]
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in [*sources, c_dir / "wmr_controller.h"]))
+    flags = STRICT_FLAGS + (FLOAT_FLAGS if precision == "float" else [])
+    # The flags and the compiler are part of the build: a change of either is not a stale hit.
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in [*sources, c_dir / "wmr_controller.h"])
+                            + " ".join([compiler(), *flags]).encode())
     out_dir = Path(out_dir) if out_dir else Path(tempfile.gettempdir()) / "wmr-codegen-builds"
     out_dir.mkdir(parents=True, exist_ok=True)
     lib = out_dir / f"libwmr_controller_{precision}_{digest.hexdigest()[:16]}.so"
     if lib.exists():
         return lib
-    flags = STRICT_FLAGS + (FLOAT_FLAGS if precision == "float" else [])
     tmp = lib.with_suffix(f".tmp{np.random.default_rng().integers(1 << 30)}.so")
     cmd = [compiler(), *flags, "-shared", "-fPIC", "-I", str(c_dir), "-o", str(tmp), *map(str, sources), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)

@@ -26,13 +26,14 @@ def compile_estimator(c_dir: Path, precision: str, out_dir: Path | None = None, 
     c_dir = Path(c_dir)
     sources = [c_dir / "wmr_estimator.c", c_dir / ESTIMATOR_SOURCES[precision], *map(Path, extra)]
     headers = [c_dir / "wmr_estimator.h", c_dir / "wmr_controller.h"]
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in [*sources, *headers])).hexdigest()[:16]
+    flags = STRICT_FLAGS + (FLOAT_FLAGS if precision == "float" else [])
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in [*sources, *headers])
+                            + " ".join([compiler(), *flags]).encode()).hexdigest()[:16]
     out_dir = Path(out_dir) if out_dir else Path(tempfile.gettempdir()) / "wmr-codegen-builds"
     out_dir.mkdir(parents=True, exist_ok=True)
     lib = out_dir / f"libwmr_estimator_{precision}_{digest}.so"
     if lib.exists():
         return lib
-    flags = STRICT_FLAGS + (FLOAT_FLAGS if precision == "float" else [])
     tmp = lib.with_suffix(f".tmp{np.random.default_rng().integers(1 << 30)}.so")
     cmd = [compiler(), *flags, "-shared", "-fPIC", "-I", str(c_dir), "-o", str(tmp), *map(str, sources), "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
