@@ -16,6 +16,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from wmr_codegen.errors import InputError
 from wmr_codegen.tomlio import check_keys, number, read_toml, table
 
@@ -25,6 +27,14 @@ MAX_CPR = 1 << 24
 MAX_RATE = 1e6  # Hz
 MAX_LATENCY = 1.0  # s: the fix delay line holds latency x rate samples
 MAX_SIGMA = 1e3
+# The suite's numbers that are run-time inputs of the loop (theta, and the gyro's initial bias),
+# by (table, key) of the TOML -> field: a sweep may vary them per run ([vary.sensors]). The
+# latency (the delay line's length) and whether the fixes carry a heading are compiled in.
+RUNTIME = {("encoders", "counts_per_rev"): "counts_per_rev", ("gyro", "noise_density"): "gyro_noise_density",
+           ("gyro", "bias"): "gyro_bias", ("gyro", "bias_walk"): "gyro_bias_walk", ("fixes", "rate"): "fix_rate",
+           ("fixes", "position_sigma"): "fix_position_sigma", ("fixes", "heading_sigma"): "fix_heading_sigma",
+           ("fixes", "dropout"): "fix_dropout"}
+COMPILED = (("fixes", "latency"),)
 
 
 @dataclass(frozen=True)
@@ -59,6 +69,29 @@ class SensorSuite:
     def structure(self) -> dict:
         """What the compiled loop depends on (the rest are run-time inputs)."""
         return {"kind": self.kind, "fix_latency": self.fix_latency, "heading_fix": self.fix_heading_sigma > 0}
+
+    def with_values(self, values: dict[str, float]) -> "SensorSuite":
+        """The suite with some run-time numbers changed (RUNTIME's fields); the structure must stay.
+        counts_per_rev is rounded to a whole count (numpy's rint: half to even)."""
+        import dataclasses
+
+        if "counts_per_rev" in values:
+            values = {**values, "counts_per_rev": int(np.rint(values["counts_per_rev"]))}
+        out = dataclasses.replace(self, **{k: (v if k == "counts_per_rev" else float(v)) for k, v in values.items()})
+        if out.structure() != self.structure():
+            raise ValueError(f"changing {sorted(values)} changes what the loop compiles in: {out.structure()} vs {self.structure()}")
+        return out
+
+    def to_toml(self, comment: str = "") -> str:
+        """The suite as a sensors TOML that load_suite reads back to the same numbers."""
+        lines = [f"# {comment}"] if comment else []
+        if self.ideal:
+            return "\n".join(lines + ['kind = "ideal"']) + "\n"
+        lines += ['kind = "raw"', "", "[encoders]", f"counts_per_rev = {self.counts_per_rev}", "", "[gyro]",
+                  f"noise_density = {self.gyro_noise_density!r}", f"bias = {self.gyro_bias!r}", f"bias_walk = {self.gyro_bias_walk!r}",
+                  "", "[fixes]", f"rate = {self.fix_rate!r}", f"position_sigma = {self.fix_position_sigma!r}",
+                  f"heading_sigma = {self.fix_heading_sigma!r}", f"latency = {self.fix_latency!r}", f"dropout = {self.fix_dropout!r}"]
+        return "\n".join(lines) + "\n"
 
 
 def data_path(name: str) -> Path:

@@ -74,6 +74,9 @@ class RunInputs:
     # The plant's unmodeled dynamics (wmr_codegen.unmodeled keys; missing = 0 = none), None = the
     # model's table. Runs only on the unmodeled variant of the loop (run_one picks it).
     unmodeled: dict[str, float] | None = None
+    # The run's own sensor numbers (a sweep's [vary.sensors]): a suite with the loop's structure
+    # (SensorSuite.structure, the latency in samples); None = the loop's suite.
+    sensors: SensorSuite | None = None
 
 
 def noise_matrix(noise: tuple[float, float, float], seed: int, n: int) -> np.ndarray:
@@ -174,7 +177,7 @@ class ClosedLoop:
         tau_max = sc.tau_max if run.tau_max is None else run.tau_max
         if any(run.noise) and not self.sensors.ideal:
             raise ValueError(f"white noise applies to the ideal sensors only; the {self.sensors.name!r} suite models its own")
-        stage = sensor_stage.theta_values(self.sensors, self.rate, run.noise)
+        stage = sensor_stage.theta_values(self.suite_of(run), self.rate, run.noise)
         extra: list[float] = []
         if self.unmodeled:
             extra = list(um.complete(self.model.unmodeled if run.unmodeled is None else run.unmodeled).values())
@@ -183,10 +186,18 @@ class ClosedLoop:
         return np.array([*(params[k] for k in self.param_keys), run.slip_scale, *dist, tau_max, sc.steady_state_from, *stage,
                          *extra], dtype=float)
 
+    def suite_of(self, run: RunInputs) -> SensorSuite:
+        """The run's sensor numbers: its own suite, which must compile to this loop, or the loop's."""
+        suite = self.sensors if run.sensors is None else run.sensors
+        if suite is not self.sensors and (suite.structure() != self.sensors.structure()
+                                          or suite.latency_samples(self.rate) != self.sensors.latency_samples(self.rate)):
+            raise ValueError(f"the run's sensors {suite.structure()} are not those this loop compiles in ({self.sensors.structure()})")
+        return suite
+
     def state0(self, run: RunInputs) -> np.ndarray:
         """The lane state at k = 0: pose, wheel speeds, the controller's memory, fresh figures."""
         pose = self.scenario.initial_pose if run.initial_pose is None else run.initial_pose
-        return initial_state(pose, self.scenario, self.controller.mem0, self.sensors, self.rate, self.firmware,
+        return initial_state(pose, self.scenario, self.controller.mem0, self.suite_of(run), self.rate, self.firmware,
                              getattr(self.layout, "n_act", 0))
 
     def noise(self, run: RunInputs) -> np.ndarray:

@@ -11,6 +11,7 @@ reasons are in docs/DECISIONS.md, section 8.
 from __future__ import annotations
 
 import itertools
+import math
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +38,36 @@ def check_runs(runs: object, file: str, key: str) -> int:
         raise InputError(file, key, f"the results of {runs} runs need about {need / 2**30:.3g} GiB, more than the "
                                     f"{budget / 2**30:.3g} GiB a sweep may use")
     return runs
+
+
+def check_sensor_factors(file: str, dists: dict, suite) -> None:
+    """[vary.sensors] of a raw suite: each value inside the bounds a sensors TOML has (sensors.suite),
+    and nothing that the loop compiles in. dists: (table, key) -> spec.Dist; suite: the spec's SensorSuite."""
+    from wmr_codegen.sensors import suite as ss
+
+    # key -> (lo, hi, what): the checks of sensors.suite.load_suite; a fix rate must be above 0, a dropout below 1.
+    bounds = {"counts_per_rev": (1, ss.MAX_CPR, f"from 1 to {ss.MAX_CPR} counts (rounded to a whole count per run)"),
+              "noise_density": (0, ss.MAX_SIGMA, None), "bias": (-ss.MAX_SIGMA, ss.MAX_SIGMA, None),
+              "bias_walk": (0, ss.MAX_SIGMA, None), "rate": (0, ss.MAX_RATE, f"above 0 and at most {ss.MAX_RATE:g} Hz"),
+              "position_sigma": (0, ss.MAX_SIGMA, None), "heading_sigma": (0, math.pi, None), "dropout": (0, 1, "from 0 to below 1")}
+    for (group, key), d in dists.items():
+        name = f"vary.sensors.{group}.{key}"
+        if (group, key) in ss.COMPILED:
+            raise InputError(file, name, "is compiled into the loop (the fix delay line's length): give it in the sensors file, "
+                             "and sweep it with one spec per value")
+        lo, hi, what = bounds[key]
+        # what a run can draw: a Gaussian (bias only; the others are non-negative) reaches 7.1 std (spec._GAUSS_REACH)
+        values = (d.a, d.b) if d.kind == "uniform" else (d.a - 7.1 * d.b, d.a + 7.1 * d.b) if d.kind == "normal" else (d.a,)
+        for x in values:
+            if not lo <= x <= hi or (key == "rate" and x == 0) or (key == "dropout" and x == 1):
+                raise InputError(file, name, f"must be {what or f'from {lo:g} to {hi:g}'} (got {x:g})")
+        if key == "heading_sigma":
+            if suite.fix_heading_sigma == 0:
+                raise InputError(file, name, f"the suite {suite.name!r} has no heading fixes (heading_sigma = 0), which is "
+                                 "compiled into the loop; remove it, or use a suite with heading fixes")
+            if min(values) <= 0:
+                raise InputError(file, name, f"must stay above 0 (got {min(values):g}): whether the fixes carry a heading "
+                                 "is compiled into the loop")
 
 
 def check_spec(spec, duration_given: bool, param_keys: tuple[str, ...] | None) -> None:

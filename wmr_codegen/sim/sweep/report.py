@@ -131,7 +131,7 @@ def plot_cdf(df, spec: Spec, path: Path) -> None:
     plt.close(fig)
 
 
-def rerun_command(row, spec: Spec, params_file: str | None) -> str:
+def rerun_command(row, spec: Spec, params_file: str | None, sensors_file: str | None = None) -> str:
     """The `simulate` command line that reruns one sweep row alone and gives the same numbers."""
     c = next(c for c in spec.controllers if c.name == row["controller"])
     scenario = row["scenario"] if "scenario" in row and isinstance(row["scenario"], str) else spec.scenario
@@ -153,7 +153,7 @@ def rerun_command(row, spec: Spec, params_file: str | None) -> str:
     if any(noise):
         args += ["--noise=" + ",".join(repr(v) for v in noise), "--seed", str(int(row["seed"]))]
     if spec.sensors not in (None, "ideal"):
-        args += ["--sensors", spec.sensors, "--seed", str(int(row["seed"]))]
+        args += ["--sensors", sensors_file or spec.sensors, "--seed", str(int(row["seed"]))]
     args += ["--out", f"rerun/run-{int(row['run_id'])}"]
     return shlex.join(args)
 
@@ -172,6 +172,19 @@ def write_params_file(row, model_params: dict, path: Path) -> bool:
     lines += [f"{k} = {v!r}" for k, v in drawn.items() if v or k != "motor_top_speed"]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n")
+    return True
+
+
+def write_sensors_file(row, spec: Spec, path: Path) -> bool:
+    """The row's sensor suite (the spec's with its [vary.sensors] values) as a sensors TOML; False if none varied."""
+    from wmr_codegen.sensors.suite import load_suite
+    from wmr_codegen.sim.sweep.spec import row_sensors
+
+    suite = row_sensors(row, load_suite(spec.sensors)) if spec.sensors else None
+    if suite is None:
+        return False
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(suite.to_toml(f"sensors of sweep run {int(row['run_id'])}: {Path(spec.sensors).stem} with the row's values"))
     return True
 
 
@@ -251,15 +264,18 @@ def write_report(df, spec: Spec, out: Path, model_params: dict, wall_s: float, c
         lines += ["", f"## {title}", "", f"![{title}]({name})"]
     lines += ["", f"## The {N_WORST} worst runs", "",
               "Ranked by steady-state max|e| (diverged first). Each command reruns the row alone through `simulate` "
-              "and gives the same numbers; `worst/run-ID.toml` is its plant's parameter table.", ""]
+              "and gives the same numbers; `worst/run-ID.toml` is its plant's parameter table, `worst/run-ID-sensors.toml` "
+              "its sensor suite when the spec varies it.", ""]
     worst = df.assign(_e=_err(df)).sort_values(["_e", "run_id"], ascending=[False, True]).head(N_WORST)
     for _, row in worst.iterrows():
         pfile = out / "worst" / f"run-{int(row['run_id'])}.toml"
         has = write_params_file(row, model_params, pfile)
+        sfile = out / "worst" / f"run-{int(row['run_id'])}-sensors.toml"
+        sensors_file = str(sfile.resolve()) if write_sensors_file(row, spec, sfile) else None
         e = row["_e"]
         what = f"{row['status']} at t = {row['t_reached']:.3f} s" if row["status"] != "ok" else f"max|e| = {e:.4g} m"
         lines += [f"- run {int(row['run_id'])}, {row['controller']}: {what}",
-                  f"  `{rerun_command(row, spec, str(pfile.resolve()) if has else None)}`"]
+                  f"  `{rerun_command(row, spec, str(pfile.resolve()) if has else None, sensors_file)}`"]
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path

@@ -26,7 +26,7 @@ from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
 from wmr_codegen.sim.sweep.checks import check_saved_chunks
 from wmr_codegen.sim.sweep.judge import feasibility_columns, resolve_spec, success  # noqa: F401 (this module's API)
-from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design
+from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, row_sensors
 
 CHUNKS = "chunks"
 RESULTS = "results.parquet"
@@ -107,8 +107,9 @@ def _setup(spec: dict, controller: int, scenario: int = 0):
     return _SETUP[key]
 
 
-def run_inputs(model, scenario, row: dict):
-    """The RunInputs of one design row (factors on the model's parameters, absolute pose, ...)."""
+def run_inputs(model, scenario, row: dict, suite=None):
+    """The RunInputs of one design row (factors on the model's parameters, absolute pose, ...);
+    suite: the spec's raw SensorSuite, whose numbers the row's sensors_<table>_<key> columns replace."""
     from wmr_codegen.sim.compiled import RunInputs
 
     params = {k: model.params[k] * float(row[f"{k}_factor"]) for k in model.params if f"{k}_factor" in row}
@@ -121,7 +122,7 @@ def run_inputs(model, scenario, row: dict):
     unmodeled = {**model.unmodeled, **drawn} if drawn else None
     return RunInputs(params=params or None, slip_scale=float(row.get("slip_scale", 1.0)), tau_dist=dist, noise=noise,
                      seed=int(row["seed"]), initial_pose=pose, tau_max=float(row.get("tau_max", scenario.tau_max)),
-                     unmodeled=unmodeled)
+                     unmodeled=unmodeled, sensors=row_sensors(row, suite))
 
 
 def flatten(figures: dict) -> dict:
@@ -149,7 +150,7 @@ def run_chunk(task: ChunkTask, threads: int = 1):
     model, ctl, sc, loop = _setup(task.spec, task.controller, task.scenario)
     n = task.size
     rows = [{k: task.rows[k][i] for k in task.rows} for i in range(n)]
-    runs = [run_inputs(model, sc, r) for r in rows]
+    runs = [run_inputs(model, sc, r, loop.sensors) for r in rows]
     # A long chunk runs in several calls, each a safe point for a signal; a lane's result does not
     # depend on its neighbours, so the figures are the same.
     vectors = max(1, SAFE_POINT_RUN_SAMPLES // max(1, loop.n * loop.lanes))

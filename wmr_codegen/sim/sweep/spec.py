@@ -24,6 +24,10 @@
     [vary.noise]                   # standard deviations: position (m), heading (rad), wheel_speed (rad/s)
     [vary.unmodeled]               # absolute values of the plant's unmodeled dynamics (wmr_codegen.unmodeled:
                                    # friction, payload, motor); motor_top_speed one value (v_max derives from it)
+    [vary.sensors.encoders]        # a raw suite's run-time numbers (`sensors`), as in its TOML: counts_per_rev
+    [vary.sensors.gyro]            # (rounded to a whole count per run); noise_density, bias, bias_walk;
+    [vary.sensors.fixes]           # position_sigma, heading_sigma (> 0 only, with heading fixes), rate, dropout.
+                                   # Columns sensors_<table>_<key>; fixes.latency is compiled in, not varied
 
     [success]                      # a run succeeds when it is finite and ...
     max_abs_e = 0.05               # m: steady-state max|e| of both components at most this ([e_1, e_2]: each its own)
@@ -54,6 +58,7 @@ PACKAGED = ("robustness", "postures", "unmodeled")
 _GAUSS_REACH = 7.1
 # Every input a run takes, in the order of the design's dimensions (the swept ones only).
 POSE_KEYS, DIST_KEYS, NOISE_KEYS = ("x", "y", "theta"), ("R", "L"), ("position", "heading", "wheel_speed")
+SENSOR_COUNTS = "sensors_encoders_counts_per_rev"
 
 
 @dataclass(frozen=True)
@@ -194,6 +199,39 @@ def _sensors(t: dict, base: Path, f: str, vary: dict) -> str | None:
     return name
 
 
+def _vary_sensors(vary: dict, f: str, sensors: str | None) -> dict[str, Dist]:
+    """vary.sensors: the raw suite's run-time numbers (sensors.suite.RUNTIME), checked by checks.check_sensor_factors."""
+    from wmr_codegen.sensors.suite import COMPILED, RUNTIME, load_suite
+    from wmr_codegen.sim.sweep.checks import check_sensor_factors
+
+    if "sensors" not in vary:
+        return {}
+    groups = {g: [k for gg, k in (*RUNTIME, *COMPILED) if gg == g] for g, _ in RUNTIME}
+    sensors_table = table(vary["sensors"], f, "vary.sensors", groups)
+    check_keys(sensors_table, groups, f, prefix="vary.sensors.")
+    suite = load_suite(sensors)
+    if suite.ideal:
+        raise InputError(f, "vary.sensors", f"needs a raw sensor suite (spec key `sensors`, got {suite.name!r}); "
+                         "the ideal suite's white noise is [vary.noise]")
+    dists = {}
+    for g, keys in groups.items():
+        group = table(sensors_table.get(g, {}), f, f"vary.sensors.{g}", keys)
+        check_keys(group, keys, f, prefix=f"vary.sensors.{g}.")
+        for k in keys:
+            if k in group:
+                dists[(g, k)] = _dist(group[k], f, f"vary.sensors.{g}.{k}", nonnegative=k != "bias")
+    check_sensor_factors(f, dists, suite)
+    return {f"sensors_{g}_{k}": d for (g, k), d in dists.items()}
+
+
+def row_sensors(row, suite):
+    """The suite of one design row: `suite` with the row's sensors_<table>_<key> values, or None if it has none."""
+    from wmr_codegen.sensors.suite import RUNTIME
+
+    values = {f: float(row[f"sensors_{g}_{k}"]) for (g, k), f in RUNTIME.items() if f"sensors_{g}_{k}" in row}
+    return suite.with_values(values) if values else None
+
+
 def _unmodeled(vary: dict, f: str) -> dict[str, Dist]:
     """vary.unmodeled: absolute values of wmr_codegen.unmodeled's keys, in range like the robot table's."""
     from wmr_codegen import unmodeled as um
@@ -269,7 +307,7 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     vary = t.get("vary", {})
     if not isinstance(vary, dict):
         raise InputError(f, "vary", "must be a table")
-    check_keys(vary, ("params", "slip_scale", "initial_pose", "tau_dist", "noise", "tau_max", "unmodeled"), f, prefix="vary.")
+    check_keys(vary, ("params", "slip_scale", "initial_pose", "tau_dist", "noise", "tau_max", "unmodeled", "sensors"), f, prefix="vary.")
     factors: dict[str, Dist] = {}
     params = table(vary.get("params", {}), f, "vary.params", param_keys or ("m_c", "I_c", "..."))
     if param_keys is not None:
@@ -289,6 +327,8 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     if "tau_max" in vary:
         factors["tau_max"] = _dist(vary["tau_max"], f, "vary.tau_max", nonnegative=True)
     factors.update(_unmodeled(vary, f))
+    sensors = _sensors(t, base, f, vary)
+    factors.update(_vary_sensors(vary, f, sensors))
     success = table(t.get("success", {}), f, "success", ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation"))
     check_keys(success, ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation"), f,
                prefix="success.", required=("max_abs_e", "max_abs_tau"))
@@ -302,7 +342,6 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
                for k, v in success.items()}
     duration = number(t["duration"], f, "duration", positive=True) if "duration" in t else None
     rate = number(t.get("rate", 1000.0), f, "rate", positive=True)
-    sensors = _sensors(t, base, f, vary)
     spec = Spec(path.stem, f, scenario, runs, seed, tuple(controllers), factors, success, model, duration, rate, chunk,
                 sensors=sensors, scenarios=scenarios if len(scenarios) > 1 else ())
     check_spec(spec, duration is not None, param_keys)
@@ -330,6 +369,8 @@ def design(spec: Spec) -> dict[str, np.ndarray]:
     for k, d in spec.factors.items():
         if not d.swept:
             cols[k] = d.ppf(np.zeros(n))
+    if SENSOR_COUNTS in cols:  # a whole number of counts: the column is what the run uses
+        cols[SENSOR_COUNTS] = np.rint(cols[SENSOR_COUNTS])
     # The sensor noise of point i: the same for every controller (a paired comparison).
     cols["seed"] = np.array([int(np.random.SeedSequence([spec.seed, i]).generate_state(1)[0]) for i in range(n)], dtype=np.int64)
     return cols
