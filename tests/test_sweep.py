@@ -191,8 +191,15 @@ def test_the_packaged_specs_load():
         assert spec.runs >= 400 and len(spec.controllers) >= 3 and spec.swept()
         assert spec.success["max_tau_variation"] <= 1.0 and spec.success["max_saturated_fraction"] == 0.0
     rob = resolve_spec("robustness")
-    assert {"m_c_factor", "I_c_factor", "slip_scale", "noise_position"} <= set(rob.swept())
+    # Realistic sensors (issue 14): the lab suite with its numbers swept from near-ideal to the lab's,
+    # no white noise, and the lab row of the issue's table as success.
+    assert rob.sensors == "lab" and not [k for k in rob.factors if k.startswith("noise_")]
+    assert {"m_c_factor", "I_c_factor", "slip_scale", "sensors_fixes_position_sigma", "sensors_fixes_heading_sigma",
+            "sensors_gyro_noise_density", "sensors_gyro_bias", "sensors_encoders_counts_per_rev"} <= set(rob.swept())
     assert rob.factors["slip_scale"].a == 0.0 and rob.factors["slip_scale"].b == 2.0
+    assert rob.factors["sensors_fixes_position_sigma"].b == 2e-4 and rob.factors["sensors_encoders_counts_per_rev"].a == 4096
+    assert rob.success == {"max_abs_e": 0.025, "max_abs_e_2": 0.013, "max_abs_tau": 5.0, "max_saturated_fraction": 0.0,
+                           "max_tau_variation": 0.05}
 
 
 @pytest.mark.slow
