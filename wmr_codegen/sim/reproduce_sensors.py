@@ -46,6 +46,14 @@ def report_section(summaries: dict[tuple[str, str], dict]) -> list[str]:
         L.append(f"| {ex} | {suite} | {_fmt(s['steady_state_max_abs_e'])} (<= {_fmt(e)}) | {_fmt(s['steady_state_peak_abs_tau'])} "
                  f"(<= {peak:g}) | {_fmt(s['tau_variation'])} (<= {tv:g}) | {_fmt(s['steady_state_saturated_fraction'])} (= 0) "
                  f"| {_fmt(rms)}{f' (<= {goal:g})' if goal else ''} | {'yes' if meets(suite, s) else 'no'} |")
-    L += ["", "Not met yet on raw sensors: the torque swings at about 12 Hz, the dynamic loop ringing against the",
-          "wheel-speed observer's lag (DECISIONS, section 12); the loop design that closes it is open work.", ""]
+    missed = sorted({suite for (_, suite), s in summaries.items() if not meets(suite, s)})
+    if not missed:
+        L += ["", "Every row meets its suite's bounds.", ""]
+    else:
+        # What the measurements say about each suite that misses (docs/DECISIONS.md, S7).
+        why = {"field": "the field suite has no heading fix, and the EKF's heading error (0.1-0.3 rad) alone "
+                        "moves the tracked point P, 0.5 m ahead of the axle, by 5-14 cm: out of this estimator's "
+                        "reach for any controller (DECISIONS, S7)",
+               "lab": "the lab row is met in DECISIONS S7's measurements; a miss here is a regression"}
+        L += [""] + [f"Not met on {suite} sensors: {why.get(suite, 'see DECISIONS, S7')}." for suite in missed] + [""]
     return L
