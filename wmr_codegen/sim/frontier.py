@@ -50,7 +50,7 @@ def meets(fig: dict, bounds: dict) -> bool:
 
 def noise_frontier(say: Callable[[str], None], scenario: str = "example1", seed: int = 1) -> list[dict]:
     """One row per (law, fix position deviation) on the lab suite."""
-    import wmr_codegen
+    from wmr_codegen.sim.compiled import simulate
     from wmr_codegen.sensors.suite import load_suite
 
     lab = load_suite("lab")
@@ -58,7 +58,7 @@ def noise_frontier(say: Callable[[str], None], scenario: str = "example1", seed:
     for law, label in LAWS:
         for sigma in POSITION_SIGMAS:
             suite = dataclasses.replace(lab, name=f"lab, fixes {sigma:g} m", fix_position_sigma=sigma)
-            s = wmr_codegen.simulate(scenario, controller=law, sensors=suite, tau_max=30.0, seed=seed).summary
+            s = simulate(scenario, controller=law, sensors=suite, tau_max=30.0, seed=seed).summary
             rows.append({"law": label, "position_sigma": sigma, **_figures(s), "meets_lab_row": meets(_figures(s), LAB_BOUNDS)})
             say(f"frontier: {label}, fix sigma {sigma:g} m")
     return rows
@@ -66,7 +66,7 @@ def noise_frontier(say: Callable[[str], None], scenario: str = "example1", seed:
 
 def design_frontier(say: Callable[[str], None], config_dir: Path, scenario: str = "example1", seed: int = 1) -> list[dict]:
     """One row per (sample_gain, torque_filter): the default otherwise, exact states and lab sensors."""
-    import wmr_codegen
+    from wmr_codegen.sim.compiled import simulate
     from wmr_codegen.controller.config import default_config_path
 
     base = default_config_path().read_text()
@@ -77,7 +77,7 @@ def design_frontier(say: Callable[[str], None], config_dir: Path, scenario: str 
             path.write_text(_with(base, {"sample_gain": rho, "torque_filter": w}))
             row = {"sample_gain": rho, "torque_filter": w}
             for suite, bounds in (("ideal", IDEAL_BOUNDS), ("lab", LAB_BOUNDS)):
-                fig = _figures(wmr_codegen.simulate(scenario, config=path, sensors=suite, tau_max=30.0, seed=seed).summary)
+                fig = _figures(simulate(scenario, config=path, sensors=suite, tau_max=30.0, seed=seed).summary)
                 row[suite] = {**fig, "meets": meets(fig, bounds)}
             rows.append(row)
             say(f"frontier: sample_gain {rho:g}, torque filter {w:g} rad/s")
