@@ -60,13 +60,23 @@ def compile_shared(c_dir: Path, precision: str, out_dir: Path | None = None) -> 
     # The SIL adapter puts the controller behind the loop's controller port (loop.port).
     adapter = Path(str(resources.files("wmr_codegen").joinpath("templates", "sil_adapter.c")))
     sources = [c_dir / "wmr_controller.c", c_dir / SOURCES[precision], adapter]
+    return shared_library("wmr_controller", c_dir, sources, [c_dir / "wmr_controller.h"], precision, out_dir)
+
+
+def shared_library(name: str, c_dir: Path, sources: list[Path], headers: list[Path], precision: str,
+                   out_dir: Path | None = None) -> Path:
+    """lib{name}_{precision}_{hash}.so from `sources` with the strict flags (and FLOAT_FLAGS for float).
+
+    The name carries a hash of the sources, the headers, the compiler and the flags: a changed
+    export or a changed build is never a stale hit. Built under a temporary name and renamed,
+    so that a concurrent build never loads half a file.
+    """
     flags = STRICT_FLAGS + (FLOAT_FLAGS if precision == "float" else [])
-    # The flags and the compiler are part of the build: a change of either is not a stale hit.
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in [*sources, c_dir / "wmr_controller.h"])
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in [*sources, *headers])
                             + " ".join([compiler(), *flags]).encode())
     out_dir = Path(out_dir) if out_dir else Path(tempfile.gettempdir()) / "wmr-codegen-builds"
     out_dir.mkdir(parents=True, exist_ok=True)
-    lib = out_dir / f"libwmr_controller_{precision}_{digest.hexdigest()[:16]}.so"
+    lib = out_dir / f"lib{name}_{precision}_{digest.hexdigest()[:16]}.so"
     if lib.exists():
         return lib
     tmp = lib.with_suffix(f".tmp{np.random.default_rng().integers(1 << 30)}.so")

@@ -7,14 +7,11 @@ float32) and named by a hash of its sources, as cbuild does for the controller.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import subprocess
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from wmr_codegen.cbuild import FLOAT_FLAGS, STRICT_FLAGS, CompileError, compiler
+from wmr_codegen.cbuild import shared_library
 from wmr_codegen.cfiles import ESTIMATOR_SOURCES
 
 _REAL = {"double": ctypes.c_double, "float": ctypes.c_float}
@@ -25,22 +22,7 @@ def compile_estimator(c_dir: Path, precision: str, out_dir: Path | None = None, 
     """A shared library of the estimator API and kernel of one precision (plus `extra` sources)."""
     c_dir = Path(c_dir)
     sources = [c_dir / "wmr_estimator.c", c_dir / ESTIMATOR_SOURCES[precision], *map(Path, extra)]
-    headers = [c_dir / "wmr_estimator.h", c_dir / "wmr_controller.h"]
-    flags = STRICT_FLAGS + (FLOAT_FLAGS if precision == "float" else [])
-    digest = hashlib.sha256(b"".join(p.read_bytes() for p in [*sources, *headers])
-                            + " ".join([compiler(), *flags]).encode()).hexdigest()[:16]
-    out_dir = Path(out_dir) if out_dir else Path(tempfile.gettempdir()) / "wmr-codegen-builds"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    lib = out_dir / f"libwmr_estimator_{precision}_{digest}.so"
-    if lib.exists():
-        return lib
-    tmp = lib.with_suffix(f".tmp{np.random.default_rng().integers(1 << 30)}.so")
-    cmd = [compiler(), *flags, "-shared", "-fPIC", "-I", str(c_dir), "-o", str(tmp), *map(str, sources), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise CompileError(f"{' '.join(cmd)}\n{proc.stderr}")
-    tmp.replace(lib)
-    return lib
+    return shared_library("wmr_estimator", c_dir, sources, [c_dir / "wmr_estimator.h", c_dir / "wmr_controller.h"], precision, out_dir)
 
 
 def frame_type(precision: str) -> type[ctypes.Structure]:
