@@ -19,7 +19,8 @@ from _estimator_frames import drive, random_frames
 from wmr_codegen import Model
 from wmr_codegen.estimator import load_functions
 from wmr_codegen.estimator.cbuild import load_estimator
-from wmr_codegen.estimator.cexport import default_firmware, export_c
+from wmr_codegen.estimator.cexport import DEFAULT_SUITE, default_firmware, export_c
+from wmr_codegen.sensors.suite import load_suite
 from wmr_codegen.estimator.firmware import build_firmware
 from wmr_codegen.sensors.stage import firmware_param_values
 from wmr_codegen.sensors.suite import load_suite
@@ -46,7 +47,7 @@ def params():
 
 @pytest.fixture(scope="module")
 def packaged(fns, repo):
-    fw = default_firmware(fns)
+    fw = default_firmware(fns, load_suite(DEFAULT_SUITE))
     return fw, {p: load_estimator(repo / "generated" / "c", p, fw.n_state) for p in ("double", "float")}
 
 

@@ -113,11 +113,12 @@ def render_controller_c(params: Mapping[str, float], config: ControllerConfig, m
 
 def render_estimator_c(params: Mapping[str, float], estimator_source: bytes, out: Rendered) -> None:
     """Add the estimator firmware's C (lab suite at 1 kHz, estimator.cexport) to `out`."""
-    from wmr_codegen.estimator.cexport import banner_lines, config_dict, default_firmware, render_c
+    from wmr_codegen.estimator.cexport import DEFAULT_SUITE, banner_lines, config_dict, default_firmware, render_c
     from wmr_codegen.estimator.functions import from_source
+    from wmr_codegen.sensors.suite import load_suite
 
     t0 = time.perf_counter()
-    fw = default_firmware(from_source(estimator_source.decode(), Path("<generated>")).functions)
+    fw = default_firmware(from_source(estimator_source.decode(), Path("<generated>")).functions, load_suite(DEFAULT_SUITE))
     digest = inputs_hash(params, {"estimator": config_dict(fw)})
     out.files.update(render_c(fw, banner_lines(tool_versions(), digest, fw), digest))
     out.seconds["estimator C export"] = time.perf_counter() - t0

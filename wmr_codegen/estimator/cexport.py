@@ -29,12 +29,12 @@ _ARG_CHECK_RE = re.compile(r"\barg\[(\d+)\]\? (arg\[\1\]\[\d+\]) : 0")
 _RES_CHECK_RE = re.compile(r"\bif \(res\[(\d+)\]!=0\) ")
 
 
-def default_firmware(fns: Mapping[str, ca.Function]) -> Firmware:
-    """The firmware of generated/c: the slip-aware EKF for the lab suite at 1 kHz."""
-    from wmr_codegen.sensors.suite import load_suite
+def default_firmware(fns: Mapping[str, ca.Function], suite) -> Firmware:
+    """The firmware of generated/c: the slip-aware EKF for `suite` (DEFAULT_SUITE, the lab's) at 1 kHz.
 
-    lab = load_suite(DEFAULT_SUITE)
-    return build_firmware(dict(fns), DEFAULT_KIND, lab.latency_samples(DEFAULT_RATE), lab.fix_heading_sigma > 0)
+    suite: a sensors.suite.SensorSuite, loaded by the caller (the sensors sit above the estimator).
+    """
+    return build_firmware(dict(fns), DEFAULT_KIND, suite.latency_samples(DEFAULT_RATE), suite.fix_heading_sigma > 0)
 
 
 def kernel_functions(fw: Firmware, precision: str) -> list[ca.Function]:
