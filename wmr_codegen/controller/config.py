@@ -39,6 +39,7 @@ class ControllerConfig:
     gamma_hat_0: float = 2.0
     kappa: float = 0.05
     sample_gain: float = 0.0  # rho: chord gains inside the layers <= rho lambda_min(M)/dt; 0 = off
+    layer_gain_max: float = 0.0  # N m s/rad: and <= this at any rate (S7); 0 = no such bound
     damping: float = 0.0  # 1/s: -w_d M s added to (19), M the nominal inertia of (5) (S7); 0 = off
     damping_max: float = 0.0  # N m: norm bound of that term; 0 = none
     torque_filter: float = 0.0  # rad/s: tau_f' = w_tau (tau - tau_f), the torque sent (S7); 0 = off
@@ -107,7 +108,7 @@ class ControllerConfig:
 
 _SECTIONS: dict[str, tuple[str, ...]] = {
     "kinematic": ("Lambda", "H", "Gamma_hat_0", "psi", "h_at", "slip_gain", "slip_max"),
-    "dynamic": ("K", "alpha", "P", "gamma_hat_0", "kappa", "sample_gain", "damping", "damping_max", "torque_filter"),
+    "dynamic": ("K", "alpha", "P", "gamma_hat_0", "kappa", "sample_gain", "layer_gain_max", "damping", "damping_max", "torque_filter"),
     "rbf": ("hidden", "input_scale", "centre_span", "width", "Q", "weight_law_sign", "W0_low", "W0_high", "seed"),
     "guard": ("singularity", "mu", "v_max"),
     "adaptation": ("dead_zone", "Gamma_hat_max", "gamma_hat_max", "W_max"),
@@ -216,6 +217,7 @@ def validate(cfg: ControllerConfig, file: str) -> ControllerConfig:
         ("kinematic.slip_gain", cfg.slip_gain, False), ("kinematic.slip_max", cfg.slip_max, False),
         ("dynamic.torque_filter", cfg.torque_filter, False),
         ("dynamic.damping", cfg.damping, False), ("dynamic.damping_max", cfg.damping_max, False),
+        ("dynamic.layer_gain_max", cfg.layer_gain_max, False),
     ):
         if val < 0 or (strict and val == 0):
             raise InputError(file, key, f"must be {'positive' if strict else 'non-negative'} (got {val!r})")
@@ -270,6 +272,7 @@ def _check_sizes_and_magnitudes(cfg: ControllerConfig, file: str) -> None:
         ("rbf.Q", cfg.Q), ("rbf.centre_span", cfg.centre_span), ("guard.v_max", cfg.v_max),
         ("rbf.W0_low", cfg.W0_low), ("rbf.W0_high", cfg.W0_high),
         ("dynamic.torque_filter", cfg.torque_filter), ("dynamic.damping", cfg.damping), ("dynamic.damping_max", cfg.damping_max),
+        ("dynamic.layer_gain_max", cfg.layer_gain_max),
         *((("kinematic.Lambda", x) for x in cfg.Lambda)), *((("dynamic.K", x) for x in cfg.K)),
     ):
         if not abs(val) <= MAX_GAIN:

@@ -128,6 +128,10 @@ def _law_expressions(model: Model, cfg: ControllerConfig, meas, ref, ref_acc, ad
     if dt is not None and cfg.sample_gain > 0:
         # chord-gain cap of each nonlinear term: rho M1 / dt (dt floored: dt = 0 means no cap)
         gain_cap = cfg.sample_gain * lambda_min_M(model) / ca.fmax(dt, 1e-9)
+        if cfg.layer_gain_max > 0:
+            # ... and at most layer_gain_max whatever the rate: what limits it on real sensors is
+            # the noise it amplifies, which does not shrink with dt (S7).
+            gain_cap = ca.fmin(gain_cap, cfg.layer_gain_max)
     kappa = laws.sampled_layer(cfg.kappa, gamma_hat, gain_cap)
     tau = laws.dynamic_law(s, f_hat, gamma_hat, K, cfg.alpha, kappa, linear=cfg.law == "linear", gain_cap=gain_cap)
     if cfg.damping > 0:
