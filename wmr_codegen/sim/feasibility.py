@@ -30,6 +30,8 @@ the wheel). docs/DECISIONS.md, section 15, states the margin and the runs that t
 """
 from __future__ import annotations
 
+import functools
+
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -113,6 +115,12 @@ def wheel_demand(sc: Scenario, params: Mapping[str, float], slip_scale: np.ndarr
     return v, vd
 
 
+@functools.lru_cache(maxsize=8)
+def _mapped_torque_function(model: Model, n: int) -> ca.Function:
+    """_torque_function(model) mapped over n columns, built once per (model, n)."""
+    return _torque_function(model).map(n)
+
+
 def _torque_function(model: Model) -> ca.Function:
     """tau(params, unmodeled, v, v', slip, slip_rate, tau_dist) of (5), payload and friction included."""
     from wmr_codegen.sim.plant import parametric_functions
@@ -151,7 +159,7 @@ def assess(sc: Scenario, model: Model, params: Sequence[Mapping[str, float]], sl
     slip_d = np.array([np.asarray(s.value(ts, 1), dtype=float).ravel() * np.ones_like(ts) for s in sc.slip])
     n_t = ts.size
     keys = tuple(params[0])
-    f = _torque_function(model).map(n_runs * n_t)
+    f = _mapped_torque_function(model, n_runs * n_t)
     cols = lambda per_run: np.repeat(np.asarray(per_run, float).reshape(n_runs, -1).T, n_t, axis=1)  # noqa: E731
     P = cols([[p[k] for k in keys] for p in params])
     U = cols([list(um.complete(u).values()) for u in unmodeled])

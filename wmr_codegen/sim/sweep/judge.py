@@ -22,6 +22,17 @@ def success(df, spec: Spec):
     return ok
 
 
+# Verdicts by run, within a process: every controller of a spec runs the same design points, and
+# the verdict does not depend on the controller but through v_max (part of the key).
+_VERDICTS: dict[tuple, dict] = {}
+_MAX_VERDICTS = 1 << 16
+
+
+def _verdict_key(sc, model, plant: dict, run, unmodeled, v_max: float) -> tuple:
+    return (sc, model.source, tuple(sorted(plant.items())), float(run.slip_scale), float(run.initial_pose[2]),
+            float(run.tau_max), tuple(map(float, run.tau_dist)), tuple(sorted((unmodeled or {}).items())), float(v_max))
+
+
 def feasibility_columns(model, ctl, sc, runs) -> list[dict]:
     """`feasible` (sim.feasibility: can any controller bounded like this one track this run?), the wheel
     speed and the share of the torque available that perfect tracking needs, one dict per run."""
@@ -29,17 +40,23 @@ def feasibility_columns(model, ctl, sc, runs) -> list[dict]:
 
     out: list[dict] = [{}] * len(runs)
     plants = [{**model.params, **(r.params or {})} for r in runs]
+    unmod = [model.unmodeled if r.unmodeled is None else r.unmodeled for r in runs]
+    keys = [_verdict_key(sc, model, p, r, u, ctl.config.v_max) for p, r, u in zip(plants, runs, unmod)]
     groups: dict[tuple, list[int]] = {}
     for j, p in enumerate(plants):  # the geometry (r, b, c) is shared by the runs of one assessment
+        if keys[j] in _VERDICTS:
+            out[j] = _VERDICTS[keys[j]]
+            continue
         groups.setdefault((p["r"], p["b"], p["c"]), []).append(j)
+    if len(_VERDICTS) > _MAX_VERDICTS:
+        _VERDICTS.clear()
     for idx in groups.values():
         verdicts = feasibility.assess(sc, model, [plants[j] for j in idx], [runs[j].slip_scale for j in idx],
                                       [runs[j].initial_pose[2] for j in idx], [runs[j].tau_max for j in idx],
-                                      [runs[j].tau_dist for j in idx],
-                                      [model.unmodeled if runs[j].unmodeled is None else runs[j].unmodeled for j in idx],
-                                      ctl.config.v_max)
+                                      [runs[j].tau_dist for j in idx], [unmod[j] for j in idx], ctl.config.v_max)
         for j, v in zip(idx, verdicts):
-            out[j] = {"feasible": v.feasible, "feasible_wheel_speed": v.wheel_speed, "feasible_torque_share": v.torque_share}
+            out[j] = _VERDICTS[keys[j]] = {"feasible": v.feasible, "feasible_wheel_speed": v.wheel_speed,
+                                           "feasible_torque_share": v.torque_share}
     return out
 
 
