@@ -35,6 +35,7 @@ def test_the_estimator_module_regenerates_byte_identical(repo):
     assert one.encode() == (repo / "generated" / MODULE).read_bytes()
 
 
+@pytest.mark.slow  # a full derivation; test_generated's --check diff test covers the mechanism by default
 def test_check_fails_with_a_diff_on_a_stale_estimator_module(tmp_path, capsys):
     out = tmp_path / "gen"
     write_rendered(render_all(load_params(), load_config()), out)

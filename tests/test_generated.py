@@ -55,6 +55,7 @@ def test_changed_mass_regenerates_and_M_changes_as_the_closed_form_predicts(tmp_
     assert heavy.params["m_c"] == 42.5
 
 
+@pytest.mark.slow  # two full derivations; test_regeneration_is_byte_identical keeps the property by default
 def test_render_is_pure_and_check_of_fresh_dir_is_empty(tmp_path):
     params = load_params()
     one, two = render_all(params, load_config()), render_all(params, load_config())

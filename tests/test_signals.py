@@ -74,7 +74,9 @@ def finish(proc: subprocess.Popen, sig: int) -> str:
     return err
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+# The SIGTERM variant is slow: both signals take the same path (interrupt.py), so the default run
+# keeps SIGINT and `-m slow` adds SIGTERM.
+@pytest.mark.parametrize("sig", [pytest.param(signal.SIGTERM, marks=pytest.mark.slow), signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_signal_while_generate_fills_its_directory(tmp_path, repo, sig):
     out = tmp_path / "gen"
     shutil.copytree(repo / "generated", out)
