@@ -23,12 +23,17 @@ def test_a_point_meets_the_lab_row_only_with_every_figure_inside_it():
     assert not frontier.meets(_fig(e=(None, None)), b)  # a run that stopped
 
 
-def test_a_design_point_changes_only_the_knobs_it_names(tmp_path):
-    path = tmp_path / "c.toml"
-    path.write_text(frontier._with(default_config_path().read_text(), {"sample_gain": 0.05, "torque_filter": 0.0}))
-    cfg, base = load_config(path), load_config(None)
-    assert (cfg.sample_gain, cfg.torque_filter) == (0.05, 0.0)
-    assert cfg.replace(sample_gain=base.sample_gain, torque_filter=base.torque_filter) == base
+def test_simulate_takes_a_controller_config_as_it_takes_its_file(tmp_path):
+    """The design frontier's points are ControllerConfig.replace of the default: the same run as the file."""
+    import wmr_codegen
+
+    cfg = load_config(None)
+    by_config = wmr_codegen.simulate("example1", config=cfg, duration=2.0).summary
+    by_file = wmr_codegen.simulate("example1", config=default_config_path(), duration=2.0).summary
+    for key in ("steady_state_max_abs_e", "steady_state_peak_abs_tau", "tau_variation"):
+        assert by_config[key] == by_file[key]
+    other = wmr_codegen.simulate("example1", config=cfg.replace(torque_filter=0.0), duration=2.0).summary
+    assert other["tau_variation"] != by_file["tau_variation"]
 
 
 @pytest.mark.slow

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from wmr_codegen import unmodeled as um
+from wmr_codegen.controller.config import ControllerConfig
 from wmr_codegen.controller.core import Controller
 from wmr_codegen.sim.loop import accumulator, executors
 from wmr_codegen.sim.loop.definition import IDEAL, NOISE_ROWS, LoopDefinition, initial_state
@@ -324,7 +325,7 @@ def simulate(
     scenario: str | Path | Scenario = "example1",
     *,
     controller: str | None = None,
-    config: str | Path | None = None,
+    config: str | Path | ControllerConfig | None = None,
     model: str | Path | Model | None = None,
     params: dict[str, float] | str | Path | None = None,
     slip_scale: float = 1.0,
@@ -341,8 +342,8 @@ def simulate(
 ) -> Run:
     """The Python twin of `wmr-codegen simulate` (sampled mode): one closed loop, every sample.
 
-    scenario: example1, example2, a scenario TOML or a Scenario. controller
-    overrides the configuration's law. model: a directory `generate` wrote (the
+    scenario: example1, example2, a scenario TOML or a Scenario. config: a controller TOML or a
+    ControllerConfig (None: the default); controller overrides its law. model: a directory `generate` wrote (the
     plant and the controller then both come from it). params: the plant's
     parameter table (a dict of Table 1 keys, or a TOML file); the controller
     keeps the model's. slip_scale multiplies the slips of (31); noise is the
@@ -351,8 +352,7 @@ def simulate(
     or a sensors TOML (their draws come from `seed` too); estimator: what the firmware makes
     of raw sensors, "ekf" (the derived EKF and a wheel-speed observer), "cv" (the generic
     constant-velocity EKF instead) or "hold" (the last fix and differenced encoders).
-    Returns a Run: `.result`
-    (every sample) and `.summary` (the figures of summary.json).
+    Returns a Run: `.result` (every sample) and `.summary` (the figures of summary.json).
     """
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import build_controller
@@ -376,7 +376,7 @@ def simulate(
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if duration is not None:
         sc = sc.replace(duration=float(duration), steady_state_from=min(sc.steady_state_from, float(duration) / 2))
-    cfg = load_config(config)
+    cfg = config if isinstance(config, ControllerConfig) else load_config(config)
     if controller:
         cfg = cfg.replace(law=controller)
     # The checks generate makes, M of (5) included, naming the keyword (or the file).

@@ -64,37 +64,25 @@ def noise_frontier(say: Callable[[str], None], scenario: str = "example1", seed:
     return rows
 
 
-def design_frontier(say: Callable[[str], None], config_dir: Path, scenario: str = "example1", seed: int = 1) -> list[dict]:
-    """One row per (sample_gain, torque_filter): the default otherwise, exact states and lab sensors."""
+def design_frontier(say: Callable[[str], None], scenario: str = "example1", seed: int = 1) -> list[dict]:
+    """One row per (sample_gain, torque_filter): the default otherwise (no layer_gain_max), ideal and lab."""
+    from wmr_codegen.controller.config import load_config
     from wmr_codegen.sim.compiled import simulate
-    from wmr_codegen.controller.config import default_config_path
 
-    base = default_config_path().read_text()
+    base = load_config(None)
     rows = []
     for rho in SAMPLE_GAINS:
         for w in TORQUE_FILTERS:
-            path = config_dir / f"design_rho{rho:g}_filter{w:g}.toml"
-            path.write_text(_with(base, {"sample_gain": rho, "torque_filter": w}))
+            # layer_gain_max lifted, so that sample_gain alone sets the cap (at 1 kHz the default's
+            # min(rho M1/dt, 7) is the same 6.93 N m s/rad as rho = 0.018 without it).
+            cfg = base.replace(sample_gain=rho, layer_gain_max=0.0, torque_filter=w)
             row = {"sample_gain": rho, "torque_filter": w}
             for suite, bounds in (("ideal", IDEAL_BOUNDS), ("lab", LAB_BOUNDS)):
-                fig = _figures(simulate(scenario, config=path, sensors=suite, tau_max=30.0, seed=seed).summary)
+                fig = _figures(simulate(scenario, config=cfg, sensors=suite, tau_max=30.0, seed=seed).summary)
                 row[suite] = {**fig, "meets": meets(fig, bounds)}
             rows.append(row)
             say(f"frontier: sample_gain {rho:g}, torque filter {w:g} rad/s")
     return rows
-
-
-def _with(text: str, values: dict[str, float]) -> str:
-    """The controller TOML with some [dynamic] keys set (each key is on a line of its own there)."""
-    out, section = [], ""
-    for line in text.splitlines():
-        if line.startswith("["):
-            section = line.split("]")[0].strip("[")
-        key = line.split("=")[0].strip()
-        if section == "dynamic" and key in values:
-            line = f"{key} = {values[key]!r}"
-        out.append(line)
-    return "\n".join(out) + "\n"
 
 
 def plot_noise(rows: list[dict], path: Path) -> None:
@@ -156,9 +144,7 @@ def write(out: Path, say: Callable[[str], None]) -> dict:
     import json
 
     noise = noise_frontier(say)
-    design = design_frontier(say, out)
-    for f in out.glob("design_rho*.toml"):
-        f.unlink()  # the configurations are in frontier.json
+    design = design_frontier(say)
     plot_noise(noise, out / "noise_frontier.png")
     plot_design(design, out / "design_frontier.png")
     result = {"noise": noise, "design": design, "lab_bounds": LAB_BOUNDS, "ideal_bounds": IDEAL_BOUNDS}
