@@ -140,7 +140,7 @@ class ClosedLoop:
             # The scalar build calls libmvec too, so that a run gives the same numbers alone
             # (simulate) as in a sweep's lanes: the AVX2 variant, which equals the AVX-512 one
             # bit for bit (tests/test_loop.py) at a third of its cost on one value.
-            width = lanes if lanes > 1 else min(self.lanes, 4)
+            width = min(lanes, native_lanes()) if lanes > 1 else min(self.lanes, 4, native_lanes())
             inputs = executors.key_inputs(self.model, self.controller.config, self.scenario, self.rate, self.substeps,
                                           lanes, self.isa, self._cc, self.vmath, self.sensors, vmath_width=width,
                                           firmware=self.firmware)

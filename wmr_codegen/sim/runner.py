@@ -94,7 +94,7 @@ def simulate_sil(
     from wmr_codegen.sim.loop.port import port_library
     from wmr_codegen.sim.loop.definition import IDEAL
     from wmr_codegen.sensors import stage
-    from wmr_codegen.sim.compiled import ClosedLoop, RunInputs, _neutral
+    from wmr_codegen.sim.compiled import ClosedLoop, RunInputs, _neutral, native_lanes
 
     suite = IDEAL if sensors is None else sensors
     if cut == "raw" and (suite.ideal or firmware not in ("ekf", "cv")):
@@ -113,7 +113,7 @@ def simulate_sil(
     cc = find_compiler()
     # The scalar build's vector math (sim.compiled), so that the stages compute what the compiled loop does.
     inputs = key_inputs(model, controller.config, neutral, rate, substeps, 1, "native", cc, loop.vmath, sensors=suite,
-                        vmath_width=min(loop.lanes, 4), firmware=loop.firmware)
+                        vmath_width=min(loop.lanes, 4, native_lanes()), firmware=loop.firmware)
     stages = port_library(inputs, cc, lambda: loop.definition, scenario.name, cut)
     run = RunInputs(tau_max=scenario.tau_max, tau_dist=scenario.tau_dist, seed=seed)
     draws = None if suite.ideal else np.random.default_rng(seed).standard_normal((loop.n, loop.layout.n_noise))

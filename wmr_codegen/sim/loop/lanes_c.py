@@ -99,7 +99,8 @@ def prelude(lanes: int, vmath: str = "libm", width: int = 8) -> str:
     lane equals the scalar build bit for bit; "libmvec": sin, cos, exp and pow are
     glibc's vector functions (x86-64 only; within 4 ULP of libm, docs/DECISIONS.md).
     The scalar build with "libmvec" calls the `width`-lane variant on a broadcast value
-    and keeps lane 0, so that it equals the lane build of that width bit for bit too.
+    and keeps lane 0, so that it equals the lane build of that width bit for bit too; the lane
+    build calls variants of at most `width` lanes (the processor's, compiled.native_lanes).
     """
     if lanes == 1:
         if vmath != "libmvec":
@@ -127,7 +128,9 @@ def prelude(lanes: int, vmath: str = "libm", width: int = 8) -> str:
         "static inline V wmr_bc(double s) { V r; int l; for (l = 0; l < WMR_LANES; ++l) r[l] = s; return r; }",
     ]
     vector = _LIBMVEC_FNS if vmath == "libmvec" else {}
-    width = max((w for w in LIBMVEC if lanes % w == 0), default=0)
+    # The widest variant that divides the lanes and that this processor runs (`width`: a
+    # machine without AVX-512 has no 8-lane variant, and calling it is an illegal instruction).
+    width = max((w for w in LIBMVEC if lanes % w == 0 and w <= width), default=0)
     if vector and not width:
         raise ValueError(f"libmvec has no variants for {lanes} lanes (a multiple of {sorted(LIBMVEC)})")
     if vector:
