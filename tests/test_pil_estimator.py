@@ -79,16 +79,16 @@ def test_sil_with_the_c_estimator_follows_the_loop_with_the_firmware_inline(mode
 
 @pytest.mark.skipif(bool(missing_tools()), reason="the cross toolchain or QEMU is missing")
 def test_pil_with_the_estimator_meets_the_target_goals_and_says_so(pil_lab):
-    """Issue 14's PIL row: <= 8000 instructions a step (mean), stack <= 1 kB, text <= 24 kB. The
-    target's figures are deterministic (-icount, one toolchain); the bands around DECISIONS
-    section 14's measurements (4958 / 1621 instructions, 512 B, 16677 B) catch a regression
-    long before it reaches a goal."""
+    """The PIL row of the real-sensors goals: <= 8000 instructions a step (mean), stack <= 1 kB,
+    text <= 24 kB. The target's figures are deterministic (-icount, one toolchain); the bands
+    around DECISIONS section 14's measurements with the delayed-horizon estimator (5333 / 1991
+    instructions, 512 B, 17089 B) catch a regression long before it reaches a goal."""
     s, out = pil_lab
     assert s["status"] == "ok" and s["steps"] == 10_000 and s["target_exit_status"] == 0
     assert (s["sensors"], s["estimator"], s["cut"]) == ("lab", "ekf", "raw")
     assert 0 < s["estimator_instructions_per_step_mean"] < s["instructions_per_step_mean"] <= 8000
-    assert 4700 <= s["instructions_per_step_mean"] <= 5200, s["instructions_per_step_mean"]
-    assert 1500 <= s["estimator_instructions_per_step_mean"] <= 1750, s["estimator_instructions_per_step_mean"]
+    assert 5100 <= s["instructions_per_step_mean"] <= 5600, s["instructions_per_step_mean"]
+    assert 1850 <= s["estimator_instructions_per_step_mean"] <= 2150, s["estimator_instructions_per_step_mean"]
     assert s["stack_bytes_measured"] <= 1024 and s["controller_text_bytes"] <= 24 * 1024
     assert s["stack_bytes_measured"] <= 576 and 15_000 <= s["controller_text_bytes"] <= 18_000, s["controller_text_bytes"]
     assert s["heap_symbols_in_image"] == []
@@ -119,3 +119,20 @@ def test_pil_estimator_equals_the_host_float_build_on_the_same_frames(pil_lab):
     assert s["max_abs_meas_heading_diff_vs_host_float_same_frames"] <= 1e-6
     # The controller on the target's inputs and memory: 1-ULP libm differences through the laws.
     assert s["max_abs_diff_vs_host_float_same_inputs"] <= 1e-4
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(bool(missing_tools()), reason="the cross toolchain or QEMU is missing")
+def test_pil_keeps_4_fixes_in_flight_bounded_and_reports_the_estimate_error(model, controller, tmp_path):
+    """Lab suite with a 20 ms latency (4 fixes in flight), 2 s on the target: before the
+    delayed-horizon estimator this diverged (8.6 km of RMS error) and PIL did not show it."""
+    import dataclasses
+
+    from wmr_codegen.pil.run import run_pil
+
+    suite = dataclasses.replace(load_suite("lab"), fix_latency=0.02)
+    scenario = load_scenario("example1").replace(duration=2.0, steady_state_from=1.0)
+    s = run_pil(model, controller, scenario, tmp_path / "run", sensors=suite)
+    assert s["status"] == "ok" and s["steps"] == 2000
+    assert s["estimator_rms_position_error"] < 2e-3 and s["estimator_rms_heading_error"] < 2e-3, s
+    assert "steady-state RMS" in (tmp_path / "run" / "report.md").read_text()

@@ -15,7 +15,12 @@ from wmr_codegen.cbuild import shared_library
 from wmr_codegen.cfiles import ESTIMATOR_SOURCES
 
 _REAL = {"double": ctypes.c_double, "float": ctypes.c_float}
-STATE_BYTES = 1 << 15  # more than any wmr_estimator_state: C owns the layout
+
+
+def state_bytes(n_state: int) -> int:
+    """More than any wmr_estimator_state of n_state reals (C owns the layout): the state and its
+    copy, the update and the kernels' work vectors are each at most a few n_state reals."""
+    return max(1 << 15, 8 * (4 * n_state + 4096))
 
 
 def compile_estimator(c_dir: Path, precision: str, out_dir: Path | None = None, extra: tuple[Path, ...] = ()) -> Path:
@@ -37,7 +42,7 @@ class CEstimator:
     def __init__(self, lib_path: Path, precision: str, n_state: int):
         self.real, self.precision, self.n_state = _REAL[precision], precision, n_state
         self.lib = ctypes.CDLL(str(lib_path))
-        self._state = ctypes.create_string_buffer(STATE_BYTES)
+        self._state = ctypes.create_string_buffer(state_bytes(n_state))
         self.Frame = frame_type(precision)
         self._frame, self._meas, self._pose, self._params = self.Frame(), (self.real * 5)(), (self.real * 3)(), (self.real * 4)()
         self.lib.wmr_estimator_init.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]

@@ -4,25 +4,38 @@ One CasADi function, `step(state, frame, params, dt) -> (meas, state_next)`, run
 loop's sensor stage (sensors.stage) and exported as C (estimator.cexport) for the robot:
 
   frame   [enc_R, enc_L, gyro, fix_x, fix_y, fix_theta, fix_valid]: the quantised encoder angles
-          (counts x step, rad), the gyro rate (rad/s), the last pose fix and whether it is new
-          and valid (1) or absent (0; the fix values are then not read);
+          (counts x step, rad), the gyro rate (rad/s), the pose fix of L samples ago and whether
+          it is new and valid (1) or absent (0; the fix values are then not read);
   params  [encoder_sigma, gyro_density, fix_position_sigma, fix_heading_sigma]: the sensors'
           figures the filter is tuned with (rad per increment, rad/s/sqrt(Hz), m, rad);
   meas    [x_M, y_M, theta, phi_R', phi_L']: what the controller sees;
-  state   [xi (n), P (n x n, column-major), hist (3 L), phi_hat (2), w_hat (2), q_prev (2), started]
+  state   [xi (n), P (n x n, column-major), inputs (3 L), outputs (3 L), phi_hat (2), w_hat (2),
+           q_prev (2), started]                             (the two buffers only when L > 0)
 
-The pose comes from an EKF of derive/estimator.py ("ekf": slip-aware; "cv": the generic
-constant-velocity filter, fed the encoders' forward speed and the gyro as a twist), predicted
-by the encoder increments and the gyro each sample; a fix describes the pose of L samples ago,
-so it is moved forward by the estimate's own motion since then (hist holds the estimate's last
-L poses) and fused. The wheel speeds come from a critically damped second-order observer on
-each encoder angle. At the first sample (started = 0) there is no increment and the observer
-starts at the encoder reading, so the firmware needs no sample index.
+A delayed-horizon filter, the structure of PX4's EKF2 (docs/DECISIONS.md, "The delayed-horizon
+estimator"). A fix describes the pose of L samples ago, so the EKF of derive/estimator.py ("ekf":
+slip-aware; "cv": the generic constant-velocity filter) runs L samples behind the present: each
+sample it is predicted with the input of L samples ago (the `inputs` buffer holds the encoder
+increments and gyro rates of the last L samples) and fused with the fix, which then describes
+exactly the EKF's own time. Nothing is shifted and nothing is approximated, however many fixes
+are in flight. An output predictor brings the estimate to the present: `outputs` holds its last
+L poses, the newest (the present estimate) first. Each sample the newest is propagated by the
+newest input through the same kinematics (the slip-aware filter's f with the EKF's bias and
+slips; the generic filter's constant velocity with the encoders' and gyro's twist); then the
+EKF's pose is compared with the output's pose of the same time (the oldest), and the difference
+is added to every pose (times `output_gain`, 1 by default: the present estimate is then the
+EKF's pose plus the motion since). With L = 0 there is no buffer and the measurement is the
+EKF's pose.
 
-The step is the composition of two cuts that the C export runs as two kernels: `predict`
-(everything as if there were no fix) and `correct` (the fix's update, run only when it is
-valid). The selection between them is CasADi's if_else, (c ? a : 0) + (!c ? b : 0), which the
-C repeats as (valid ? a : b) + 0, so that the double C equals `step` bit for bit.
+The wheel speeds come from a critically damped second-order observer on each encoder angle. At
+the first sample (started = 0) there is no increment and the observer starts at the encoder
+reading, so the firmware needs no sample index.
+
+The step is the composition of three cuts that the C export runs as three kernels: `predict`
+(the EKF's prediction with the delayed input, the observer, the input buffer), `correct` (the
+fix's update, run only when it is valid) and `output` (the output predictor on the EKF's
+estimate). The selection between the first two is CasADi's if_else, (c ? a : 0) + (!c ? b : 0),
+which the C repeats as (valid ? a : b) + 0, so that the double C equals `step` bit for bit.
 """
 from __future__ import annotations
 
@@ -39,21 +52,26 @@ KINDS = ("ekf", "cv")
 N_XI = {"ekf": 6, "cv": 5}  # the states of the slip-aware and the generic EKF (generated/estimator_functions.py)
 # The wheel-speed observer's bandwidth (rad/s, DECISIONS section 12): the one place it is set.
 WHEEL_BANDWIDTH = 80.0
+# The output predictor's share of the EKF's correction applied each sample: 1 = all of it.
+OUTPUT_GAIN = 1.0
 
 
 @dataclass(frozen=True)
 class Firmware:
-    """The firmware of one configuration: the step, its two cuts, and its state's layout."""
+    """The firmware of one configuration: the step, its three cuts, and its state's layout."""
 
     kind: str
-    latency: int  # samples: the pose history's length
+    latency: int  # samples: how far the EKF runs behind the present (the buffers' length)
     heading_fix: bool  # whether fixes carry a heading (else only the position is fused)
     bandwidth: float
     q_bias: float
     q_slip: float
+    q_lateral: float
+    output_gain: float
     step: ca.Function  # (state, frame, params, dt) -> (meas, state_next)
-    predict: ca.Function  # (state, frame, params, dt) -> (pred, meas_pred, motion): step without a fix
-    correct: ca.Function  # (frame, params, pred, motion, dt) -> (xi_u, P_u): the fix's update
+    predict: ca.Function  # (state, frame, params, dt) -> (pred, w_next): the step without a fix and before the output
+    correct: ca.Function  # (frame, params, pred) -> (xi_u, P_u): the fix's update of the EKF in pred
+    output: ca.Function  # (state, frame, xi, dt) -> (outputs, pose): the output predictor on the EKF's xi
 
     @property
     def n_xi(self) -> int:
@@ -76,108 +94,143 @@ class Firmware:
 
 
 def initial_state(kind: str, latency: int, pose) -> np.ndarray:
-    """At rest at a known pose: no bias, no slip, P0 of estimator.filter, not yet started."""
+    """At rest at a known pose for the last L samples: no bias, no slip, P0 of estimator.filter,
+    no input (zero increments and rates), not yet started."""
     pose = np.asarray(pose, float)
     xi0 = np.r_[pose, np.zeros(N_XI[kind] - 3)]
     P0 = initial_covariance("slip" if kind == "ekf" else "cv")
-    return np.r_[xi0, P0.ravel(order="F"), np.tile(pose, latency), np.zeros(7)]
+    L = int(latency)
+    buffers = np.r_[np.zeros(3 * L), np.tile(pose, L)] if L > 0 else np.zeros(0)
+    return np.r_[xi0, P0.ravel(order="F"), buffers, np.zeros(7)]
 
 
 def state_slices(kind: str, latency: int) -> dict[str, slice]:
-    n, L = N_XI[kind], latency
-    i = [0, n, n + n * n, n + n * n + 3 * L]
-    names = ("xi", "P", "hist")
-    out = {name: slice(i[j], i[j + 1]) for j, name in enumerate(names)}
-    h = i[3]
-    out.update(phi_hat=slice(h, h + 2), w_hat=slice(h + 2, h + 4), q_prev=slice(h + 4, h + 6), started=slice(h + 6, h + 7))
+    n, L = N_XI[kind], int(latency)
+    edges = [("xi", n), ("P", n * n)]
+    if L > 0:
+        edges += [("inputs", 3 * L), ("outputs", 3 * L)]
+    edges += [("phi_hat", 2), ("w_hat", 2), ("q_prev", 2), ("started", 1)]
+    out, i = {}, 0
+    for name, size in edges:
+        out[name], i = slice(i, i + size), i + size
     return out
 
 
 def state_size(kind: str, latency: int) -> int:
-    n = N_XI[kind]
-    return n + n * n + 3 * latency + 7
+    n, L = N_XI[kind], int(latency)
+    return n + n * n + 6 * L + 7
 
 
 def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool, bandwidth: float = WHEEL_BANDWIDTH,
-                   q_bias: float = Q_BIAS, q_slip: float = Q_SLIP) -> Firmware:
+                   q_bias: float = Q_BIAS, q_slip: float = Q_SLIP, q_lateral: float | None = None,
+                   output_gain: float = OUTPUT_GAIN) -> Firmware:
     """The firmware on the emitted EKF functions `fns` (by name, generated/estimator_functions.py).
 
-    kind: "ekf" or "cv"; latency: the fixes' delay in samples; heading_fix: whether a fix's
-    heading is fused; bandwidth: the wheel observer's (rad/s); q_bias, q_slip: the slip-aware
-    filter's random walks (estimator.filter's defaults; DECISIONS section 13).
+    kind: "ekf" or "cv"; latency: the fixes' delay in samples (the EKF runs that far behind);
+    heading_fix: whether a fix's heading is fused; bandwidth: the wheel observer's (rad/s);
+    q_bias, q_slip, q_lateral: the slip-aware filter's random walks of the gyro offset, the mean
+    longitudinal slip and the lateral slip (estimator.filter's defaults; DECISIONS section 13;
+    q_lateral None: q_slip); output_gain: the share of the EKF's correction the output predictor takes each
+    sample (0 < g <= 1; 1: all of it).
     """
     if kind not in KINDS:
         raise ValueError(f"firmware kind must be one of {KINDS} (got {kind!r})")
+    if not 0.0 < float(output_gain) <= 1.0:
+        raise ValueError(f"output_gain must be in (0, 1] (got {output_gain!r})")
     n, L = N_XI[kind], int(latency)
     sl = state_slices(kind, L)
-    s, fr = ca.SX.sym("state", state_size(kind, L)), ca.SX.sym("frame", len(FRAME))
+    N = state_size(kind, L)
+    s, fr = ca.SX.sym("state", N), ca.SX.sym("frame", len(FRAME))
     p, dt = ca.SX.sym("params", len(PARAMS)), ca.SX.sym("dt")
-    xi, P = s[sl["xi"]], ca.reshape(s[sl["P"]], n, n)
-    hist, phi_hat, w_hat, q_prev, started = (s[sl[k]] for k in ("hist", "phi_hat", "w_hat", "q_prev", "started"))
-    q, gyro, fix, valid = fr[0:2], fr[2], fr[3:6], fr[6]
+    q_lateral = q_slip if q_lateral is None else q_lateral
+    q_params = ca.vertcat(p[0:2], q_bias, q_slip, q_lateral)
 
-    # -- predict: the encoder increments and the gyro; the wheel observer ----------------------
-    u = ca.vertcat(ca.if_else(started, q - q_prev, ca.SX.zeros(2)), gyro)  # no increment at the first sample
-    sensor_noise = p[0:2]
+    def new_input(state, frame):
+        """u_k = [dphi_R, dphi_L, omega_g]: no increment at the first sample."""
+        q, q_prev, started = frame[0:2], state[sl["q_prev"]], state[sl["started"]]
+        return ca.vertcat(ca.if_else(started, q - q_prev, ca.SX.zeros(2)), frame[2])
+
+    # -- predict: the EKF with the input of L samples ago; the observer; the input buffer --------
+    xi, P = s[sl["xi"]], ca.reshape(s[sl["P"]], n, n)
+    u = new_input(s, fr)
+    u_ekf = s[sl["inputs"]][3 * (L - 1) : 3 * L] if L > 0 else u
     if kind == "ekf":
-        xi_p, P_p = fns["ekf_predict"](xi, P, u, ca.vertcat(sensor_noise, q_bias, q_slip, q_slip), dt)
+        xi_p, P_p = fns["ekf_predict"](xi, P, u_ekf, q_params, dt)
     else:
         xi_c, P_c = fns["cv_predict"](xi, P, ca.DM(RL_PROCESS_NOISE), dt)
-        z_tw, R_tw = fns["cv_twist"](u, sensor_noise, dt)
+        z_tw, R_tw = fns["cv_twist"](u_ekf, p[0:2], dt)
         xi_p, P_p, _, _ = fns["cv_update_twist"](xi_c, P_c, z_tw, R_tw)
+    q, started = fr[0:2], s[sl["started"]]
+    phi_hat, w_hat = s[sl["phi_hat"]], s[sl["w_hat"]]
     wb = float(bandwidth)
     phi0 = ca.if_else(started, phi_hat, q)  # the observer starts at the first reading
     r = q - phi0
     phi_next = phi0 + dt * w_hat + 2 * wb * dt * r
     w_next = w_hat + wb * wb * dt * r
+    parts = [xi_p, ca.reshape(P_p, n * n, 1)]
+    if L > 0:
+        inputs_next = ca.vertcat(u, s[sl["inputs"]][: 3 * (L - 1)])
+        parts += [inputs_next, s[sl["outputs"]]]  # the output cut overwrites them
+    parts += [phi_next, w_next, q, ca.SX(1)]
+    pred = ca.vertcat(*parts)
+    predict = ca.Function("wmr_est_predict", [s, fr, p, dt], [pred, w_next], ["state", "frame", "params", "dt"],
+                          ["pred", "w_next"])
 
-    def assemble(xi_n, P_n):
-        hist_next = ca.vertcat(xi_n[:3], hist[: 3 * (L - 1)]) if L > 0 else hist
-        state_next = ca.vertcat(xi_n, ca.reshape(P_n, n * n, 1), hist_next, phi_next, w_next, q, ca.SX(1))
-        return ca.vertcat(xi_n[:3], w_next), state_next
+    # -- correct: the fix, fused at its own time (the EKF's) -------------------------------------
+    pr = ca.SX.sym("pred", N)
+    xi_u, P_u = _update(fns, kind, heading_fix, fr[3:6], p, pr[sl["xi"]], ca.reshape(pr[sl["P"]], n, n))
+    correct = ca.Function("wmr_est_correct", [fr, p, pr], [xi_u, ca.reshape(P_u, n * n, 1)], ["frame", "params", "pred"],
+                          ["xi_u", "P_u"])
 
-    # The estimate's motion since the fix's time: computed here, in the graph of xi, because SX
-    # simplifies (x + d) - x to d when `then` is xi itself (L = 0), and the cuts must agree.
-    then = hist[3 * (L - 1) : 3 * L] if L > 0 else xi[:3]
-    motion = xi_p[:3] - then
-    meas_p, pred = assemble(xi_p, P_p)
-    predict = ca.Function("wmr_est_predict", [s, fr, p, dt], [pred, meas_p, motion], ["state", "frame", "params", "dt"],
-                          ["pred", "meas_pred", "motion"])
+    # -- output: the present pose from the EKF's, L samples behind -----------------------------
+    xi_e = ca.SX.sym("xi", n)
+    outputs, pose = _output(fns, kind, L, sl, s, new_input(s, fr), xi_e, q_params, p[0:2], dt, float(output_gain))
+    output = ca.Function("wmr_est_output", [s, fr, xi_e, dt], [outputs, pose], ["state", "frame", "xi", "dt"],
+                         ["outputs", "pose"])
 
-    # -- correct: the delayed fix, brought to now by the estimate's motion since ---------------
-    pr, mo, dt_c = ca.SX.sym("pred", pred.numel()), ca.SX.sym("motion", 3), ca.SX.sym("dt")
-    xi_pr, P_pr = pr[sl["xi"]], ca.reshape(pr[sl["P"]], n, n)
-    xi_u, P_u = _update(fns, kind, heading_fix, fix, mo, p, xi_pr, P_pr, L * dt_c)
-    correct = ca.Function("wmr_est_correct", [fr, p, pr, mo, dt_c], [xi_u, ca.reshape(P_u, n * n, 1)],
-                          ["frame", "params", "pred", "motion", "dt"], ["xi_u", "P_u"])
-
-    # -- the step: the two, selected by the fix's flag -------------------------------------------
-    xi_u, P_u = _update(fns, kind, heading_fix, fix, motion, p, xi_p, P_p, L * dt)
-    meas, state_next = assemble(ca.if_else(valid, xi_u, xi_p), ca.if_else(valid, P_u, P_p))
+    # -- the step: the three, the fix's update selected by its flag ------------------------------
+    xi_u_s, P_u_s = correct(fr, p, pred)
+    xi_d = ca.if_else(fr[6], xi_u_s, xi_p)
+    P_d = ca.if_else(fr[6], P_u_s, ca.reshape(P_p, n * n, 1))
+    outputs_s, pose_s = output(s, fr, xi_d, dt)
+    state_next = ca.vertcat(xi_d, P_d, *([pred[sl["inputs"]], outputs_s] if L > 0 else []), phi_next, w_next, q, ca.SX(1))
+    meas = ca.vertcat(pose_s, w_next)
     step = ca.Function("wmr_est_step", [s, fr, p, dt], [meas, state_next], ["state", "frame", "params", "dt"],
                        ["meas", "state_next"])
-    return Firmware(kind, L, bool(heading_fix), wb, float(q_bias), float(q_slip), step, predict, correct)
+    return Firmware(kind, L, bool(heading_fix), wb, float(q_bias), float(q_slip), float(q_lateral), float(output_gain), step,
+                    predict, correct, output)
 
 
-# The states whose error moves the pose over the fix's delay: (position, heading) rates.
-_RATE_STATES = {"ekf": ((4, 5), (3,)), "cv": ((3,), (4,))}
+def _output(fns, kind, L, sl, s, u, xi_d, q_params, sensor_noise, dt, gain):
+    """(outputs, pose): the output predictor's poses after this sample, and the present pose.
 
-
-def _update(fns, kind, heading_fix, fix, motion, p, xi_p, P_p, lag):
-    """The fix's update. z = fix + motion brings a fix of `lag` seconds ago to now by the estimate's
-    own motion since, and that motion is wrong by lag times the error of the rate states (the
-    slips, or the gyro's offset for the heading): its variance is added to R. Without it, fixes
-    far better than that (1-30 um) made the filter diverge within 25 ms: the gain, computed for a
-    measurement of now, over-corrected the slips by about the delay in samples (DECISIONS 13).
+    The newest pose is propagated by the newest input u through the filter's own kinematics;
+    then the EKF's pose xi_d[:3] (L samples behind) is compared with the output's pose of that
+    time, the oldest in `outputs`, and gain times the difference is added to the new pose and
+    to every pose kept.
     """
-    z = fix + motion
-    pos_rates, head_rates = _RATE_STATES[kind]
-    shift_pos = lag**2 * sum(P_p[i, i] for i in pos_rates)
-    shift_head = lag**2 * sum(P_p[i, i] for i in head_rates)
-    if heading_fix:
-        R = ca.diag(ca.vertcat(p[2] ** 2 + shift_pos, p[2] ** 2 + shift_pos, p[3] ** 2 + shift_head))
-        xi_u, P_u, _, _ = fns[f"{kind}_update_pose"](xi_p, P_p, z, R)
+    if L == 0:
+        return ca.SX(0, 1), xi_d[:3]
+    outputs = s[sl["outputs"]]
+    out = outputs[0:3]
+    if kind == "ekf":
+        moved = fns["ekf_model"](ca.vertcat(out, xi_d[3:]), u, q_params, dt)[0][:3]
     else:
-        R = ca.diag(ca.vertcat(p[2] ** 2 + shift_pos, p[2] ** 2 + shift_pos))
-        xi_u, P_u, _, _ = fns[f"{kind}_update_pos"](xi_p, P_p, z[:2], R)
+        z_tw = fns["cv_twist"](u, sensor_noise, dt)[0]
+        moved = fns["cv_model"](ca.vertcat(out, z_tw), ca.DM(RL_PROCESS_NOISE), dt)[0][:3]
+    diff = xi_d[:3] - outputs[3 * (L - 1) : 3 * L]
+    corr = diff if gain == 1.0 else gain * diff
+    out_next = moved + corr
+    kept = outputs[: 3 * (L - 1)] + ca.repmat(corr, L - 1, 1) if L > 1 else ca.SX(0, 1)
+    return ca.vertcat(out_next, kept), out_next
+
+
+def _update(fns, kind, heading_fix, fix, p, xi_p, P_p):
+    """The fix's update, at the fix's own time: R = diag of the fixes' variances."""
+    if heading_fix:
+        R = ca.diag(ca.vertcat(p[2] ** 2, p[2] ** 2, p[3] ** 2))
+        xi_u, P_u, _, _ = fns[f"{kind}_update_pose"](xi_p, P_p, fix, R)
+    else:
+        R = ca.diag(ca.vertcat(p[2] ** 2, p[2] ** 2))
+        xi_u, P_u, _, _ = fns[f"{kind}_update_pos"](xi_p, P_p, fix[:2], R)
     return xi_u, P_u

@@ -153,7 +153,7 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
     """
     from wmr_codegen.sim.loop.definition import IDEAL
     from wmr_codegen.sim.compiled import RunInputs, run_one
-    from wmr_codegen.sim.results import timeseries_csv
+    from wmr_codegen.sim.results import estimator_errors, timeseries_csv
     from wmr_codegen.sim.runner import simulate_sil
 
     suite = IDEAL if sensors is None else sensors
@@ -227,6 +227,8 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
         "image_text_bytes": image.image_sizes["text"],
         "heap_symbols_in_image": image.heap_symbols,
         "pil_wall_s": pil.wall_s,
+        # What the target's estimate was worth: steady-state RMS against the plant's truth.
+        **estimator_errors(pil, pil.t >= scenario.steady_state_from),
     }
     summary["goals"] = {k: {"goal": g, "measured": summary[k], "met": summary[k] <= g} for k, g in (GOALS_RAW if raw else GOALS).items()}
     summary["goals"]["no_heap_in_image"] = {"goal": [], "measured": image.heap_symbols, "met": not image.heap_symbols}
@@ -259,6 +261,9 @@ def report_markdown(s: dict) -> str:
     raw = s.get("cut") == "raw"
     what = "estimator firmware and controller" if raw else "controller"
 
+    def _fmt(v, unit):
+        return "-" if v is None else f"{v:.3g}{unit}"
+
     return f"""# Processor in the loop: {s['scenario']}, law '{s['law']}'
 
 {s['steps']} samples at {s['rate_hz']:g} Hz ({s['duration_s']:g} s). The plant runs on the host; the float32
@@ -272,6 +277,7 @@ Relative differences are normwise: max over samples of |tau_a - tau_b|_inf / max
 | target torque vs host float build (same inputs and memory) | {s['max_abs_diff_vs_host_float_same_inputs']:.3g} N m | {s['max_rel_diff_vs_host_float_same_inputs']:.3g} |
 | target torque vs CasADi double step (same inputs and memory) | {s['max_abs_diff_vs_casadi']:.3g} N m | {s['max_rel_diff_vs_casadi']:.3g} |
 | target estimate vs host float estimator (same raw frames): position, heading | {s['max_abs_meas_position_diff_vs_host_float_same_frames']:.3g} m, {s['max_abs_meas_heading_diff_vs_host_float_same_frames']:.3g} rad | |
+| target estimate vs the plant's truth, steady-state RMS: position, heading | {_fmt(s['estimator_rms_position_error'], ' m')}, {_fmt(s['estimator_rms_heading_error'], ' rad')} | |
 | trajectory vs host float SIL | {s['max_abs_state_diff_vs_host_float']:.3g} | |
 | trajectory vs CasADi double closed loop | {s['max_abs_state_diff_vs_casadi']:.3g} | |
 

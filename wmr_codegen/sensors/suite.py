@@ -25,7 +25,12 @@ BUILTIN = ("ideal", "lab", "field")
 # Physical bounds, far beyond any robot, that keep every derived figure finite.
 MAX_CPR = 1 << 24
 MAX_RATE = 1e6  # Hz
-MAX_LATENCY = 1.0  # s: the fix delay line holds latency x rate samples
+MAX_LATENCY = 1.0  # s
+# The fix latency in samples of the control rate is the length of the delay lines that are
+# compiled into the loop (the sensors' true poses, the estimator's inputs and output poses):
+# the compile time grows faster than linearly with it (about 25 s at 250 samples, 200 s at
+# 1000 on this 2-core machine). 500 holds ten fixes in flight at 20 Hz and 1 kHz.
+MAX_DELAY_SAMPLES = 500
 MAX_SIGMA = 1e3
 # The suite's numbers that are run-time inputs of the loop (theta, and the gyro's initial bias),
 # by (table, key) of the TOML -> field: a sweep may vary them per run ([vary.sensors]). The
@@ -59,8 +64,14 @@ class SensorSuite:
         return self.kind == "ideal"
 
     def latency_samples(self, rate: float) -> int:
-        """The fix latency in whole samples (compiled into the loop as its delay line)."""
-        return int(round(self.fix_latency * rate))
+        """The fix latency in whole samples (compiled into the loop as its delay lines), at most
+        MAX_DELAY_SAMPLES."""
+        n = int(round(self.fix_latency * rate))
+        if n > MAX_DELAY_SAMPLES:
+            raise InputError(self.source or self.name, "fixes.latency",
+                             f"{self.fix_latency:g} s at the control rate of {rate:g} Hz is {n} samples of delay, above the "
+                             f"limit of {MAX_DELAY_SAMPLES} (the delay lines are compiled into the loop); lower the latency or the rate")
+        return n
 
     def fix_period_samples(self, rate: float) -> int:
         """Samples between two fixes (at least 1)."""
