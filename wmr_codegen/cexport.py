@@ -231,7 +231,26 @@ def header_source(controller: Controller, banner_lines: list[str]) -> str:
         "wmr_controller.h.in", banner=_c_banner(lines), n_mem=controller.n_mem, n_adapt=controller.n_adapt, n_diag=N_DIAG,
         diag_doc=diag_doc, ops=ops, sz_arg=max(k.sz_arg() for k in kernels), sz_res=max(k.sz_res() for k in kernels),
         sz_iw=max(1, *(k.sz_iw() for k in kernels)), sz_w=max(1, *(k.sz_w() for k in kernels)), n_sigma=controller.config.n_sigma,
+        limits=limits_block(controller),
     )
+
+
+_LIMITS_DOC = {
+    "top_speed": ("WMR_TOP_SPEED", "rad/s: the robot's rated top wheel speed (0: its table has no rating)"),
+    "torque_limit": ("WMR_TORQUE_LIMIT", "N m: the rated peak torque of each drive; clip to it (0: not rated)"),
+    "v_max": ("WMR_V_MAX", "rad/s: the bound the controller keeps each wheel command within (0: none)"),
+    "speed_scale": ("WMR_SPEED_SCALE", "rad/s: the top speed the controller's normalized keys were scaled with"),
+    "torque_scale": ("WMR_TORQUE_SCALE", "N m: the torque scale they were scaled with"),
+}
+
+
+def limits_block(controller: Controller) -> str:
+    """#define lines of the robot's ratings and the controller's limits (wmr_codegen.ratings)."""
+    lines = []
+    for key, value in controller.limits:
+        name, doc = _LIMITS_DOC[key]
+        lines.append(f"#define {name} {float(value)!r} /* {doc} */")
+    return "\n".join(lines) + ("\n" if lines else "")
 
 
 def api_source(controller: Controller, banner_lines: list[str], digest: str) -> str:

@@ -50,13 +50,22 @@ class Model:
     """
 
     def __init__(self, functions: dict[str, ca.Function], params: dict[str, float], source: Path, text: str | None = None,
-                 unmodeled: dict[str, float] | None = None):
+                 unmodeled: dict[str, float] | None = None, ratings: dict[str, float] | None = None):
         self.functions = functions
         self.params = dict(params)
         self.source = source
         self.text = text  # the model_functions.py the functions were built from, as checked
         # The robot table's optional plant keys (wmr_codegen.unmodeled), as `generate` recorded them.
         self.unmodeled = dict(unmodeled or {})
+        # The robot table's ratings (wmr_codegen.ratings: top speed, torque limit), as `generate` recorded them.
+        self.rated = dict(ratings or {})
+
+    @property
+    def ratings(self):
+        """The robot's Ratings (wmr_codegen.ratings), with an old table's motor_top_speed."""
+        from wmr_codegen.ratings import ratings_of
+
+        return ratings_of(self.rated, self.unmodeled)
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> "Model":
@@ -85,6 +94,13 @@ class Model:
 
             recorded = table(manifest["unmodeled"], str(directory / "manifest.json"), "unmodeled", KEYS)
             model.unmodeled = validate_unmodeled(recorded, str(directory / "manifest.json"))
+        if "ratings" in manifest:
+            from wmr_codegen.ratings import KEYS as RATINGS, validate_ratings
+            from wmr_codegen.tomlio import check_keys, table
+
+            recorded = table(manifest["ratings"], str(directory / "manifest.json"), "ratings", RATINGS)
+            check_keys(recorded, RATINGS, str(directory / "manifest.json"), prefix="ratings.")
+            model.rated = validate_ratings(recorded, str(directory / "manifest.json"))
         return model
 
     @classmethod

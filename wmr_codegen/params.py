@@ -14,6 +14,19 @@ from wmr_codegen.tomlio import check_keys, number, read_toml
 
 # The keys are the paper's symbols, in Table 1's order.
 PARAMETER_KEYS: tuple[str, ...] = ("m_c", "I_c", "a", "c", "m_w", "I_w", "I_D", "b", "r")
+# What each key measures, for the errors (a new user had to guess that b is half the track and
+# that the mass splits into the platform and the two wheels).
+MEANING: dict[str, str] = {
+    "m_c": "kg, the mass of the platform: the whole robot less its two driving wheels",
+    "I_c": "kg m^2, the platform's inertia about the vertical axis through its centre of mass G",
+    "a": "m, how far G lies ahead of the axle midpoint M (negative: behind it)",
+    "c": "m, how far the tracked point P lies ahead of M",
+    "m_w": "kg, the mass of one driving wheel (with what turns with it)",
+    "I_w": "kg m^2, one wheel's inertia about its axle",
+    "I_D": "kg m^2, one wheel's inertia about a diameter (the vertical axis)",
+    "b": "m, half the track: from M to each wheel's contact point",
+    "r": "m, the wheel radius",
+}
 # G may sit behind the axle (a < 0) or on it; everything else is a positive size.
 _SIGNED = {"a"}
 # Magnitudes in SI units (kg, m, kg m^2). From a 1 mg micro-robot to a 10^9 kg
@@ -46,18 +59,38 @@ def validate_params(table: Mapping[str, object], source: str) -> dict[str, float
     """The checks of load_params on a table already in memory (a TOML file's or a Python dict).
 
     The optional plant keys of wmr_codegen.unmodeled (friction, payload, motor) are allowed and
-    checked, but not returned: they never enter the derivation (see load_unmodeled)."""
+    checked, but not returned: they never enter the derivation (see load_unmodeled), and so are
+    the robot's ratings (wmr_codegen.ratings: top speed, torque limit; see load_ratings).
+    An error on a Table 1 key says what the key measures."""
+    from wmr_codegen.ratings import KEYS as RATINGS, validate_ratings
     from wmr_codegen.unmodeled import KEYS as OPTIONAL, validate_unmodeled
 
-    check_keys(table, PARAMETER_KEYS + OPTIONAL, source, required=PARAMETER_KEYS)
+    check_keys(table, PARAMETER_KEYS + RATINGS + OPTIONAL, source)
+    for key in PARAMETER_KEYS:
+        if key not in table:
+            raise InputError(source, key, f"missing ({MEANING[key]})")
+    validate_ratings(table, source)
     validate_unmodeled(table, source)
     out = {}
     for key in PARAMETER_KEYS:
-        x = number(table[key], source, key, positive=key not in _SIGNED, bound=MAX_MAGNITUDE)
-        if x != 0 and abs(x) < MIN_MAGNITUDE:
-            raise InputError(source, key, f"must be at least {MIN_MAGNITUDE:g} in magnitude (got {table[key]!r})")
+        try:
+            x = number(table[key], source, key, positive=key not in _SIGNED, bound=MAX_MAGNITUDE)
+            if x != 0 and abs(x) < MIN_MAGNITUDE:
+                raise InputError(source, key, f"must be at least {MIN_MAGNITUDE:g} in magnitude (got {table[key]!r})")
+        except InputError as exc:
+            raise InputError(source, key, f"{exc.reason} ({MEANING[key]})") from None
         out[key] = x
     return out
+
+
+def load_ratings(path: str | Path | None = None) -> dict[str, float]:
+    """The robot's ratings (wmr_codegen.ratings) of a parameter file, checked; {} when it has none."""
+    from wmr_codegen.ratings import validate_ratings
+
+    p = default_params_path() if path is None else Path(path)
+    table = read_toml(p)
+    validate_params(table, str(p))
+    return validate_ratings(table, str(p))
 
 
 def load_unmodeled(path: str | Path | None = None) -> dict[str, float]:

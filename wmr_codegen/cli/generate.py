@@ -39,14 +39,15 @@ def run(args: argparse.Namespace) -> int:
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.fsutil import GENERATE_KIND, check_output_dir
     from wmr_codegen.generate import render_all, stale_report, write_rendered
-    from wmr_codegen.params import default_params_path, load_params, load_unmodeled
+    from wmr_codegen.params import default_params_path, load_params, load_ratings, load_unmodeled
 
     params = load_params(args.params)
     unmodeled = load_unmodeled(args.params)
+    ratings = load_ratings(args.params)
     config = load_config(args.config)
     if not args.check:
         check_output_dir(args.out, GENERATE_KIND)  # before the derivation, not after it
-    rendered = render_all(params, config, source=str(args.params or default_params_path()), unmodeled=unmodeled)
+    rendered = render_all(params, config, source=str(args.params or default_params_path()), unmodeled=unmodeled, ratings=ratings)
     if args.check:
         try:
             diff = stale_report(rendered, args.out)
