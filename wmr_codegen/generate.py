@@ -97,16 +97,24 @@ def render_model(params: Mapping[str, float], source: str = "parameters") -> Ren
     return Rendered(files, seconds)
 
 
-def render_controller_c(params: Mapping[str, float], config: ControllerConfig, model_source: bytes, out: Rendered) -> None:
-    """Build the controller on the model just emitted and add its C export to `out`."""
-    from wmr_codegen.cexport import c_banner_lines, render_c
-    from wmr_codegen.controller.core import build_controller
+def robot_model(model_source: bytes, unmodeled: Mapping[str, float] | None = None,
+                ratings: Mapping[str, float] | None = None):
+    """The Model of the source just emitted, with the table's plant keys and ratings."""
     from wmr_codegen.model import Model
 
-    t0 = time.perf_counter()
     model = Model.from_source(model_source.decode(), Path("<generated>"))
+    model.unmodeled, model.rated = dict(unmodeled or {}), dict(ratings or {})
+    return model
+
+
+def render_controller_c(params: Mapping[str, float], config: ControllerConfig, model, out: Rendered) -> None:
+    """Build the controller (config resolved on the robot) on the model just emitted and add its C export to `out`."""
+    from wmr_codegen.cexport import c_banner_lines, render_c
+    from wmr_codegen.controller.core import build_controller
+
+    t0 = time.perf_counter()
     controller = build_controller(model, config)
-    digest = inputs_hash(params, {"config": config.to_dict()})
+    digest = inputs_hash(params, {"config": controller.config.to_dict()})
     out.files.update(render_c(controller, c_banner_lines(tool_versions(), digest, config.law), digest))
     out.seconds["controller C export"] = time.perf_counter() - t0
 
@@ -135,17 +143,21 @@ def render_plant_c(params: Mapping[str, float], model_source: bytes, out: Render
 
 
 def render_all(params: Mapping[str, float], config: ControllerConfig, source: str = "parameters",
-               unmodeled: Mapping[str, float] | None = None) -> Rendered:
+               unmodeled: Mapping[str, float] | None = None, ratings: Mapping[str, float] | None = None) -> Rendered:
     """Every file of generated/, manifest last (it lists the others' hashes).
 
     unmodeled: the table's optional plant keys (wmr_codegen.unmodeled). They do not enter the
     derivation; the manifest records them (only when there are any, so a table without them
-    writes what it always wrote) and the C controller's v_max derives from motor_top_speed."""
-    from wmr_codegen.unmodeled import robot_config
+    writes what it always wrote). ratings: the robot's ratings (wmr_codegen.ratings), recorded
+    likewise; the configuration's normalized keys are resolved with them and with the derived M
+    (controller/robot.py), and the manifest records both the normalized and the resolved values."""
+    from wmr_codegen.controller.robot import for_robot
 
-    config = robot_config(config, unmodeled)
     out = render_model(params, source)
-    render_controller_c(params, config, out.files[MODEL_MODULE], out)
+    model = robot_model(out.files[MODEL_MODULE], unmodeled, ratings)
+    normalized = config
+    config = for_robot(config, model)
+    render_controller_c(params, config, model, out)
     render_estimator_c(params, out.files[ESTIMATOR_MODULE], out)
     render_plant_c(params, out.files[MODEL_MODULE], out)
     manifest = {
@@ -157,6 +169,8 @@ def render_all(params: Mapping[str, float], config: ControllerConfig, source: st
         "inputs_sha256": inputs_hash(params, {"config": config.to_dict()}),
         "files": {name: hashlib.sha256(data).hexdigest() for name, data in sorted(out.files.items())},
         **({"unmodeled": dict(unmodeled)} if unmodeled else {}),
+        **({"ratings": dict(ratings)} if ratings else {}),
+        **({"config_normalized": normalized.to_dict()["relative"]} if normalized.is_relative else {}),
     }
     out.files[MANIFEST] = canonical_json(manifest).encode()
     return out

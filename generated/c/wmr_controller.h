@@ -31,6 +31,13 @@ typedef double wmr_real;
 #define WMR_SZ_IW 1
 #define WMR_SZ_W 110
 
+/* The robot this controller was generated for: its ratings and the limits derived from them. */
+#define WMR_TOP_SPEED 20.0 /* rad/s: the robot's rated top wheel speed (0: its table has no rating) */
+#define WMR_TORQUE_LIMIT 30.0 /* N m: the rated peak torque of each drive; clip to it (0: not rated) */
+#define WMR_V_MAX 15.0 /* rad/s: the bound the controller keeps each wheel command within (0: none) */
+#define WMR_SPEED_SCALE 20.0 /* rad/s: the top speed the controller's normalized keys were scaled with */
+#define WMR_TORQUE_SCALE 30.0 /* N m: the torque scale they were scaled with */
+
 /* Return values of wmr_controller_step. On any nonzero status the memory is left exactly as
  * it was and tau_out (when not NULL) holds the safe torque WMR_SAFE_TAU on both wheels. */
 #define WMR_OK 0

@@ -62,6 +62,12 @@ class ControllerConfig:
     Gamma_hat_max: float = 0.0
     gamma_hat_max: float = 0.0
     W_max: float = 0.0
+    # Normalized keys (controller/scales.py): (key, value) pairs in the robot's own units, resolved
+    # into the fields above on a robot by controller.robot.for_robot; empty = every field absolute.
+    relative: tuple[tuple[str, Any], ...] = ()
+    # The robot's scales (speed_scale Omega, torque_scale T) a resolved configuration was resolved with;
+    # informative only (the C header states them), so not compared and not in to_dict.
+    resolved_scales: tuple[tuple[str, float], ...] = dataclasses.field(default=(), compare=False)
 
     # Derived quantities --------------------------------------------------
     @property
@@ -96,14 +102,36 @@ class ControllerConfig:
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+        out = {k: list(v) if isinstance(v, tuple) else v for k, v in d.items() if k not in ("relative", "resolved_scales")}
+        if self.relative:  # only then, so that an absolute configuration records what it always did
+            out["relative"] = {k: list(v) if isinstance(v, tuple) else v for k, v in self.relative}
+        return out
+
+    @property
+    def is_relative(self) -> bool:
+        """Whether some numbers are in the robot's units (resolved on a robot before use)."""
+        return bool(self.relative)
 
     def replace(self, **changes: Any) -> "ControllerConfig":
-        """A copy with some fields changed; unknown names are rejected."""
-        unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
+        """A copy with some fields (or normalized keys, `X_rel`) changed; unknown names are rejected.
+
+        An absolute value replaces the normalized key that stood for it: cfg.replace(v_max=20.0)
+        bounds the wheels at 20 rad/s on any robot."""
+        from wmr_codegen.controller.scales import RULES, SCALE_KEYS
+
+        names = {f.name for f in dataclasses.fields(self)}
+        rel_names = set(RULES) | set(SCALE_KEYS)
+        unknown = set(changes) - names - rel_names
         if unknown:
             raise TypeError(f"unknown controller option(s): {', '.join(sorted(unknown))}")
-        return validate(dataclasses.replace(self, **changes), "<replace>")
+        relative = dict(self.relative)
+        for key in [k for k in relative if k in RULES and RULES[k][0] in changes]:
+            del relative[key]
+        relative.update({k: tuple(v) if isinstance(v, list) else v for k, v in changes.items() if k in rel_names})
+        absolute = {k: v for k, v in changes.items() if k in names and k not in ("relative", "resolved_scales")}
+        if "relative" in changes:
+            relative = dict(changes["relative"])
+        return validate(dataclasses.replace(self, relative=tuple(relative.items()), **absolute), "<replace>")
 
 
 _SECTIONS: dict[str, tuple[str, ...]] = {
@@ -112,6 +140,14 @@ _SECTIONS: dict[str, tuple[str, ...]] = {
     "rbf": ("hidden", "input_scale", "centre_span", "width", "Q", "weight_law_sign", "W0_low", "W0_high", "seed"),
     "guard": ("singularity", "mu", "v_max"),
     "adaptation": ("dead_zone", "Gamma_hat_max", "gamma_hat_max", "W_max"),
+}
+# The normalized keys of each section (controller/scales.py), beside the absolute ones.
+_RELATIVE: dict[str, tuple[str, ...]] = {
+    "dynamic": ("K_rel", "P_rel", "gamma_hat_0_rel", "kappa_rel", "layer_gain_max_rel", "damping_max_rel"),
+    "rbf": ("input_scale_rel", "Q_rel", "W0_low_rel", "W0_high_rel"),
+    "guard": ("mu_rel", "v_max_rel"),
+    "adaptation": ("gamma_hat_max_rel", "W_max_rel"),
+    "scales": ("inertia_rate",),
 }
 
 
@@ -152,18 +188,26 @@ def load_config(path: str | Path | None = None) -> ControllerConfig:
     p = default_config_path() if path is None else Path(path)
     f = str(p)
     table = read_toml(p)
-    check_keys(table, ("law", *_SECTIONS), f)
+    check_keys(table, ("law", *_SECTIONS, "scales"), f)
     values: dict[str, Any] = {}
+    relative: dict[str, Any] = {}
     if "law" in table:
         values["law"] = table["law"]
-    for section, keys in _SECTIONS.items():
+    for section in (*_SECTIONS, "scales"):
+        keys, rel_keys = _SECTIONS.get(section, ()), _RELATIVE.get(section, ())
         sub = table.get(section, {})
         if not isinstance(sub, dict):
             raise InputError(f, section, "must be a table")
-        check_keys(sub, keys, f, prefix=f"{section}.")
+        check_keys(sub, keys + rel_keys, f, prefix=f"{section}.")
         for key in keys:
             if key in sub:
                 values[key] = (section, sub[key])
+        for key in rel_keys:
+            if key in sub:
+                if key.endswith("_rel") and key.removesuffix("_rel") in sub:
+                    raise InputError(f, f"{section}.{key}", f"give {key.removesuffix('_rel')} (absolute) or {key} "
+                                     "(in the robot's units), not both")
+                relative[key] = _relative_value(sub[key], f, f"{section}.{key}", key)
     cfg_kwargs: dict[str, Any] = {}
     for name, entry in values.items():
         if name == "law":
@@ -191,7 +235,16 @@ def load_config(path: str | Path | None = None) -> ControllerConfig:
             cfg_kwargs[name] = raw
         else:
             cfg_kwargs[name] = number(raw, f, key)
-    return validate(ControllerConfig(**cfg_kwargs), f)
+    return validate(ControllerConfig(**cfg_kwargs, relative=tuple(relative.items())), f)
+
+
+def _relative_value(raw: Any, file: str, key: str, name: str) -> Any:
+    """A normalized key's value: non-negative and at most MAX_GAIN (vectors: positive entries)."""
+    from wmr_codegen.controller.scales import VECTORS
+
+    if name in VECTORS:
+        return _vector(raw, VECTORS[name], file, key, positive=True)
+    return number(raw, file, key, nonnegative=not name.startswith("W0_"), bound=MAX_GAIN)
 
 
 def validate(cfg: ControllerConfig, file: str) -> ControllerConfig:
@@ -235,7 +288,31 @@ def validate(cfg: ControllerConfig, file: str) -> ControllerConfig:
     for key, vec in (("kinematic.Lambda", cfg.Lambda), ("dynamic.K", cfg.K)):
         if len(vec) != 2 or min(vec) <= 0:
             raise InputError(file, key, "must be two positive numbers")
+    _check_relative(cfg, file)
     return cfg
+
+
+def _check_relative(cfg: ControllerConfig, file: str) -> None:
+    """The normalized keys: known, finite, in range (as load_config reads them), W0_low_rel <= W0_high_rel."""
+    from wmr_codegen.controller.scales import RULES, SCALE_KEYS, VECTORS
+
+    rel = dict(cfg.relative)
+    for name, value in rel.items():
+        if name not in RULES and name not in SCALE_KEYS:
+            raise InputError(file, name, "unknown normalized key")
+        if name in VECTORS:
+            if not isinstance(value, (tuple, list)) or len(value) != VECTORS[name]:
+                raise InputError(file, name, f"must be a list of {VECTORS[name]} numbers (got {value!r})")
+            values = list(value)
+        else:
+            values = [value]
+        for v in values:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not abs(v) <= MAX_GAIN or (
+                    v < 0 and not name.startswith("W0_")) or (name in VECTORS and not v > 0):
+                raise InputError(file, name, f"must be {'positive' if name in VECTORS else 'non-negative'} and at most "
+                                 f"{MAX_GAIN:g} (got {value!r})")
+    if rel.get("W0_low_rel", 0.0) > rel.get("W0_high_rel", float("inf")):
+        raise InputError(file, "rbf.W0_high_rel", "must not be below rbf.W0_low_rel")
 
 
 # Input limits (docs/DECISIONS.md, "Input limits") ------------------------------

@@ -42,6 +42,9 @@ class Controller:
     # (meas, ref, mem, dt) -> (tau, mem_next, diag, adapt_inc): the C kernel. adapt_inc =
     # dt * adapt_dot, so that the float C API can add it with a compensated sum.
     step_export: ca.Function | None = None
+    # The robot's limits the controller was built for (wmr_codegen.ratings), for the C header:
+    # top_speed and torque_limit (0: not rated), v_max (0: no bound) and the torque scale T.
+    limits: tuple[tuple[str, float], ...] = ()
 
     @property
     def n_adapt(self) -> int:
@@ -172,7 +175,16 @@ def memory_size(cfg: ControllerConfig) -> int:
 
 
 def build_controller(model: Model, cfg: ControllerConfig) -> Controller:
-    """Assemble Fig. 6 from the laws: kinematic loop, v_d', RBF, dynamic loop, adaptation."""
+    """Assemble Fig. 6 from the laws: kinematic loop, v_d', RBF, dynamic loop, adaptation.
+
+    A configuration with normalized keys is first resolved on the model's robot (controller/robot.py)."""
+    from wmr_codegen.controller.robot import for_robot
+
+    if cfg.is_relative:
+        cfg = for_robot(cfg, model)
+    ratings = model.ratings
+    limits = (("top_speed", float(ratings.top_speed or 0.0)), ("torque_limit", float(ratings.torque_limit or 0.0)),
+              ("v_max", float(cfg.v_max)), *cfg.resolved_scales)
     n_adapt = cfg.n_adapt
     meas, ref = ca.SX.sym("meas", N_MEAS), ca.SX.sym("ref", N_REF)
     ref_acc, adapt = ca.SX.sym("ref_acc", 2), ca.SX.sym("adapt", n_adapt)
@@ -215,7 +227,7 @@ def build_controller(model: Model, cfg: ControllerConfig) -> Controller:
         "wmr_step_export", [meas, ref, mem, dt], [tau_k, mem_next, diag_k, increment],
         ["meas", "ref", "mem", "dt"], ["tau", "mem_next", "diag", "adapt_inc"],
     )
-    return Controller(cfg, law, step, adapt0, mem0, step_export)
+    return Controller(cfg, law, step, adapt0, mem0, step_export, limits)
 
 
 def desired_velocity_function(model: Model, cfg: ControllerConfig) -> ca.Function:

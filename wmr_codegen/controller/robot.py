@@ -1,0 +1,43 @@
+"""The controller configuration on one robot: normalized keys resolved with its M, r and ratings.
+
+controller/scales.py says what each normalized key means; this module picks the robot's scales
+(the model's M of (5) and r, the ratings of wmr_codegen.ratings) and returns the absolute
+configuration that the laws and the C export use. An absolute configuration (every file written
+before the normalized keys) means what it meant; only the old plant key motor_top_speed still sets
+its wheel-speed bound, as it did (0.9 x motor_top_speed).
+"""
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+
+from wmr_codegen.controller.config import ControllerConfig, validate
+from wmr_codegen.controller.scales import RobotScales, absolute_values, robot_scales
+from wmr_codegen.ratings import LEGACY_SPEED_MARGIN, Ratings
+
+
+def scales_of(cfg: ControllerConfig, model, ratings: Ratings | None = None,
+              unmodeled: Mapping[str, float] | None = None) -> RobotScales:
+    """Omega, T, r and M1 of `model` with its ratings (or these), as cfg's normalized keys read them."""
+    rel = dict(cfg.relative)
+    ratings = model.ratings if ratings is None else ratings
+    if unmodeled is not None:  # a plant table's own motor_top_speed, for a table without ratings
+        ratings = dataclasses.replace(ratings, motor_top_speed=float(unmodeled.get("motor_top_speed", 0.0)))
+    share = float(rel.get("v_max_rel", LEGACY_SPEED_MARGIN))
+    return robot_scales(model.M(), model.params["r"], ratings.speed_scale(share if share > 0 else LEGACY_SPEED_MARGIN),
+                        ratings.torque, float(rel.get("inertia_rate", 0.0)))
+
+
+def for_robot(cfg: ControllerConfig, model, ratings: Ratings | None = None,
+              unmodeled: Mapping[str, float] | None = None) -> ControllerConfig:
+    """The absolute configuration of cfg on `model` (its ratings, or these; its plant keys, or these)."""
+    from wmr_codegen.unmodeled import robot_config
+
+    plant = model.unmodeled if unmodeled is None else unmodeled
+    if not cfg.is_relative:
+        return robot_config(cfg, plant)
+    scales = scales_of(cfg, model, ratings, unmodeled)
+    values = absolute_values(dict(cfg.relative), scales, cfg.alpha)
+    resolved = dataclasses.replace(cfg, relative=(), resolved_scales=(("speed_scale", scales.top_speed), ("torque_scale", scales.torque)),
+                                   **values)
+    return validate(resolved, "the controller configuration on this robot")
