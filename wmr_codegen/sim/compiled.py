@@ -382,10 +382,12 @@ def simulate(
     # The checks generate makes, M of (5) included, naming the keyword (or the file).
     plant = None if params is None else plant_params(params, m, "wmr_codegen.simulate(params=...)")
     from wmr_codegen.sim.plant import plant_unmodeled
-    from wmr_codegen.unmodeled import robot_config
+    from wmr_codegen.controller.robot import for_robot
 
     unmodeled = None if params is None else plant_unmodeled(params, "wmr_codegen.simulate(params=...)")
-    cfg = robot_config(cfg, m.unmodeled if unmodeled is None else unmodeled)  # v_max from motor_top_speed
+    cfg = for_robot(cfg, m, unmodeled=unmodeled)  # normalized keys in the robot's units (its ratings, its M)
+    if tau_max is None and not sc.tau_max:  # the robot's rated torque limit, when the scenario sets none
+        sc = sc.replace(tau_max=m.ratings.plant_torque_limit)
     check_reachable(sc, m.params, cfg, rate)
     run = RunInputs(params=dict(plant) if plant else None, unmodeled=unmodeled, slip_scale=float(slip_scale), noise=tuple(float(v) for v in noise),
                     seed=int(seed), tau_max=tau_max, initial_pose=None if initial_pose is None else tuple(initial_pose),

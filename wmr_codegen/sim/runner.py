@@ -53,13 +53,16 @@ def plant_step_function(model: Model, scenario: Scenario, dt: float, substeps: i
 
 
 def simulate_sampled(
-    model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0, substeps: int = 1, backend: str = "auto"
+    model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0, substeps: int = 1, backend: str = "auto",
+    slip_scale: float = 1.0,
 ) -> SimResult:
-    """Sampled-data closed loop: the loop definition (wmr_codegen.sim.loop), compiled (or in the SX virtual machine)."""
+    """Sampled-data closed loop: the loop definition (wmr_codegen.sim.loop), compiled (or in the SX virtual machine).
+    slip_scale multiplies the slips of (31)."""
     from wmr_codegen.sim.compiled import ClosedLoop, RunInputs, _neutral
 
     loop = ClosedLoop(model, controller, _neutral(scenario), rate=rate, substeps=substeps, backend=backend)
-    run = RunInputs(tau_max=scenario.tau_max, tau_dist=scenario.tau_dist, initial_pose=scenario.initial_pose)
+    run = RunInputs(tau_max=scenario.tau_max, tau_dist=scenario.tau_dist, initial_pose=scenario.initial_pose,
+                    slip_scale=float(slip_scale))
     res = loop.run_full(run)
     res.meta.pop("backend", None)
     return res
@@ -79,8 +82,11 @@ def simulate_sil(
     seed: int = 0,
     firmware: str = "ekf",
     cut: str = "meas",
+    slip_scale: float = 1.0,
 ) -> SimResult:
     """Software in the loop: the loop definition's stages, compiled, with the C controller behind their port.
+
+    slip_scale multiplies the slips of (31), as in the compiled loop (a run-time input of the stages).
 
     `stepper`, when given, replaces the library compiled from c_dir: any object with
     mem() and step(meas, ref, dt) -> (tau, diag), such as the PIL target (wmr_codegen.pil).
@@ -115,7 +121,7 @@ def simulate_sil(
     inputs = key_inputs(model, controller.config, neutral, rate, substeps, 1, "native", cc, loop.vmath, sensors=suite,
                         vmath_width=min(loop.lanes, 4), firmware=loop.firmware)
     stages = port_library(inputs, cc, lambda: loop.definition, scenario.name, cut)
-    run = RunInputs(tau_max=scenario.tau_max, tau_dist=scenario.tau_dist, seed=seed)
+    run = RunInputs(tau_max=scenario.tau_max, tau_dist=scenario.tau_dist, seed=seed, slip_scale=float(slip_scale))
     draws = None if suite.ideal else np.random.default_rng(seed).standard_normal((loop.n, loop.layout.n_noise))
     t0 = time.perf_counter()
     sens0 = (stage.sensor_initial_state(suite, rate, scenario.initial_pose) if cut == "raw" else

@@ -34,8 +34,11 @@ def simulate_c(
     sensors=None,
     seed: int = 0,
     firmware: str = "ekf",
+    slip_scale: float = 1.0,
 ) -> SimResult:
     """The sampled closed loop with the exported C of `controller` (impl "c" or "c-float").
+
+    slip_scale multiplies the slips of (31), in the C run and in the CasADi run it is compared with.
 
     With compare, meta gains max_abs_state_diff_vs_casadi, the largest state
     difference from the CasADi double run of the same loop (on the same sensor draws).
@@ -43,14 +46,14 @@ def simulate_c(
     with tempfile.TemporaryDirectory(prefix="wmr-sil-") as tmp:
         c_dir = export_c(controller, model, Path(tmp))
         res = simulate_sil(model, controller, scenario, c_dir, PRECISION[impl], rate=rate, progress=progress,
-                           sensors=sensors, seed=seed, firmware=firmware)
+                           sensors=sensors, seed=seed, firmware=firmware, slip_scale=slip_scale)
     if compare:
         from wmr_codegen.sim.compiled import RunInputs, run_one
 
         if sensors is None or sensors.ideal:
-            ref = simulate_sampled(model, controller, scenario, rate=rate)
+            ref = simulate_sampled(model, controller, scenario, rate=rate, slip_scale=slip_scale)
         else:  # the CasADi double loop on the same sensor draws
-            ref = run_one(model, controller, scenario, RunInputs(seed=seed), rate=rate, sensors=sensors, firmware=firmware).result
+            ref = run_one(model, controller, scenario, RunInputs(seed=seed, slip_scale=float(slip_scale)), rate=rate, sensors=sensors, firmware=firmware).result
         n = min(ref.x.shape[1], res.x.shape[1])
         res.meta["max_abs_state_diff_vs_casadi"] = float(abs(ref.x[:, :n] - res.x[:, :n]).max())
         pos = abs(ref.x[:2, :n] - res.x[:2, :n]).max() if n else 0.0

@@ -57,9 +57,10 @@ def run_single(
     progress: Callable[[float], None] | None = None,
 ) -> Single:
     """Load, size-check and run one closed loop. None is "not given": the scenario's value,
-    the configuration's law, DEFAULT_RATE, the packaged model. params to tau_dist are inputs of
-    the compiled parametric loop (mode sampled, controller_impl casadi); the caller refuses them
-    elsewhere. The continuous mode and the C implementations report through `progress`."""
+    the configuration's law, DEFAULT_RATE, the packaged model, the robot's rated torque limit.
+    slip_scale applies in the sampled mode (CasADi or C); params, noise, initial_pose and tau_dist
+    are inputs of the compiled parametric loop (mode sampled, controller_impl casadi); the caller
+    refuses them elsewhere. The continuous mode and the C implementations report through `progress`."""
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import N_DIAG, build_controller
     from wmr_codegen.model import Model
@@ -71,8 +72,6 @@ def run_single(
     suite = load_suite(sensors)
     if duration is not None:
         sc = sc.replace(duration=duration, steady_state_from=min(sc.steady_state_from, duration / 2))
-    if tau_max is not None:
-        sc = sc.replace(tau_max=tau_max)
     cfg = load_config(config)
     if law:
         cfg = cfg.replace(law=law)
@@ -81,16 +80,20 @@ def run_single(
     rate = DEFAULT_RATE if rate is None else rate
     samples = limits.check_sample_count(sc.duration, rate, mode, duration_from, rate_from, (own_duration, DEFAULT_RATE))
     m = Model.load(model)
+    # The actuator limit: the option, else the scenario's, else the robot's rated torque limit.
+    sc = sc.replace(tau_max=tau_max if tau_max is not None else sc.tau_max or m.ratings.plant_torque_limit)
     # The plant's unmodeled dynamics (issue 15): the --params table's optional keys, else the model's.
     from wmr_codegen.sim.plant import plant_unmodeled
-    from wmr_codegen.unmodeled import robot_config
+    from wmr_codegen.controller.robot import for_robot
 
     unmodeled = plant_unmodeled(params) if params else None
     robot = m.unmodeled if unmodeled is None else unmodeled
     if robot and (mode != "sampled" or controller_impl != "casadi"):
+        hint = (" (the robot's top speed for the controller is the rating top_speed, which every executor takes)"
+                if next(iter(robot)) == "motor_top_speed" else "")
         raise InputError(str(params or m.source), next(iter(robot)), "unmodeled dynamics need --mode sampled with "
-                         "--controller-impl casadi (the parametric loop's unmodeled variant)")
-    cfg = robot_config(cfg, robot)  # v_max from the robot's motor_top_speed, when it has one
+                         "--controller-impl casadi (the parametric loop's unmodeled variant)" + hint)
+    cfg = for_robot(cfg, m, unmodeled=unmodeled)  # normalized keys in the robot's units (its ratings, its M)
     check_reachable(sc, m.params, cfg, rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT)
     controller = build_controller(m, cfg)
     # The C runs keep a CasADi run beside the C one, to compare them; the sampled
@@ -119,7 +122,8 @@ def run_single(
         from wmr_codegen.sim.sil import simulate_c
 
         res = simulate_c(m, controller, sc, controller_impl, rate=rate, progress=progress, sensors=suite, seed=seed or 0,
-                         firmware=estimator)
+                         firmware=estimator, slip_scale=1.0 if slip_scale is None else slip_scale)
+        res.meta["slip_scale"] = 1.0 if slip_scale is None else slip_scale
     res.meta["c"] = m.params["c"]
     res.meta["sensors"] = suite.name
     res.meta["estimator"] = "none" if suite.ideal else estimator

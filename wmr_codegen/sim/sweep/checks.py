@@ -105,7 +105,7 @@ def check_spec(spec, duration_given: bool, param_keys: tuple[str, ...] | None) -
 
     model = Model.load(spec.model)
     check_factor_box(spec, model)
-    from wmr_codegen.unmodeled import robot_config
+    from wmr_codegen.controller.robot import for_robot
 
     top = spec.factors.get("motor_top_speed")
     robot = {**model.unmodeled, **({"motor_top_speed": top.a} if top is not None else {})}
@@ -114,7 +114,7 @@ def check_spec(spec, duration_given: bool, param_keys: tuple[str, ...] | None) -
         if spec.duration is not None:
             sc = sc.replace(duration=spec.duration, steady_state_from=min(sc.steady_state_from, spec.duration / 2))
         for cfg in configs:
-            check_reachable(sc, model.params, robot_config(cfg, robot), spec.rate)
+            check_reachable(sc, model.params, for_robot(cfg, model, unmodeled=robot), spec.rate)
 
 
 def check_factor_box(spec, model) -> None:

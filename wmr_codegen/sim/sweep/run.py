@@ -76,7 +76,8 @@ def _setup(spec: dict, controller: int, scenario: int = 0):
     """(model, controller, scenario, ClosedLoop) of one spec controller, built once per process.
 
     With unmodeled dynamics in the spec or the model, the loop is the unmodeled variant and the
-    controller's v_max derives from the robot's motor_top_speed (wmr_codegen.unmodeled)."""
+    controller's normalized keys are resolved on the model's robot (its ratings, or an old table's
+    motor_top_speed, swept or not: controller/robot.py)."""
     from wmr_codegen import unmodeled as um
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import build_controller
@@ -94,7 +95,9 @@ def _setup(spec: dict, controller: int, scenario: int = 0):
             cfg = cfg.replace(law=c["law"])
         swept = {k: v for k, v in spec.get("factors", {}).items() if k in um.KEYS}
         nominal = {**model.unmodeled, **({"motor_top_speed": swept["motor_top_speed"]} if "motor_top_speed" in swept else {})}
-        cfg = um.robot_config(cfg, nominal)
+        from wmr_codegen.controller.robot import for_robot
+
+        cfg = for_robot(cfg, model, unmodeled=nominal)  # normalized keys in the robot's units
         ctl = build_controller(model, cfg)
         sc = load_scenario(scenario_of(spec, scenario))
         if spec.get("duration"):
@@ -121,7 +124,7 @@ def run_inputs(model, scenario, row: dict, suite=None):
     drawn = {k: float(row[k]) for k in KEYS if k in row}  # absolute values (vary.unmodeled)
     unmodeled = {**model.unmodeled, **drawn} if drawn else None
     return RunInputs(params=params or None, slip_scale=float(row.get("slip_scale", 1.0)), tau_dist=dist, noise=noise,
-                     seed=int(row["seed"]), initial_pose=pose, tau_max=float(row.get("tau_max", scenario.tau_max)),
+                     seed=int(row["seed"]), initial_pose=pose, tau_max=float(row.get("tau_max", scenario.tau_max or model.ratings.plant_torque_limit)),
                      unmodeled=unmodeled, sensors=row_sensors(row, suite))
 
 
