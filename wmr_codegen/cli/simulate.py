@@ -46,7 +46,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--controller-impl", choices=("casadi", "c", "c-float"), default="casadi", help="sampled mode: who computes the step")
     p.add_argument("--rate", type=float, metavar="HZ", help=f"controller rate (default {DEFAULT_RATE:g})")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
-    p.add_argument("--tau-max", type=float, metavar="NM", help="actuator limit in the plant, per wheel (0 = none)")
+    p.add_argument("--tau-max", type=float, metavar="NM", help="actuator limit in the plant, per wheel (0 = none; default: "
+                   "the scenario's, else the robot's rated torque_limit)")
     p.add_argument("--sensors", default=None, metavar="ideal|lab|field|FILE",
                    help="what the firmware measures (default ideal: the exact state). lab: motion capture at 200 Hz, "
                         "4096-count encoders, a MEMS gyro; field: 20 Hz lidar/RTK fixes without heading, 1024-count "
@@ -61,8 +62,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     g = p.add_argument_group("the plant and the run (sampled mode, casadi controller: the compiled parametric loop)")
     g.add_argument("--model", metavar="DIR", type=Path, help="a directory 'generate --params F --out DIR' wrote: plant and controller of that robot")
-    g.add_argument("--params", metavar="FILE", type=Path, help="the plant's parameter table (Table 1 keys, and the optional friction, payload and motor keys of wmr_codegen/unmodeled.py); the controller keeps the model's, and derives v_max from motor_top_speed")
-    g.add_argument("--slip-scale", type=float, metavar="K", help="factor on every slip signal of (31) (default 1)")
+    g.add_argument("--params", metavar="FILE", type=Path, help="the plant's parameter table (Table 1 keys, and the optional friction, payload and motor keys of wmr_codegen/unmodeled.py); the controller keeps the model's (and its ratings)")
+    g.add_argument("--slip-scale", type=float, metavar="K", help="factor on every slip signal of (31) (default 1; "
+                   "sampled mode, any --controller-impl)")
     g.add_argument("--noise", metavar="P,H,V", help="white measurement noise std on the ideal sensors: position (m), heading (rad), wheel speeds (rad/s)")
     g.add_argument("--seed", type=int, metavar="N", help="seed of the measurement noise (default 0)")
     g.add_argument("--initial-pose", metavar="X,Y,THETA", help="override the scenario's initial pose (m, m, rad)")
@@ -99,7 +101,11 @@ def run(args: argparse.Namespace) -> int:
     if noise is not None and min(noise) < 0:
         raise InputError("command line", "--noise", f"standard deviations must not be negative (got {args.noise!r})")
     limits.seed_option(args.seed, "command line", "--seed")
-    knobs = [name for name, v in (("--params", args.params), ("--slip-scale", args.slip_scale), ("--noise", noise),
+    if args.slip_scale is not None:
+        limits.finite_option(args.slip_scale, "--slip-scale", nonnegative=True)
+        if args.mode != "sampled":
+            raise InputError("command line", "--slip-scale", "needs --mode sampled (any --controller-impl)")
+    knobs = [name for name, v in (("--params", args.params), ("--noise", noise),
                                   ("--initial-pose", pose), ("--tau-dist", dist)) if v is not None]
     if knobs and (args.mode != "sampled" or args.controller_impl != "casadi"):
         raise InputError("command line", knobs[0], "needs --mode sampled with --controller-impl casadi (the parametric loop)")
