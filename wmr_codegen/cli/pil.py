@@ -19,7 +19,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "Writes DIR/pil/summary.json, DIR/report.md and DIR/timeseries.csv. Needs the Debian "
             "packages qemu-system-arm, gcc-arm-none-eabi and libnewlib-arm-none-eabi."
         ),
-        epilog="example:\n  wmr-codegen pil --scenario example1 --duration 2 --out runs/pil",
+        epilog=("examples:\n  wmr-codegen pil --scenario example1 --duration 2 --out runs/pil\n"
+                "  wmr-codegen pil --model build/my_robot --sensors lab --duration 2 --out runs/pil-mine"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--scenario", default="example1", metavar="NAME|FILE", help="example1, example2 or a scenario TOML (default: example1)")
@@ -31,6 +32,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="what the firmware measures (default ideal; see 'wmr-codegen simulate --help'); with raw "
                         "sensors the target runs the estimator firmware (slip-aware EKF) before the controller")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the sensors' draws (default 0)")
+    p.add_argument("--model", metavar="DIR", type=Path, help="a directory 'generate --params F --out DIR' wrote: the robot "
+                   "(plant, controller and its ratings; default: the packaged Table 1 robot)")
+    p.add_argument("--tau-max", type=float, metavar="NM", help="actuator limit in the plant, per wheel (0 = none; default: "
+                   "the scenario's, else the robot's rated torque_limit)")
+    p.add_argument("--slip-scale", type=float, metavar="K", help="factor on every slip signal of (31) (default 1)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     return p
 
@@ -61,11 +67,21 @@ def run(args: argparse.Namespace) -> int:
     suite = load_suite(args.sensors)
     if args.duration:
         scenario = scenario.replace(duration=args.duration, steady_state_from=min(scenario.steady_state_from, args.duration / 2))
-    model = Model.load()
-    controller = build_controller(model, load_config(args.config))
+    from wmr_codegen.controller.robot import for_robot
+    from wmr_codegen.sim import limits
+
+    tau_max = limits.finite_option(args.tau_max, "--tau-max", nonnegative=True)
+    slip_scale = limits.finite_option(args.slip_scale, "--slip-scale", nonnegative=True)
+    model = Model.load(args.model)
+    if model.unmodeled:  # the PIL loop is the plain one, as SIL's
+        raise InputError(str(model.source), next(iter(model.unmodeled)), "unmodeled dynamics need 'simulate' with "
+                         "--controller-impl casadi (the parametric loop's unmodeled variant)")
+    scenario = scenario.replace(tau_max=tau_max if tau_max is not None else scenario.tau_max or model.ratings.plant_torque_limit)
+    controller = build_controller(model, for_robot(load_config(args.config), model))
     try:
         s = run_pil(model, controller, scenario, args.out, progress=lambda msg: print(f"pil: {msg} ...", file=sys.stderr),
-                    opt=f"-{args.opt}", sensors=suite, seed=args.seed)
+                    opt=f"-{args.opt}", sensors=suite, seed=args.seed,
+                    slip_scale=1.0 if slip_scale is None else slip_scale)
     except RuntimeError as exc:  # the target refused a step, QEMU died, or a build failed
         print(f"wmr-codegen: pil stopped: {str(exc).splitlines()[0][:300]}", file=sys.stderr)
         return 1

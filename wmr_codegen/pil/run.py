@@ -95,8 +95,10 @@ def casadi_replay(controller: Controller, res: SimResult, target: PilTarget, dt:
 
 def pil_closed_loop(model: Model, controller: Controller, scenario: Scenario, tmp: Path, rate: float = 1000.0,
                     say: Callable[[str], None] = lambda msg: None, opt: str = "-O2", sensors=None, seed: int = 0,
-                    firmware: str = "ekf") -> tuple[SimResult, PilTarget, TargetImage, Path]:
+                    firmware: str = "ekf", slip_scale: float = 1.0) -> tuple[SimResult, PilTarget, TargetImage, Path]:
     """Export, cross-compile and run the closed loop on the target; (result, target, image, c_dir).
+
+    slip_scale multiplies the slips of (31) in the host's plant.
 
     With raw sensors the target runs the estimator firmware (`firmware`: "ekf" or "cv") too.
     """
@@ -119,7 +121,7 @@ def pil_closed_loop(model: Model, controller: Controller, scenario: Scenario, tm
 
             target.init_estimator(scenario.initial_pose, firmware_param_values(sensors, rate))
         pil = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate, stepper=target, sensors=sensors, seed=seed,
-                           firmware=firmware, cut="raw" if raw else "meas")
+                           firmware=firmware, cut="raw" if raw else "meas", slip_scale=slip_scale)
     finally:
         target.exit_status = target.close()
     pil.mode, pil.wall_s = "pil-cortex-m4f", time.perf_counter() - t0
@@ -146,10 +148,12 @@ def measure_on_target(model: Model, controller: Controller, scenario: Scenario) 
 
 
 def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: Path, rate: float = 1000.0,
-            progress: Callable[[str], None] | None = None, opt: str = "-O2", sensors=None, seed: int = 0) -> dict:
+            progress: Callable[[str], None] | None = None, opt: str = "-O2", sensors=None, seed: int = 0,
+            slip_scale: float = 1.0) -> dict:
     """Run the PIL closed loop and its two references; write summary.json, report.md, timeseries.csv.
 
-    sensors: a sensors.suite.SensorSuite (default ideal); the references run on the same draws (seed).
+    sensors: a sensors.suite.SensorSuite (default ideal); the references run on the same draws (seed)
+    and the same slip scale (a factor on the slips of (31)).
     """
     from wmr_codegen.sim.loop.definition import IDEAL
     from wmr_codegen.sim.compiled import RunInputs, run_one
@@ -161,12 +165,14 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
     say = progress or (lambda msg: None)
     dt = 1.0 / rate
     with tempfile.TemporaryDirectory(prefix="wmr-pil-") as tmp_name:
-        pil, target, image, c_dir = pil_closed_loop(model, controller, scenario, Path(tmp_name), rate, say, opt, suite, seed)
+        pil, target, image, c_dir = pil_closed_loop(model, controller, scenario, Path(tmp_name), rate, say, opt, suite, seed,
+                                                      slip_scale=slip_scale)
         exit_status = target.exit_status
         say("host float SIL and CasADi double, same closed loop")
         host = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate, sensors=suite, seed=seed,
-                            cut="raw" if raw else "meas")
-        dbl = run_one(model, controller, scenario, RunInputs(seed=seed), rate=rate, sensors=suite).result
+                            cut="raw" if raw else "meas", slip_scale=slip_scale)
+        dbl = run_one(model, controller, scenario, RunInputs(seed=seed, slip_scale=float(slip_scale)), rate=rate,
+                      sensors=suite).result
         tau_host_same = host_float_replay(controller, c_dir, pil, target, dt)
         if raw:
             from wmr_codegen.estimator.firmware import state_size
