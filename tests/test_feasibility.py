@@ -28,7 +28,7 @@ def _assess(name, slip, tau_max, unmodeled):
     m = Model.load()
     sc = load_scenario(name)
     return F.assess(sc, m, [m.params], [slip], [sc.initial_pose[2]], [tau_max], [(0.0, 0.0)], [unmodeled],
-                    load_config(None).v_max)[0]
+                    um.robot_config(load_config(None), {}).v_max)[0]
 
 
 @pytest.mark.parametrize("point", range(len(POINTS)))

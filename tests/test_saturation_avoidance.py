@@ -32,8 +32,11 @@ def model():
 
 
 @pytest.fixture(scope="module")
-def smooth():
-    return load_config(data_path("controller_smooth.toml"))
+def smooth(model):
+    """The smooth default resolved on Table 1 (its _rel keys in the robot's units: DECISIONS 16)."""
+    from wmr_codegen.controller.robot import for_robot
+
+    return for_robot(load_config(data_path("controller_smooth.toml")), model)
 
 
 def assert_motor_friendly(s: dict, example: str, stretch: bool = True) -> None:
@@ -234,8 +237,8 @@ def test_the_sample_gain_bound_is_the_nominal_lambda_min_of_M(model):
         ("kinematic", "h_at", '"somewhere"', "must be one of"),
         ("dynamic", "sample_gain", "1.0", "0 <= sample_gain < 1"),
         ("adaptation", "dead_zone", "1", "true or false"),
-        ("adaptation", "gamma_hat_max", "1.0", "not be below the initial value"),
-        ("adaptation", "W_max", "0.5", "not be below |W_hat(0)|_F"),
+        ("adaptation", "gamma_hat_max_rel", "0.03", "not be below the initial value"),
+        ("adaptation", "W_max_rel", "0.02", "not be below |W_hat(0)|_F"),
         ("adaptation", "unknown", "1.0", "unknown key"),
     ],
 )

@@ -49,7 +49,7 @@ def test_a_bad_optional_key_is_one_line_naming_file_key_and_reason_exit_2(line, 
 
 def test_v_max_derives_from_the_motor_top_speed_and_is_unchanged_without_it():
     cfg = load_config(None)
-    assert um.robot_config(cfg, {}).v_max == cfg.v_max == 15.0
+    assert um.robot_config(cfg, {}).v_max == 15.0  # the normalized default on Table 1 (DECISIONS 16)
     assert um.robot_config(cfg, {"friction_coulomb_R": 1.0}).v_max == 15.0
     assert um.robot_config(cfg, {"motor_top_speed": 20.0}).v_max == pytest.approx(um.V_MAX_MARGIN * 20.0)
 

@@ -11,9 +11,9 @@ from the plant-only keys of wmr_codegen.unmodeled (which only the simulated plan
 The controller configuration's normalized keys are in units of these ratings and of M of (5)
 (wmr_codegen.controller.scales), so one configuration serves every robot.
 
-A table written before the ratings existed keeps working: without top_speed, a table with the
-plant key motor_top_speed is rated at the speed that gives the wheel-speed bound the old rule gave
-(0.9 x motor_top_speed), and one with neither at Table 1's rating; without torque_limit the plant has
+A table written before the ratings existed keeps working: a table (or a run, a sweep) with the
+plant key motor_top_speed keeps the wheel-speed bound the old rule gave (0.9 x motor_top_speed: its
+speed scale is the one that gives it), and one without it or top_speed gets Table 1's rating; without torque_limit the plant has
 no limit unless a run sets one, and the controller budgets Table 1's 30 N m (LEGACY).
 """
 from __future__ import annotations
@@ -53,10 +53,10 @@ class Ratings:
 
     def speed_scale(self, speed_share: float) -> float:
         """The top speed the controller scales with: the rating, or the legacy fill-in."""
+        if self.motor_top_speed:  # the plant key sets the bound as it always did (0.9 x it)
+            return LEGACY_SPEED_MARGIN * self.motor_top_speed / speed_share
         if self.top_speed:
             return self.top_speed
-        if self.motor_top_speed:
-            return LEGACY_SPEED_MARGIN * self.motor_top_speed / speed_share
         return LEGACY["top_speed"]
 
     @property

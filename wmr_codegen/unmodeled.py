@@ -70,7 +70,15 @@ def derived_v_max(top_speed: float) -> float:
 
 def robot_config(config, values: Mapping[str, float] | None):
     """The controller configuration with guard.v_max derived from the robot's motor_top_speed
-    when the table has one; otherwise the configuration as it is (today's behaviour)."""
+    when the table has one; otherwise the configuration as it is (today's behaviour).
+
+    A configuration with normalized keys is resolved on the packaged Table 1 robot with these
+    plant keys (controller.robot.for_robot does it on any robot)."""
+    if getattr(config, "is_relative", False):
+        from wmr_codegen.controller.robot import for_robot
+        from wmr_codegen.model import Model
+
+        return for_robot(config, Model.load(), unmodeled=dict(values or {}))
     top = (values or {}).get("motor_top_speed", 0.0)
     if not top:
         return config

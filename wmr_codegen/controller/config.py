@@ -313,6 +313,15 @@ def _check_relative(cfg: ControllerConfig, file: str) -> None:
                                  f"{MAX_GAIN:g} (got {value!r})")
     if rel.get("W0_low_rel", 0.0) > rel.get("W0_high_rel", float("inf")):
         raise InputError(file, "rbf.W0_high_rel", "must not be below rbf.W0_low_rel")
+    # The checks of validate() between a bound and its start, where both are in units of T.
+    g0, gmax = rel.get("gamma_hat_0_rel"), rel.get("gamma_hat_max_rel", 0.0)
+    if g0 is not None and 0 < gmax < g0:
+        raise InputError(file, "adaptation.gamma_hat_max_rel", f"must not be below the initial value {g0!r} (got {gmax!r})")
+    if "W0_low_rel" in rel and "W0_high_rel" in rel and 0 < rel.get("W_max_rel", 0.0):
+        w0 = dataclasses.replace(cfg, W0_low=rel["W0_low_rel"], W0_high=rel["W0_high_rel"], relative=()).W0()
+        if rel["W_max_rel"] < float(np.linalg.norm(w0)):
+            raise InputError(file, "adaptation.W_max_rel", f"must not be below |W_hat(0)|_F = {np.linalg.norm(w0):.4g} "
+                             f"in units of T (got {rel['W_max_rel']!r})")
 
 
 # Input limits (docs/DECISIONS.md, "Input limits") ------------------------------
