@@ -90,22 +90,6 @@ def verified_file(directory: Path, manifest: dict, wanted: str) -> bytes:
     return out
 
 
-def is_ours(directory: Path, kind: str | None = None) -> bool:
-    """A directory wmr-codegen may replace: absent, empty, or holding our manifest of `kind`.
-
-    kind=None accepts any wmr-codegen output.
-    """
-    directory = Path(directory)
-    if not directory.exists():
-        return True
-    if not directory.is_dir():
-        return False
-    if not any(directory.iterdir()):
-        return True
-    have = manifest_kind(directory)
-    return have is not None and (kind is None or have == kind)
-
-
 def _why(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
@@ -124,7 +108,7 @@ def _is_pseudo(path: str) -> bool:
     return any(under(r) for r in _PSEUDO_ROOTS) and not any(under(a) for a in _PSEUDO_ALLOWED)
 
 
-def check_output_dir(target: Path, kind: str | None = None, in_place: bool = False) -> Path:
+def check_output_dir(target: Path, kind: str, in_place: bool = False) -> Path:
     """Check an output directory path and return the directory to replace.
 
     A symbolic link to a directory is followed: its target is replaced (the
@@ -134,7 +118,8 @@ def check_output_dir(target: Path, kind: str | None = None, in_place: bool = Fal
     pseudo-filesystem (/proc, /sys, /dev); a name too long for a temporary
     sibling; a parent that is a file or not writable; an existing directory
     that cannot be read, or that holds something other than a wmr-codegen
-    output of this `kind`.
+    output of this `kind` (the writing command's name: there is no "any kind",
+    so one command can never replace another's output).
 
     in_place: the command writes into the directory itself rather than
     renaming a sibling onto it (`sweep` saves each chunk as it is done). Then
@@ -151,7 +136,7 @@ def check_output_dir(target: Path, kind: str | None = None, in_place: bool = Fal
         raise InputError(shown, None, f"unusable as an output directory ({why})") from None
 
 
-def _check_output_dir(target: Path, kind: str | None, shown: str, in_place: bool) -> Path:
+def _check_output_dir(target: Path, kind: str, shown: str, in_place: bool) -> Path:
     if os.path.islink(target):
         link = os.readlink(target)
         try:
@@ -203,7 +188,7 @@ def _check_output_dir(target: Path, kind: str | None, shown: str, in_place: bool
             have = manifest_kind(real)
             if have is None:
                 raise InputError(shown, None, "exists and is not a wmr-codegen output directory; refusing to replace it")
-            if kind is not None and have != kind:
+            if have != kind:
                 raise InputError(
                     shown, None,
                     f"holds a wmr-codegen '{have}' output, not a '{kind}' one; refusing to replace it (choose another directory)",
@@ -267,8 +252,9 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def write_directory_atomically(target: Path, fill: Callable[[Path], None], kind: str | None = None) -> None:
-    """Call fill(tmp) on a fresh temporary directory, then move it onto `target`.
+def write_directory_atomically(target: Path, fill: Callable[[Path], None], kind: str) -> None:
+    """Call fill(tmp) on a fresh temporary directory, then move it onto `target`, which must be
+    absent, empty or an output of the same `kind` (check_output_dir).
 
     Until the final renames nothing at `target` is touched, so an error or a
     signal while filling leaves the previous contents exactly as they were.

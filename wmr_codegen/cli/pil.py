@@ -40,19 +40,20 @@ def run(args: argparse.Namespace) -> int:
 
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import build_controller
+    from wmr_codegen.fsutil import check_output_dir
     from wmr_codegen.model import Model
+    from wmr_codegen.pil import PIL_KIND
     from wmr_codegen.pil.run import run_pil
     from wmr_codegen.pil.toolchain import require_tools
     from wmr_codegen.sensors.suite import load_suite
     from wmr_codegen.sim.scenario import load_scenario
 
+    # Before the tools, the build and QEMU: the checks of every other command (a path that cannot be
+    # written, another command's output), not a refusal after seconds of emulation.
+    check_output_dir(args.out, PIL_KIND)
     if args.duration is not None and not (math.isfinite(args.duration) and 1e-3 <= args.duration <= 3600):
         raise InputError("command line", "--duration", f"must be between 0.001 and 3600 s (got {args.duration})")
-    from wmr_codegen.fsutil import is_ours
-
     require_tools()
-    if not is_ours(args.out):  # say so before a long run, not after it
-        raise InputError(str(args.out), None, "exists and is not a wmr-codegen output directory; refusing to replace it")
     if args.seed < 0:
         raise InputError("command line", "--seed", f"must not be negative (got {args.seed})")
     scenario = load_scenario(args.scenario)

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from wmr_codegen.pil import PIL_KIND
 from wmr_codegen.pil.build import build_target, export_c
 from wmr_codegen.pil.target import PilTarget
 from wmr_codegen.pil.toolchain import require_tools
@@ -156,6 +157,9 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
     from wmr_codegen.sim.results import timeseries_csv
     from wmr_codegen.sim.runner import simulate_sil
 
+    from wmr_codegen.fsutil import check_output_dir
+
+    check_output_dir(out_dir, PIL_KIND)  # before the build and the emulation, as the command line does
     suite = IDEAL if sensors is None else sensors
     raw = not suite.ideal
     say = progress or (lambda msg: None)
@@ -237,11 +241,11 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
         (d / "pil" / "stack_usage.json").write_text(json.dumps(image.stack_frames, indent=2, sort_keys=True) + "\n")
         (d / "timeseries.csv").write_text(timeseries_csv(pil))
         (d / "report.md").write_text(report_markdown(summary))
-        (d / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "pil"}) + "\n")
+        (d / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": PIL_KIND}) + "\n")
 
     from wmr_codegen.fsutil import write_directory_atomically
 
-    write_directory_atomically(out_dir, fill)
+    write_directory_atomically(out_dir, fill, PIL_KIND)
     return summary
 
 
