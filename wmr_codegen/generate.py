@@ -62,23 +62,42 @@ def inertia_function(model) -> Callable[[Mapping[str, float]], "np.ndarray"]:
     return inertia
 
 
-def render_model(params: Mapping[str, float], source: str = "parameters") -> Rendered:
+def payload_inertia_function(model) -> Callable[[Mapping[str, float], list[float]], "np.ndarray"]:
+    """The payload's share dM of (5) from the derivation, (params, [m_p, I_p, d_x, d_y]) -> 2x2, in double."""
+    import numpy as np
+
+    from derive import symbols as S
+
+    if model.payload is None:
+        return lambda params, payload: np.zeros((2, 2))
+    f = sympy.lambdify(S.PARAMETERS + S.PAYLOAD, model.payload.M, "numpy")
+
+    def share(params: Mapping[str, float], payload: list[float]) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            args = [np.float64(params[name]) for name in S.PARAMETER_NAMES] + [np.float64(x) for x in payload]
+            return np.array(f(*args), dtype=float)
+
+    return share
+
+
+def render_model(params: Mapping[str, float], source: str = "parameters",
+                 unmodeled: Mapping[str, float] | None = None) -> Rendered:
     """Derive the model symbolically and emit its CasADi builder and report.
 
-    Before anything is emitted, M evaluated in double must be finite, positive
-    definite and well conditioned (params.check_inertia); `source` names the
-    parameter file in the error.
+    Before anything is emitted, M evaluated in double, and M + dM with the table's payload
+    (`unmodeled`: the matrix the plant integrates), must be finite, positive definite and well
+    conditioned (params.check_loaded_inertia); `source` names the parameter file in the error.
     """
     from derive.emit import casadi_module_source, report_markdown
     from derive.estimator_emit import estimator_module_source
     from derive.model import derive_model
-    from wmr_codegen.params import check_inertia
+    from wmr_codegen.params import check_loaded_inertia
 
     t0 = time.perf_counter()
     model = derive_model()
     seconds = dict(model.seconds)
     seconds["derivation total"] = time.perf_counter() - t0
-    check_inertia(params, source, inertia_function(model))
+    check_loaded_inertia(params, unmodeled, source, inertia_function(model), payload_inertia_function(model))
     digest = inputs_hash(params)
     t0 = time.perf_counter()
     files = {
@@ -144,7 +163,7 @@ def render_all(params: Mapping[str, float], config: ControllerConfig, source: st
     from wmr_codegen.unmodeled import robot_config
 
     config = robot_config(config, unmodeled)
-    out = render_model(params, source)
+    out = render_model(params, source, unmodeled)
     render_controller_c(params, config, out.files[MODEL_MODULE], out)
     render_estimator_c(params, out.files[ESTIMATOR_MODULE], out)
     render_plant_c(params, out.files[MODEL_MODULE], out)

@@ -85,7 +85,22 @@ class Model:
 
             recorded = table(manifest["unmodeled"], str(directory / "manifest.json"), "unmodeled", KEYS)
             model.unmodeled = validate_unmodeled(recorded, str(directory / "manifest.json"))
+            model._check_payload(str(directory / "manifest.json"))
         return model
+
+    def _check_payload(self, file: str) -> None:
+        """M + dM with the recorded payload, the matrix the plant integrates, must be usable in double
+        (params.loaded_inertia_problem; generate checked M alone, and the manifest is not hashed)."""
+        from wmr_codegen.params import loaded_inertia_problem
+
+        if "payload_M" not in self.functions:  # written before the payload existed: the loop refuses it by name
+            return
+        found = loaded_inertia_problem(self.params, self.unmodeled, lambda p: self.M(),
+                                       lambda p, pay: self._call("payload_M", pay))
+        if found is not None:
+            key, problem = found
+            raise InputError(file, f"unmodeled.{key}", f"out of range (got {self.unmodeled[key]!r}): {problem}; "
+                             "regenerate the directory with a payload that keeps it usable")
 
     @classmethod
     def from_source(cls, source: str, origin: Path) -> "Model":

@@ -22,8 +22,12 @@ _SIGNED = {"a"}
 MIN_MAGNITUDE = 1e-12
 MAX_MAGNITUDE = 1e12
 # M of (5) is inverted by every step of the plant. Above this condition number
-# its smaller eigenvalue keeps fewer than 4 significant digits in double.
+# its smaller eigenvalue keeps fewer than 4 significant digits in double. With a payload
+# (wmr_codegen.unmodeled) the matrix the plant integrates is M + dM, and the limit is on that.
 MAX_CONDITION = 1e12
+# The payload's keys of the robot table, in the order of the payload vector of derive/
+# (payload_M(params, [m_p, I_p, d_x, d_y])).
+PAYLOAD_KEYS: tuple[str, ...] = ("payload_mass", "payload_inertia", "payload_dx", "payload_dy")
 
 
 def default_params_path() -> Path:
@@ -141,3 +145,58 @@ def check_inertia(
 
     key = min(PARAMETER_KEYS, key=score)
     raise InputError(file, key, f"out of range (got {params[key]!r}): M of (5) {problem}")
+
+
+def payload_vector(values: Mapping[str, float] | None) -> list[float]:
+    """[m_p, I_p, d_x, d_y] of a robot's optional keys (missing ones 0: no payload)."""
+    return [float((values or {}).get(k, 0.0)) for k in PAYLOAD_KEYS]
+
+
+def loaded_inertia_problem(
+    params: Mapping[str, float], payload: Mapping[str, float] | None,
+    inertia_of: Callable[[Mapping[str, float]], np.ndarray],
+    payload_of: Callable[[Mapping[str, float], list[float]], np.ndarray],
+) -> tuple[str, str] | None:
+    """(payload key to blame, what is wrong) with M + dM, the matrix the plant integrates, or None.
+
+    M alone is checked first (check_inertia); this is the payload's part. payload_of(params,
+    [m_p, I_p, d_x, d_y]) evaluates the payload's share dM of (5). The key blamed is the payload
+    key whose removal (0) leaves the best conditioned loaded M, preferring one that repairs it.
+    """
+    pay = dict(zip(PAYLOAD_KEYS, payload_vector(payload)))
+    if not any(pay.values()):
+        return None
+    M = _evaluate(inertia_of, params)
+
+    def loaded(values: Mapping[str, float]) -> np.ndarray | None:
+        dM = _evaluate(lambda p: payload_of(p, [values[k] for k in PAYLOAD_KEYS]), params)
+        return None if M is None or dM is None else M + dM
+
+    problem = inertia_problem(loaded(pay))
+    if problem is None:
+        return None
+
+    def score(key: str) -> tuple[bool, float]:
+        repaired = loaded({**pay, key: 0.0})
+        return inertia_problem(repaired) is not None, _badness(repaired)
+
+    key = min((k for k in PAYLOAD_KEYS if pay[k]), key=score)
+    alone = _badness(M)
+    return key, (f"M of (5) with the payload (M + its share dM, the matrix the plant integrates) {problem}; "
+                 f"without the payload its condition number is {10 ** alone:.3g}")
+
+
+def check_loaded_inertia(
+    params: Mapping[str, float], payload: Mapping[str, float] | None, file: str,
+    inertia_of: Callable[[Mapping[str, float]], np.ndarray],
+    payload_of: Callable[[Mapping[str, float], list[float]], np.ndarray],
+    key_prefix: str = "",
+) -> None:
+    """check_inertia, then the same checks on M + dM with the robot's payload (payload_mass,
+    payload_inertia, payload_dx, payload_dy; see loaded_inertia_problem). The error names
+    `file` and the payload key (after `key_prefix`, e.g. "unmodeled." in a manifest)."""
+    check_inertia(params, file, inertia_of)
+    found = loaded_inertia_problem(params, payload, inertia_of, payload_of)
+    if found is not None:
+        key, problem = found
+        raise InputError(file, key_prefix + key, f"out of range (got {float((payload or {})[key])!r}): {problem}")

@@ -58,20 +58,38 @@ def parametric_functions(model: Model) -> tuple[dict[str, ca.Function], tuple[st
 
 def plant_params(path: str | Path | Mapping[str, float], model: Model, source: str | None = None) -> dict[str, float]:
     """The plant's parameter table of `simulate --params FILE` (or a dict, named `source`), with
-    the checks `generate` makes: load_params (or validate_params), then M of (5) finite, positive
-    definite and well conditioned in double (params.check_inertia, naming the key to blame),
-    evaluated as the plant computes it."""
-    import numpy as np
-
-    from wmr_codegen.params import check_inertia, load_params, validate_params
+    the checks `generate` makes: load_params (or validate_params), then M of (5), and M + dM with
+    the table's payload (the matrix the plant integrates), finite, positive definite and well
+    conditioned in double (params.check_loaded_inertia, naming the key to blame), evaluated as
+    the plant computes them."""
+    from wmr_codegen.params import check_loaded_inertia, load_params, validate_params
 
     if isinstance(path, Mapping):
         params, origin = validate_params(path, source or "params"), source or "params"
     else:
         params, origin = load_params(path), str(path)
-    fns, keys = parametric_functions(model)
-    check_inertia(params, origin, lambda p: np.array(fns["M"](np.array([p[k] for k in keys], dtype=float))))
+    inertia, payload = parametric_inertia(model)
+    check_loaded_inertia(params, plant_unmodeled(path, source), origin, inertia, payload)
     return params
+
+
+def parametric_inertia(model: Model) -> tuple[Callable, Callable]:
+    """(params -> M of (5), (params, [m_p, I_p, d_x, d_y]) -> the payload's share dM), in double,
+    from the parametric functions of `model` (a model without payload_M has no payload: dM = 0)."""
+    import numpy as np
+
+    fns, keys = parametric_functions(model)
+
+    def vec(p: Mapping[str, float]) -> np.ndarray:
+        return np.array([p[k] for k in keys], dtype=float)
+
+    def inertia(p: Mapping[str, float]) -> np.ndarray:
+        return np.array(fns["M"](vec(p)))
+
+    def payload(p: Mapping[str, float], pay: list[float]) -> np.ndarray:
+        return np.array(fns["payload_M"](vec(p), pay)) if "payload_M" in fns else np.zeros((2, 2))
+
+    return inertia, payload
 
 
 def plant_unmodeled(path: str | Path | Mapping[str, object], source: str | None = None) -> dict[str, float]:

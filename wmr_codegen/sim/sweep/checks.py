@@ -4,7 +4,8 @@ The same sample-count and memory checks as `simulate` (wmr_codegen.sim.limits),
 a bound on the number of runs, and the checks that need the model: every
 parameter that the factor ranges can reach stays positive (but `a`) and inside
 the magnitudes of params.py, M of (5) stays well conditioned at every corner of
-the factor box, and the target is not faster than each controller's wheel-speed
+the factor box (and M + dM, with the payload a run can draw, at every corner of the
+box and at every design point), and the target is not faster than each controller's wheel-speed
 bound allows. Each error names the spec file and the key. The limits and their
 reasons are in docs/DECISIONS.md, section 8.
 """
@@ -136,10 +137,10 @@ def check_factor_box(spec, model) -> None:
             if abs(x) > MAX_MAGNITUDE or (x != 0 and abs(x) < MIN_MAGNITUDE):
                 raise InputError(spec.source, key, f"makes {k} = {x:g}, outside {MIN_MAGNITUDE:g} ... {MAX_MAGNITUDE:g} in magnitude")
         ranges[k] = (lo * nominal, hi * nominal)
-    if not ranges:
+    payload = payload_ranges(spec, model)
+    if not ranges and not any(v for r in payload.values() for v in r):
         return
-    fns, keys = parametric_functions(model)
-    inertia = lambda p: np.array(fns["M"](np.array([p[k] for k in keys], dtype=float)))  # noqa: E731
+    inertia, share = parametric_inertia(model)
     for corner in itertools.product(*ranges.values()):
         params = {**model.params, **dict(zip(ranges, corner))}
         try:

@@ -24,7 +24,7 @@ from wmr_codegen.errors import InputError
 from wmr_codegen.fsutil import check_output_dir, missing_parents, write_file_atomically
 from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
-from wmr_codegen.sim.sweep.checks import check_saved_chunks
+from wmr_codegen.sim.sweep.checks import check_design_rows, check_saved_chunks
 from wmr_codegen.sim.sweep.judge import feasibility_columns, resolve_spec, success  # noqa: F401 (this module's API)
 from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, row_sensors
 
@@ -265,6 +265,9 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
     if out is not None:
         out = Path(out)
         _check_out(out, spec, resume)
+    from wmr_codegen.model import Model
+
+    check_design_rows(spec, Model.load(spec.model), design(spec))  # every robot drawn, M + dM usable
     all_tasks = tasks(spec)
     with contextlib.ExitStack() as stack:
         client = None
