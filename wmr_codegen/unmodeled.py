@@ -77,6 +77,19 @@ def robot_config(config, values: Mapping[str, float] | None):
     return config.replace(v_max=derived_v_max(top))
 
 
+def top_speed_source(values: Mapping[str, float] | None, file: str, key: str = "motor_top_speed") -> tuple[str, str] | None:
+    """(file, key) that the controller's v_max derives from (robot_config), or None when `values`
+    has no motor_top_speed (v_max is the configuration's): for errors that blame the speed bound."""
+    return (file, key) if (values or {}).get("motor_top_speed") else None
+
+
+def model_file(model) -> str:
+    """Where a model directory records its robot's optional keys (`generate` writes them there)."""
+    from pathlib import Path
+
+    return str(Path(model.source) / "manifest.json")
+
+
 def describe(values: Mapping[str, float]) -> str:
     """One line of the keys that are not "none", with their units."""
     items = [f"{k} = {v:g} {UNITS[k]}" for k, v in values.items() if v]

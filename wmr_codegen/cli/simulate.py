@@ -51,10 +51,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="what the firmware measures (default ideal: the exact state). lab: motion capture at 200 Hz, "
                         "4096-count encoders, a MEMS gyro; field: 20 Hz lidar/RTK fixes without heading, 1024-count "
                         "encoders; or a sensors TOML (see wmr_codegen/data/sensors/)")
-    p.add_argument("--estimator", choices=("ekf", "cv", "hold"), default="ekf",
+    p.add_argument("--estimator", choices=("ekf", "cv", "hold"), default=None,
                    help="what the firmware makes of raw sensors: ekf (default: the derived slip-aware EKF on the pose, "
                         "an observer on the wheel speeds), cv (a generic constant-velocity EKF instead, as "
-                        "robot_localization models a robot) or hold (the last fix, differenced encoders: the baseline)")
+                        "robot_localization models a robot) or hold (the last fix, differenced encoders: the baseline). "
+                        "Raw sensors only: the ideal ones give the exact state, and --estimator with them is refused")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     p.add_argument("--every", type=int, default=1, metavar="N",
                    help="write every Nth sample to timeseries.csv (default 1: every sample; summary.json and the figures always use every sample)")

@@ -22,6 +22,8 @@ from wmr_codegen.errors import InputError
 from wmr_codegen.tomlio import check_keys, number, read_toml, table
 
 BUILTIN = ("ideal", "lab", "field")
+# What the firmware makes of raw sensors (sim.loop.definition); the first is the default.
+ESTIMATORS = ("ekf", "cv", "hold")
 # Physical bounds, far beyond any robot, that keep every derived figure finite.
 MAX_CPR = 1 << 24
 MAX_RATE = 1e6  # Hz
@@ -139,3 +141,17 @@ def load_suite(name_or_path: str | Path | None = None) -> SensorSuite:
         fix_latency=number(fixes.get("latency", 0.0), f, "fixes.latency", nonnegative=True, bound=MAX_LATENCY),
         fix_dropout=dropout, source=f,
     )
+
+
+def estimator_for(suite: SensorSuite, estimator: str | None, file: str, key: str) -> str:
+    """The firmware's estimator on `suite`: ESTIMATORS[0] ("ekf") when not given. The ideal suite
+    gives the controller the exact state and runs no estimator, so one given with it would be
+    ignored: it is refused, naming `file` and `key` (the command line's option, or an API keyword)."""
+    if estimator is None:
+        return ESTIMATORS[0]
+    if estimator not in ESTIMATORS:
+        raise InputError(file, key, f"must be {', '.join(map(repr, ESTIMATORS))} (got {estimator!r})")
+    if suite.ideal:
+        raise InputError(file, key, f"applies to raw sensors only (lab, field or a raw sensors TOML); the ideal suite "
+                         f"{suite.name!r} gives the controller the exact state and runs no estimator")
+    return estimator

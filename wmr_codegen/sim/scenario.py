@@ -148,13 +148,30 @@ def top_speed(params: dict[str, float], v_max: float) -> float:
     return params["r"] * v_max * max(1.0, params["c"] / params["b"])
 
 
-def check_reachable(scenario: Scenario, params: dict[str, float], config, rate: float) -> None:
+def check_reachable(scenario: Scenario, params: dict[str, float], config, rate: float,
+                    top_speed_from: tuple[str, str] | None = None) -> None:
     """Refuse a target that moves faster, in the steady-state window, than the controller's
     wheel-speed bound `guard.v_max` lets the robot follow (docs/DECISIONS.md, section 8).
-    Without a bound (v_max = 0) there is nothing to compare with."""
+    Without a bound (v_max = 0) there is nothing to compare with.
+
+    top_speed_from: (file, key) of the robot's motor_top_speed when v_max derives from it
+    (wmr_codegen.unmodeled.robot_config): the error then names the robot's file and key, not
+    the scenario's target, since it is the motor that is too slow for the scenario."""
     if config.v_max <= 0:
         return
     peak, top = peak_target_speed(scenario, rate), top_speed(params, config.v_max)
+    if peak > top and top_speed_from is not None:
+        from wmr_codegen.unmodeled import V_MAX_MARGIN
+
+        file, key = top_speed_from
+        need = config.v_max * peak / top / V_MAX_MARGIN
+        raise InputError(
+            file, key,
+            f"too slow for {scenario.name}: the controller's wheel-speed bound v_max = {V_MAX_MARGIN:g} x "
+            f"{config.v_max / V_MAX_MARGIN:g} = {config.v_max:g} rad/s lets the tracked point move at {top:.3g} m/s at "
+            f"most, and its target moves at up to {peak:.3g} m/s in the steady-state window (t >= "
+            f"{scenario.steady_state_from:g} s); a motor_top_speed of at least {need:.4g} rad/s is needed",
+        )
     if peak > top:
         raise InputError(
             scenario.source or scenario.name, "target",

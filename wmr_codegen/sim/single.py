@@ -53,22 +53,24 @@ def run_single(
     tau_dist: tuple[float, float] | None = None,
     backend: str = "auto",
     sensors: str | Path | None = None,
-    estimator: str = "ekf",
+    estimator: str | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> Single:
     """Load, size-check and run one closed loop. None is "not given": the scenario's value,
-    the configuration's law, DEFAULT_RATE, the packaged model. params to tau_dist are inputs of
+    the configuration's law, DEFAULT_RATE, the packaged model, the "ekf" estimator (given with
+    the ideal sensors, which have none, it is refused). params to tau_dist are inputs of
     the compiled parametric loop (mode sampled, controller_impl casadi); the caller refuses them
     elsewhere. The continuous mode and the C implementations report through `progress`."""
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import N_DIAG, build_controller
     from wmr_codegen.model import Model
-    from wmr_codegen.sensors.suite import load_suite
+    from wmr_codegen.sensors.suite import estimator_for, load_suite
     from wmr_codegen.sim.scenario import check_reachable, load_scenario
 
     sc = load_scenario(scenario)
     own_duration = sc.duration
     suite = load_suite(sensors)
+    estimator = estimator_for(suite, estimator, "command line", "--estimator")
     if duration is not None:
         sc = sc.replace(duration=duration, steady_state_from=min(sc.steady_state_from, duration / 2))
     if tau_max is not None:
@@ -83,7 +85,7 @@ def run_single(
     m = Model.load(model)
     # The plant's unmodeled dynamics (issue 15): the --params table's optional keys, else the model's.
     from wmr_codegen.sim.plant import plant_unmodeled
-    from wmr_codegen.unmodeled import robot_config
+    from wmr_codegen.unmodeled import model_file, robot_config, top_speed_source
 
     unmodeled = plant_unmodeled(params) if params else None
     robot = m.unmodeled if unmodeled is None else unmodeled
@@ -91,7 +93,9 @@ def run_single(
         raise InputError(str(params or m.source), next(iter(robot)), "unmodeled dynamics need --mode sampled with "
                          "--controller-impl casadi (the parametric loop's unmodeled variant)")
     cfg = robot_config(cfg, robot)  # v_max from the robot's motor_top_speed, when it has one
-    check_reachable(sc, m.params, cfg, rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT)
+    top_from = (top_speed_source(unmodeled, str(params)) if unmodeled is not None
+                else top_speed_source(robot, model_file(m), "unmodeled.motor_top_speed"))
+    check_reachable(sc, m.params, cfg, rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT, top_from)
     controller = build_controller(m, cfg)
     # The C runs keep a CasADi run beside the C one, to compare them; the sampled
     # runs go through CasADi's mapaccum, whose memory grows with the step's work vector.
@@ -124,3 +128,4 @@ def run_single(
     res.meta["sensors"] = suite.name
     res.meta["estimator"] = "none" if suite.ideal else estimator
     return Single(res, sc, cfg)
+

@@ -106,23 +106,27 @@ def check_spec(spec, duration_given: bool, param_keys: tuple[str, ...] | None) -
 
     model = Model.load(spec.model)
     check_factor_box(spec, model)
-    from wmr_codegen.unmodeled import robot_config
+    from wmr_codegen.unmodeled import model_file, robot_config, top_speed_source
 
     top = spec.factors.get("motor_top_speed")
     robot = {**model.unmodeled, **({"motor_top_speed": top.a} if top is not None else {})}
+    top_from = (top_speed_source(robot, f, "vary.unmodeled.motor_top_speed") if top is not None
+                else top_speed_source(robot, model_file(model), "unmodeled.motor_top_speed"))
     for name in spec.scenarios or (spec.scenario,):
         sc = scenario if name == spec.scenario else load_scenario(name)
         if spec.duration is not None:
             sc = sc.replace(duration=spec.duration, steady_state_from=min(sc.steady_state_from, spec.duration / 2))
         for cfg in configs:
-            check_reachable(sc, model.params, robot_config(cfg, robot), spec.rate)
+            check_reachable(sc, model.params, robot_config(cfg, robot), spec.rate, top_from)
 
 
 def check_factor_box(spec, model) -> None:
     """Every parameter the factors reach: positive (a: any sign), inside params' magnitudes,
-    and M of (5) well conditioned at each corner of the box of factor ranges."""
+    and M of (5) well conditioned at each corner of the box of factor ranges; with a payload
+    (vary.unmodeled or the model's), M + dM too, at each corner of the joint box
+    (payload_corner_problem). check_design_rows then checks every point the sweep draws."""
     from wmr_codegen.params import MAX_MAGNITUDE, MIN_MAGNITUDE, PARAMETER_KEYS, check_inertia
-    from wmr_codegen.sim.plant import parametric_functions
+    from wmr_codegen.sim.plant import parametric_inertia
 
     ranges = {}
     for k, nominal in model.params.items():
@@ -150,6 +154,105 @@ def check_factor_box(spec, model) -> None:
             problem = exc.reason.split("M of (5) ", 1)[-1]
             raise InputError(spec.source, f"vary.params.{blamed}",
                              f"at a corner of the factor ranges ({blamed} = {params[blamed]:g}) M of (5) {problem}") from None
+        found = payload_corner_problem(params, payload, inertia, share)
+        if found is not None:
+            key, problem = found
+            if key in spec.factors:
+                name = f"vary.unmodeled.{key}"
+            else:  # the model's own payload, made unusable by the factors
+                name = f"vary.params.{next(iter(ranges))}" if ranges else "model"
+            where = ", ".join(f"{k} = {v:g}" for k, v in zip(ranges, corner))
+            raise InputError(spec.source, name, (f"with the parameters at ({where}) " if where else "") + problem)
+
+
+def payload_ranges(spec, model) -> dict[str, tuple[float, float]]:
+    """[lo, hi] of each payload key a run can draw: vary.unmodeled's (a Gaussian to its mean +- 7.1
+    std, as spec._dist bounds it), else the model's value (0 without one)."""
+    from wmr_codegen.params import PAYLOAD_KEYS
+
+    out = {}
+    for k in PAYLOAD_KEYS:
+        d = spec.factors.get(k)
+        if d is None:
+            x = float(model.unmodeled.get(k, 0.0))
+            out[k] = (x, x)
+        elif d.kind == "uniform":
+            out[k] = (d.a, d.b)
+        elif d.kind == "normal":
+            out[k] = (d.a - 7.1 * d.b, d.a + 7.1 * d.b)
+        else:
+            out[k] = (d.a, d.a)
+    return out
+
+
+def payload_corner_problem(params: dict, payload: dict[str, tuple[float, float]], inertia, share) -> tuple[str, str] | None:
+    """(payload key, what is wrong) if M + dM is unusable at a corner of the box `payload`, else None
+    (params.loaded_inertia_problem at each corner). Between the corners check_design_rows checks
+    every run the sweep draws."""
+    from wmr_codegen.params import loaded_inertia_problem
+
+    if not any(v for r in payload.values() for v in r):
+        return None
+    for corner in sorted(set(itertools.product(*payload.values()))):
+        values = dict(zip(payload, corner))
+        found = loaded_inertia_problem(params, values, inertia, share)
+        if found is not None:
+            key, problem = found
+            where = ", ".join(f"{k} = {v:g}" for k, v in values.items() if v)
+            return key, f"at a corner of the payload's ranges ({where}) {problem}"
+    return None
+
+
+def check_design_rows(spec, model, rows: dict[str, np.ndarray]) -> None:
+    """M + dM of every design point (the factors on the model's parameters and the payload it
+    draws, as run_inputs gives them to the plant) is usable in double, as the corners are
+    (check_factor_box): a row never integrates a meaningless M. rows: sweep.spec.design(spec).
+    The first bad point is named with its values and the key to blame."""
+    from wmr_codegen.params import PAYLOAD_KEYS, check_inertia, inertia_problem, loaded_inertia_problem
+    from wmr_codegen.sim.plant import parametric_functions, parametric_inertia
+
+    varied = [k for k in model.params if f"{k}_factor" in rows]
+    drawn = [k for k in PAYLOAD_KEYS if k in rows]
+    if not any(spec.factors[f].swept for f in [f"{k}_factor" for k in varied] + drawn):
+        return  # one robot: check_factor_box's only corner
+    fns, keys = parametric_functions(model)
+    n = len(rows["seed"])
+    par = np.array([model.params[k] * (rows[f"{k}_factor"] if f"{k}_factor" in rows else 1.0) * np.ones(n) for k in keys])
+    pay = np.array([rows[k] if k in rows else np.full(n, float(model.unmodeled.get(k, 0.0))) for k in PAYLOAD_KEYS])
+    M = np.array(fns["M"].map(n)(par))
+    if "payload_M" in fns:
+        M = M + np.array(fns["payload_M"].map(n)(par, pay))
+    mats = M.reshape(2, n, 2).transpose(1, 0, 2)  # CasADi's map puts the n results side by side
+    if _all_usable(mats):
+        return
+    bad = next(i for i in range(n) if inertia_problem(mats[i]) is not None)
+    params = {k: float(par[j, bad]) for j, k in enumerate(keys)}
+    values = {k: float(pay[j, bad]) for j, k in enumerate(PAYLOAD_KEYS)}
+    where = ", ".join([f"{k} = {params[k]:g}" for k in varied] + [f"{k} = {values[k]:g}" for k in PAYLOAD_KEYS if values[k]])
+    inertia, share = parametric_inertia(model)
+    try:
+        check_inertia(params, spec.source, inertia)
+    except InputError as exc:
+        blamed = exc.key if exc.key in varied else varied[0]
+        raise InputError(spec.source, f"vary.params.{blamed}", f"design point {bad} ({where}): "
+                         + exc.reason.split(": ", 1)[-1]) from None
+    key, problem = loaded_inertia_problem(params, values, inertia, share) or (drawn[0], "M of (5) is unusable")
+    name = f"vary.unmodeled.{key}" if key in spec.factors else f"vary.params.{varied[0]}" if varied else "model"
+    raise InputError(spec.source, name, f"design point {bad} ({where}): {problem}")
+
+
+def _all_usable(mats: np.ndarray) -> bool:
+    """params.inertia_problem of every 2x2 matrix of mats (n x 2 x 2) is None, vectorised."""
+    from wmr_codegen.params import MAX_CONDITION
+
+    if not np.all(np.isfinite(mats)):
+        return False
+    with np.errstate(all="ignore"):
+        eig = np.linalg.eigvalsh((mats + mats.transpose(0, 2, 1)) / 2)
+    if not np.all(np.isfinite(eig)):
+        return False
+    lo, hi = eig[:, 0], eig[:, -1]
+    return bool(np.all(lo > 0) and np.all(hi / lo <= MAX_CONDITION))
 
 
 def check_saved_chunks(chunks: Path, saved: list) -> None:
