@@ -38,17 +38,25 @@ def test_packaged_suites_say_what_the_issue_asks_for():
         assert s.gyro_bias == pytest.approx(math.radians(0.5), rel=1e-3)
 
 
+def _raw_toml(cpr="64", gyro="noise_density = 0.0", fixes="rate = 10.0\nposition_sigma = 0.0", extra=""):
+    """A raw suite with every key (all are required), some of them replaced."""
+    f = dict(line.split(" = ") for line in fixes.split("\n"))
+    full = {"rate": "10.0", "position_sigma": "0.0", "heading_sigma": "0.0", "latency": "0.0", "dropout": "0.0", **f}
+    return (f'kind = "raw"\n[encoders]\ncounts_per_rev = {cpr}\n[gyro]\n{gyro}\nbias = 0.0\nbias_walk = 0.0\n{extra}'
+            "[fixes]\n" + "\n".join(f"{k} = {v}" for k, v in full.items()))
+
+
 @pytest.mark.parametrize("text, key", [
     ('kind = "magic"', "kind"),
     ('kind = "ideal"\n[gyro]\nnoise_density = 1.0', "gyro"),
     ('kind = "raw"\n[encoders]\ncounts_per_rev = 4096\n[gyro]\nnoise_density = 0.0\n', "fixes"),
-    ('kind = "raw"\n[encoders]\ncounts_per_rev = 40.5\n[gyro]\nnoise_density = 0.0\n[fixes]\nrate = 10.0\nposition_sigma = 0.0', "encoders.counts_per_rev"),
-    ('kind = "raw"\n[encoders]\ncounts_per_rev = 0\n[gyro]\nnoise_density = 0.0\n[fixes]\nrate = 10.0\nposition_sigma = 0.0', "encoders.counts_per_rev"),
-    ('kind = "raw"\n[encoders]\ncounts_per_rev = 64\n[gyro]\nnoise_density = -1.0\n[fixes]\nrate = 10.0\nposition_sigma = 0.0', "gyro.noise_density"),
-    ('kind = "raw"\n[encoders]\ncounts_per_rev = 64\n[gyro]\nnoise_density = 0.0\n[fixes]\nrate = 0.0\nposition_sigma = 0.0', "fixes.rate"),
-    ('kind = "raw"\n[encoders]\ncounts_per_rev = 64\n[gyro]\nnoise_density = 0.0\n[fixes]\nrate = 10.0\nposition_sigma = 0.0\ndropout = 1.0', "fixes.dropout"),
-    ('kind = "raw"\n[encoders]\ncounts_per_rev = 64\n[gyro]\nnoise_density = 0.0\n[fixes]\nrate = 10.0\nposition_sigma = 0.0\nlatency = 5.0', "fixes.latency"),
-    ('kind = "raw"\n[encoders]\ncounts_per_rev = 64\n[gyro]\nnoise_density = 0.0\nwhat = 1\n[fixes]\nrate = 10.0\nposition_sigma = 0.0', "gyro.what"),
+    (_raw_toml(cpr="40.5"), "encoders.counts_per_rev"),
+    (_raw_toml(cpr="0"), "encoders.counts_per_rev"),
+    (_raw_toml(gyro="noise_density = -1.0"), "gyro.noise_density"),
+    (_raw_toml(fixes="rate = 0.0"), "fixes.rate"),
+    (_raw_toml(fixes="dropout = 1.0"), "fixes.dropout"),
+    (_raw_toml(fixes="latency = 5.0"), "fixes.latency"),
+    (_raw_toml(extra="what = 1\n"), "gyro.what"),
 ])
 def test_a_bad_sensors_file_names_the_file_and_the_key(tmp_path, text, key):
     f = tmp_path / "s.toml"

@@ -28,8 +28,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--opt", choices=("O2", "Os"), default="O2",
                    help="target optimisation: O2 (default: fewer instructions, less stack) or Os (less text)")
     p.add_argument("--sensors", default=None, metavar="ideal|lab|field|FILE",
-                   help="what the firmware measures (default ideal; see 'wmr-codegen simulate --help'); with raw "
-                        "sensors the target runs the estimator firmware (slip-aware EKF) before the controller")
+                   help="what the firmware measures (default ideal; see 'wmr-codegen simulate --help': in a sensors TOML "
+                        "every key of a raw suite is required); with raw sensors the target runs the estimator firmware "
+                        "(slip-aware EKF) before the controller")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the sensors' draws (default 0)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     return p

@@ -50,7 +50,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--sensors", default=None, metavar="ideal|lab|field|FILE",
                    help="what the firmware measures (default ideal: the exact state). lab: motion capture at 200 Hz, "
                         "4096-count encoders, a MEMS gyro; field: 20 Hz lidar/RTK fixes without heading, 1024-count "
-                        "encoders; or a sensors TOML (see wmr_codegen/data/sensors/)")
+                        "encoders; or a sensors TOML (copy wmr_codegen/data/sensors/lab.toml: every key of a raw suite "
+                        "is required, 0 written out where there is none, e.g. heading_sigma = 0 for fixes without a "
+                        "heading, latency = 0, bias = 0)")
     p.add_argument("--estimator", choices=("ekf", "cv", "hold"), default=None,
                    help="what the firmware makes of raw sensors: ekf (default: the derived slip-aware EKF on the pose, "
                         "an observer on the wheel speeds), cv (a generic constant-velocity EKF instead, as "

@@ -8,7 +8,8 @@ kind = "raw": what a robot has instead:
 - absolute pose fixes: every 1/rate s, the pose of `latency` s ago with Gaussian noise on
   the position (and on the heading, unless heading_sigma = 0), each lost with probability
   `dropout`.
-Every number is SI. Packaged suites: ideal, lab (motion capture) and field (lidar or RTK).
+Every number is SI, and every key of a raw suite is required (KEYS): 0 is written, never
+implied. Packaged suites: ideal, lab (motion capture) and field (lidar or RTK).
 """
 from __future__ import annotations
 
@@ -37,6 +38,10 @@ RUNTIME = {("encoders", "counts_per_rev"): "counts_per_rev", ("gyro", "noise_den
            ("fixes", "position_sigma"): "fix_position_sigma", ("fixes", "heading_sigma"): "fix_heading_sigma",
            ("fixes", "dropout"): "fix_dropout"}
 COMPILED = (("fixes", "latency"),)
+# The keys of a raw suite, by table. Every one is required (docs/DECISIONS.md, "Input limits": a
+# missing bias, latency or heading_sigma would be a perfect gyro, an instant fix or no heading fix).
+KEYS = {"encoders": ("counts_per_rev",), "gyro": ("noise_density", "bias", "bias_walk"),
+        "fixes": ("rate", "position_sigma", "heading_sigma", "latency", "dropout")}
 
 
 @dataclass(frozen=True)
@@ -117,30 +122,38 @@ def load_suite(name_or_path: str | Path | None = None) -> SensorSuite:
             raise InputError(f, extra[0], "an ideal suite has no sensors to describe (remove it, or set kind = 'raw')")
         return SensorSuite(name, source=f)
     check_keys(t, ("kind", "encoders", "gyro", "fixes"), f, required=("encoders", "gyro", "fixes"))
-    enc = table(t["encoders"], f, "encoders", ("counts_per_rev",))
-    check_keys(enc, ("counts_per_rev",), f, prefix="encoders.", required=("counts_per_rev",))
-    gyro = table(t["gyro"], f, "gyro", ("noise_density", "bias", "bias_walk"))
-    check_keys(gyro, ("noise_density", "bias", "bias_walk"), f, prefix="gyro.", required=("noise_density",))
-    fixes = table(t["fixes"], f, "fixes", ("rate", "position_sigma", "heading_sigma", "latency", "dropout"))
-    check_keys(fixes, ("rate", "position_sigma", "heading_sigma", "latency", "dropout"), f, prefix="fixes.",
-               required=("rate", "position_sigma"))
-    cpr = enc["counts_per_rev"]
-    if isinstance(cpr, bool) or not isinstance(cpr, int) or not 1 <= cpr <= MAX_CPR:
-        raise InputError(f, "encoders.counts_per_rev", f"must be a whole number from 1 to {MAX_CPR} (got {cpr!r})")
-    dropout = number(fixes.get("dropout", 0.0), f, "fixes.dropout", nonnegative=True)
+    groups = {}
+    for group, keys in KEYS.items():  # every key is required: a missing one is never a silent 0
+        groups[group] = table(t[group], f, group, keys)
+        check_keys(groups[group], keys, f, prefix=f"{group}.", required=keys)
+    enc, gyro, fixes = groups["encoders"], groups["gyro"], groups["fixes"]
+    cpr = counts_per_rev(enc["counts_per_rev"], f, "encoders.counts_per_rev")
+    dropout = number(fixes["dropout"], f, "fixes.dropout", nonnegative=True)
     if dropout >= 1:
         raise InputError(f, "fixes.dropout", f"must be below 1: a suite whose every fix is lost has no fixes (got {dropout!r})")
     return SensorSuite(
         name, "raw", cpr,
         gyro_noise_density=number(gyro["noise_density"], f, "gyro.noise_density", nonnegative=True, bound=MAX_SIGMA),
-        gyro_bias=number(gyro.get("bias", 0.0), f, "gyro.bias", bound=MAX_SIGMA),
-        gyro_bias_walk=number(gyro.get("bias_walk", 0.0), f, "gyro.bias_walk", nonnegative=True, bound=MAX_SIGMA),
+        gyro_bias=number(gyro["bias"], f, "gyro.bias", bound=MAX_SIGMA),
+        gyro_bias_walk=number(gyro["bias_walk"], f, "gyro.bias_walk", nonnegative=True, bound=MAX_SIGMA),
         fix_rate=number(fixes["rate"], f, "fixes.rate", positive=True, bound=MAX_RATE),
         fix_position_sigma=number(fixes["position_sigma"], f, "fixes.position_sigma", nonnegative=True, bound=MAX_SIGMA),
-        fix_heading_sigma=number(fixes.get("heading_sigma", 0.0), f, "fixes.heading_sigma", nonnegative=True, bound=math.pi),
-        fix_latency=number(fixes.get("latency", 0.0), f, "fixes.latency", nonnegative=True, bound=MAX_LATENCY),
+        fix_heading_sigma=number(fixes["heading_sigma"], f, "fixes.heading_sigma", nonnegative=True, bound=math.pi),
+        fix_latency=number(fixes["latency"], f, "fixes.latency", nonnegative=True, bound=MAX_LATENCY),
         fix_dropout=dropout, source=f,
     )
+
+
+def counts_per_rev(value: object, file: str, key: str) -> int:
+    """The encoders' counts per revolution: a whole number from 1 to MAX_CPR. A TOML integer or a
+    float with a whole value (4096.0) is one; 4096.5, a bool or a string is refused. The one rule of
+    a sensors TOML and of a sweep's [vary.sensors.encoders] (each end of a range; a run's draw from
+    a range of whole numbers is rounded to the nearest whole count, so it stays inside it)."""
+    whole = (isinstance(value, int) and not isinstance(value, bool)) or (
+        isinstance(value, float) and math.isfinite(value) and value.is_integer())
+    if not whole or not 1 <= value <= MAX_CPR:
+        raise InputError(file, key, f"must be a whole number of counts from 1 to {MAX_CPR} (got {value!r})")
+    return int(value)
 
 
 def estimator_for(suite: SensorSuite, estimator: str | None, file: str, key: str) -> str:

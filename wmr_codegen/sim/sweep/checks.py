@@ -47,8 +47,7 @@ def check_sensor_factors(file: str, dists: dict, suite) -> None:
     from wmr_codegen.sensors import suite as ss
 
     # key -> (lo, hi, what): the checks of sensors.suite.load_suite; a fix rate must be above 0, a dropout below 1.
-    bounds = {"counts_per_rev": (1, ss.MAX_CPR, f"from 1 to {ss.MAX_CPR} counts (rounded to a whole count per run)"),
-              "noise_density": (0, ss.MAX_SIGMA, None), "bias": (-ss.MAX_SIGMA, ss.MAX_SIGMA, None),
+    bounds = {"noise_density": (0, ss.MAX_SIGMA, None), "bias": (-ss.MAX_SIGMA, ss.MAX_SIGMA, None),
               "bias_walk": (0, ss.MAX_SIGMA, None), "rate": (0, ss.MAX_RATE, f"above 0 and at most {ss.MAX_RATE:g} Hz"),
               "position_sigma": (0, ss.MAX_SIGMA, None), "heading_sigma": (0, math.pi, None), "dropout": (0, 1, "from 0 to below 1")}
     for (group, key), d in dists.items():
@@ -56,6 +55,10 @@ def check_sensor_factors(file: str, dists: dict, suite) -> None:
         if (group, key) in ss.COMPILED:
             raise InputError(file, name, "is compiled into the loop (the fix delay line's length): give it in the sensors file, "
                              "and sweep it with one spec per value")
+        if key == "counts_per_rev":  # the sensors TOML's rule, at each end (a draw is rounded to a whole count)
+            for x in (d.a, d.b) if d.kind == "uniform" else (d.a,):
+                ss.counts_per_rev(x, file, name)
+            continue
         lo, hi, what = bounds[key]
         # what a run can draw: a Gaussian (bias only; the others are non-negative) reaches 7.1 std (spec._GAUSS_REACH)
         values = (d.a, d.b) if d.kind == "uniform" else (d.a - 7.1 * d.b, d.a + 7.1 * d.b) if d.kind == "normal" else (d.a,)

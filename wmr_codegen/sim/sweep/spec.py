@@ -25,7 +25,7 @@
     [vary.unmodeled]               # absolute values of the plant's unmodeled dynamics (wmr_codegen.unmodeled:
                                    # friction, payload, motor); motor_top_speed one value (v_max derives from it)
     [vary.sensors.encoders]        # a raw suite's run-time numbers (`sensors`), as in its TOML: counts_per_rev
-    [vary.sensors.gyro]            # (rounded to a whole count per run); noise_density, bias, bias_walk;
+    [vary.sensors.gyro]            # (whole numbers; a draw is rounded to a whole count); noise_density, bias, bias_walk;
     [vary.sensors.fixes]           # position_sigma, heading_sigma (> 0 only, with heading fixes), rate, dropout.
                                    # Columns sensors_<table>_<key>; fixes.latency is compiled in, not varied
 
@@ -219,9 +219,27 @@ def _vary_sensors(vary: dict, f: str, sensors: str | None) -> dict[str, Dist]:
         check_keys(group, keys, f, prefix=f"vary.sensors.{g}.")
         for k in keys:
             if k in group:
-                dists[(g, k)] = _dist(group[k], f, f"vary.sensors.{g}.{k}", nonnegative=k != "bias")
+                name = f"vary.sensors.{g}.{k}"
+                dists[(g, k)] = _counts(group[k], f, name) if k == "counts_per_rev" else _dist(group[k], f, name, nonnegative=k != "bias")
     check_sensor_factors(f, dists, suite)
     return {f"sensors_{g}_{k}": d for (g, k), d in dists.items()}
+
+
+def _counts(value: Any, file: str, key: str) -> Dist:
+    """vary.sensors.encoders.counts_per_rev: a whole number or a range [lo, hi] of whole numbers, by the
+    sensors TOML's own rule (sensors.suite.counts_per_rev); a run's draw is rounded to a whole count."""
+    from wmr_codegen.sensors.suite import counts_per_rev
+
+    if isinstance(value, dict):
+        raise InputError(file, key, "a whole number or a range [lo, hi] of whole numbers; not a Gaussian (counts are not negative)")
+    if not isinstance(value, list):
+        return Dist("fixed", float(counts_per_rev(value, file, key)))
+    if len(value) != 2:
+        raise InputError(file, key, f"a range is [lo, hi] (got {value!r})")
+    lo, hi = (float(counts_per_rev(v, file, key)) for v in value)
+    if not lo <= hi:
+        raise InputError(file, key, f"range [lo, hi] needs lo <= hi (got {value!r})")
+    return Dist("uniform", lo, hi) if lo < hi else Dist("fixed", lo)
 
 
 def row_sensors(row, suite):
