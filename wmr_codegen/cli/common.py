@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import re
 import sys
+from pathlib import Path
 
 from wmr_codegen.errors import InputError
 
@@ -33,3 +34,16 @@ def floats(text: str | None, n: int, option: str) -> tuple[float, ...] | None:
     if len(vals) != n or not all(v == v and abs(v) != float("inf") for v in vals):
         raise InputError("command line", option, f"must be {n} comma-separated numbers (got {text!r})")
     return vals
+
+
+def path_arg(text: str) -> Path:
+    """argparse type of a FILE or DIR option: an empty string would be Path("."), the current
+    directory (`--sensors ""` said `.: is a directory`), so it is refused by the option's name."""
+    return Path(name_arg(text))
+
+
+def name_arg(text: str) -> str:
+    """argparse type of a NAME|FILE option (a packaged name or a path): not empty."""
+    if text == "":
+        raise argparse.ArgumentTypeError("is empty: give a name or a path")
+    return text

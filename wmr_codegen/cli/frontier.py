@@ -5,6 +5,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from wmr_codegen.cli.common import path_arg
+
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
@@ -19,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "loops, a minute or two."
         ),
     )
-    p.add_argument("--out", type=Path, default=Path("frontier"), metavar="DIR", help="output directory (default: ./frontier)")
+    p.add_argument("--out", type=path_arg, default=Path("frontier"), metavar="DIR", help="output directory (default: ./frontier)")
     return p
 
 

@@ -5,7 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from wmr_codegen.cli.common import EXIT_STALE
+from wmr_codegen.cli.common import EXIT_STALE, path_arg
 from wmr_codegen.errors import InputError
 
 
@@ -27,9 +27,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--params", metavar="FILE", type=Path, help="parameter TOML (default: packaged Table 1)")
-    p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML for the C export (default: packaged controller_smooth.toml; the paper's values are controller_paper.toml)")
-    p.add_argument("--out", metavar="DIR", type=Path, default=Path("generated"), help="output directory (default: ./generated)")
+    p.add_argument("--params", metavar="FILE", type=path_arg, help="parameter TOML (default: packaged Table 1)")
+    p.add_argument("--config", metavar="FILE", type=path_arg, help="controller TOML for the C export (default: packaged controller_smooth.toml; the paper's values are controller_paper.toml)")
+    p.add_argument("--out", metavar="DIR", type=path_arg, default=Path("generated"), help="output directory (default: ./generated)")
     p.add_argument("--check", action="store_true", help="do not write; exit 1 with a diff if DIR is stale")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
     return p

@@ -5,6 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from wmr_codegen.cli.common import name_arg, path_arg
 from wmr_codegen.errors import InputError
 
 
@@ -22,17 +23,17 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         epilog="example:\n  wmr-codegen pil --scenario example1 --duration 2 --out runs/pil",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--scenario", default="example1", metavar="NAME|FILE", help="example1, example2 or a scenario TOML (default: example1)")
-    p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML (default: packaged)")
+    p.add_argument("--scenario", default="example1", type=name_arg, metavar="NAME|FILE", help="example1, example2 or a scenario TOML (default: example1)")
+    p.add_argument("--config", metavar="FILE", type=path_arg, help="controller TOML (default: packaged)")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
     p.add_argument("--opt", choices=("O2", "Os"), default="O2",
                    help="target optimisation: O2 (default: fewer instructions, less stack) or Os (less text)")
-    p.add_argument("--sensors", default=None, metavar="ideal|lab|field|FILE",
+    p.add_argument("--sensors", default=None, type=name_arg, metavar="ideal|lab|field|FILE",
                    help="what the firmware measures (default ideal; see 'wmr-codegen simulate --help': in a sensors TOML "
                         "every key of a raw suite is required); with raw sensors the target runs the estimator firmware "
                         "(slip-aware EKF) before the controller")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the sensors' draws (default 0)")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--out", type=path_arg, required=True, metavar="DIR")
     return p
 
 

@@ -5,6 +5,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from wmr_codegen.cli.common import path_arg
+
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
@@ -16,7 +18,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "boundary layers; write runs.json, report.md (paper vs measured) and the figures."
         ),
     )
-    p.add_argument("--out", type=Path, default=Path("reproduce"), metavar="DIR", help="output directory (default: ./reproduce)")
+    p.add_argument("--out", type=path_arg, default=Path("reproduce"), metavar="DIR", help="output directory (default: ./reproduce)")
     return p
 
 

@@ -5,7 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from wmr_codegen.cli.common import floats
+from wmr_codegen.cli.common import floats, name_arg, path_arg
 from wmr_codegen.errors import InputError
 from wmr_codegen.sim.single import DEFAULT_RATE
 
@@ -38,16 +38,16 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--scenario", default="example1", metavar="NAME|FILE", help="example1, example2 or a scenario TOML (default: example1)")
+    p.add_argument("--scenario", default="example1", type=name_arg, metavar="NAME|FILE", help="example1, example2 or a scenario TOML (default: example1)")
     p.add_argument("--controller", choices=("proposed", "linear", "world"), help="control law (default: the config's, proposed)")
-    p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML (default: packaged controller_smooth.toml, chatter-free under a limit; the paper's values are controller_paper.toml)")
+    p.add_argument("--config", metavar="FILE", type=path_arg, help="controller TOML (default: packaged controller_smooth.toml, chatter-free under a limit; the paper's values are controller_paper.toml)")
     p.add_argument("--mode", choices=("sampled", "continuous"), default="sampled")
     p.add_argument("--integrator", choices=("cvodes", "idas", "rk", "collocation"), help="for --mode continuous (default cvodes)")
     p.add_argument("--controller-impl", choices=("casadi", "c", "c-float"), default="casadi", help="sampled mode: who computes the step")
     p.add_argument("--rate", type=float, metavar="HZ", help=f"controller rate (default {DEFAULT_RATE:g})")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
     p.add_argument("--tau-max", type=float, metavar="NM", help="actuator limit in the plant, per wheel (0 = none)")
-    p.add_argument("--sensors", default=None, metavar="ideal|lab|field|FILE",
+    p.add_argument("--sensors", default=None, type=name_arg, metavar="ideal|lab|field|FILE",
                    help="what the firmware measures (default ideal: the exact state). lab: motion capture at 200 Hz, "
                         "4096-count encoders, a MEMS gyro; field: 20 Hz lidar/RTK fixes without heading, 1024-count "
                         "encoders; or a sensors TOML (copy wmr_codegen/data/sensors/lab.toml: every key of a raw suite "
@@ -58,13 +58,13 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "an observer on the wheel speeds), cv (a generic constant-velocity EKF instead, as "
                         "robot_localization models a robot) or hold (the last fix, differenced encoders: the baseline). "
                         "Raw sensors only: the ideal ones give the exact state, and --estimator with them is refused")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--out", type=path_arg, required=True, metavar="DIR")
     p.add_argument("--every", type=int, default=1, metavar="N",
                    help="write every Nth sample to timeseries.csv (default 1: every sample; summary.json and the figures always use every sample)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     g = p.add_argument_group("the plant and the run (sampled mode, casadi controller: the compiled parametric loop)")
-    g.add_argument("--model", metavar="DIR", type=Path, help="a directory 'generate --params F --out DIR' wrote: plant and controller of that robot")
-    g.add_argument("--params", metavar="FILE", type=Path, help="the plant's parameter table (Table 1 keys, and the optional friction, payload and motor keys of wmr_codegen/unmodeled.py); the controller keeps the model's, and derives v_max from motor_top_speed")
+    g.add_argument("--model", metavar="DIR", type=path_arg, help="a directory 'generate --params F --out DIR' wrote: plant and controller of that robot")
+    g.add_argument("--params", metavar="FILE", type=path_arg, help="the plant's parameter table (Table 1 keys, and the optional friction, payload and motor keys of wmr_codegen/unmodeled.py); the controller keeps the model's, and derives v_max from motor_top_speed")
     g.add_argument("--slip-scale", type=float, metavar="K", help="factor on every slip signal of (31) (default 1)")
     g.add_argument("--noise", metavar="P,H,V", help="white measurement noise std on the ideal sensors: position (m), heading (rad), wheel speeds (rad/s)")
     g.add_argument("--seed", type=int, metavar="N", help="seed of the measurement noise (default 0)")

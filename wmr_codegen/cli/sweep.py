@@ -5,6 +5,7 @@ import argparse
 import os
 from pathlib import Path
 
+from wmr_codegen.cli.common import name_arg, path_arg
 from wmr_codegen.errors import InputError
 
 
@@ -28,8 +29,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--spec", required=True, metavar="robustness|postures|FILE", help="a packaged spec or a SPEC.toml")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--spec", required=True, type=name_arg, metavar="robustness|postures|FILE", help="a packaged spec or a SPEC.toml")
+    p.add_argument("--out", type=path_arg, required=True, metavar="DIR")
     p.add_argument("--runs", type=int, metavar="N",
                    help="override the spec's number of runs (rounded up to whole design points: every point runs every controller)")
     p.add_argument("--workers", type=int, metavar="N", help="start a Dask LocalCluster of N worker processes")

@@ -40,6 +40,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -170,15 +171,24 @@ def _dist(value: Any, file: str, key: str, *, nonnegative: bool = False, positiv
 
 
 def _resolve(text: str, base: Path, packaged_dir: str, names: tuple[str, ...] | None, file: str, key: str) -> str:
-    """A packaged name (kept as is for scenarios, made a path otherwise) or a path relative to the spec."""
+    """A packaged name (kept as is for scenarios, made a path otherwise) or a path relative to the spec,
+    which must be a regular file: an empty string (the spec's own directory), a directory, or a link
+    to a device or FIFO is refused here, naming the spec and the key rather than what it points to."""
     if names is not None and text in names:
         return text
+    if text == "":
+        raise InputError(file, key, "is empty: give a packaged name or a TOML file (relative to this spec)")
     packaged = data_path(f"{packaged_dir}{text}") if packaged_dir is not None else None
     p = Path(text)
     for cand in ([base / p] if not p.is_absolute() else [p]) + ([packaged] if packaged else []):
         try:
             if cand.exists():
-                return str(cand.resolve())
+                real = cand.resolve()
+                if not real.is_file():
+                    what = "a directory" if real.is_dir() else "not a regular file (a device, FIFO or socket)"
+                    via = f" (a link to {real})" if real != Path(os.path.abspath(cand)) else ""
+                    raise InputError(file, key, f"{text!r}{via} is {what}; give a TOML file")
+                return str(real)
         except (OSError, ValueError) as exc:  # a name too long, a NUL byte, a loop of links
             raise InputError(file, key, f"not a usable path ({exc})"[:200]) from None
     raise InputError(file, key, f"no such file or packaged name: {text!r}")
@@ -300,6 +310,8 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     scenario = scenarios[0]
     model = None
     if "model" in t:
+        if not isinstance(t["model"], str) or t["model"] == "":
+            raise InputError(f, "model", f"must be the path of a directory 'wmr-codegen generate' wrote (got {t['model']!r})")
         mp = Path(str(t["model"]))
         mp = mp if mp.is_absolute() else base / mp
         if not (mp / "model_functions.py").is_file():
