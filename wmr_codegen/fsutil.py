@@ -25,6 +25,7 @@ MANIFEST = "manifest.json"
 # replaces another's output. Manifests of `generate` written before the kind
 # existed have none, and count as "generate".
 GENERATE_KIND = "generate"
+PIL_KIND = "pil"
 LEGACY_KIND = GENERATE_KIND
 # mkdtemp's sibling is ".<name>.tmp-XXXXXXXX": the name may use what is left of NAME_MAX.
 _TMP_EXTRA = len(".") + len(".tmp-") + 8

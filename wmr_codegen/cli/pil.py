@@ -42,9 +42,8 @@ def run(args: argparse.Namespace) -> int:
 
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import build_controller
-    from wmr_codegen.fsutil import check_output_dir
+    from wmr_codegen.fsutil import PIL_KIND, check_output_dir
     from wmr_codegen.model import Model
-    from wmr_codegen.pil import PIL_KIND
     from wmr_codegen.pil.run import run_pil
     from wmr_codegen.pil.toolchain import require_tools
     from wmr_codegen.sensors.suite import load_suite

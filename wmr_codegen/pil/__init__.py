@@ -1,4 +1,1 @@
-"""Processor in the loop: the float32 controller (and the estimator firmware) on an emulated Cortex-M4F."""
-
-# The manifest kind of a directory `wmr-codegen pil` writes (fsutil.check_output_dir).
-PIL_KIND = "pil"
+"""Processor in the loop: the float32 controller on an emulated Cortex-M4F (QEMU mps2-an386)."""

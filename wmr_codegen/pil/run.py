@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wmr_codegen.pil import PIL_KIND
+from wmr_codegen.fsutil import PIL_KIND
 from wmr_codegen.pil.build import build_target, export_c
 from wmr_codegen.pil.target import PilTarget
 from wmr_codegen.pil.toolchain import require_tools

@@ -211,7 +211,7 @@ def check_design_rows(spec, model, rows: dict[str, np.ndarray]) -> None:
     draws, as run_inputs gives them to the plant) is usable in double, as the corners are
     (check_factor_box): a row never integrates a meaningless M. rows: sweep.spec.design(spec).
     The first bad point is named with its values and the key to blame."""
-    from wmr_codegen.params import PAYLOAD_KEYS, check_inertia, inertia_problem, loaded_inertia_problem
+    from wmr_codegen.params import PAYLOAD_KEYS, check_inertia, loaded_inertia_problem
     from wmr_codegen.sim.plant import parametric_functions, parametric_inertia
 
     varied = [k for k in model.params if f"{k}_factor" in rows]
@@ -226,36 +226,33 @@ def check_design_rows(spec, model, rows: dict[str, np.ndarray]) -> None:
     if "payload_M" in fns:
         M = M + np.array(fns["payload_M"].map(n)(par, pay))
     mats = M.reshape(2, n, 2).transpose(1, 0, 2)  # CasADi's map puts the n results side by side
-    if _all_usable(mats):
-        return
-    bad = next(i for i in range(n) if inertia_problem(mats[i]) is not None)
-    params = {k: float(par[j, bad]) for j, k in enumerate(keys)}
-    values = {k: float(pay[j, bad]) for j, k in enumerate(PAYLOAD_KEYS)}
-    where = ", ".join([f"{k} = {params[k]:g}" for k in varied] + [f"{k} = {values[k]:g}" for k in PAYLOAD_KEYS if values[k]])
     inertia, share = parametric_inertia(model)
-    try:
-        check_inertia(params, spec.source, inertia)
-    except InputError as exc:
-        blamed = exc.key if exc.key in varied else varied[0]
-        raise InputError(spec.source, f"vary.params.{blamed}", f"design point {bad} ({where}): "
-                         + exc.reason.split(": ", 1)[-1]) from None
-    key, problem = loaded_inertia_problem(params, values, inertia, share) or (drawn[0], "M of (5) is unusable")
-    name = f"vary.unmodeled.{key}" if key in spec.factors else f"vary.params.{varied[0]}" if varied else "model"
-    raise InputError(spec.source, name, f"design point {bad} ({where}): {problem}")
+    for bad in np.flatnonzero(~_usable(mats)):  # each named by the scalar checks (the same test, unvectorised)
+        params = {k: float(par[j, bad]) for j, k in enumerate(keys)}
+        values = {k: float(pay[j, bad]) for j, k in enumerate(PAYLOAD_KEYS)}
+        where = ", ".join([f"{k} = {params[k]:g}" for k in varied] + [f"{k} = {values[k]:g}" for k in PAYLOAD_KEYS if values[k]])
+        try:
+            check_inertia(params, spec.source, inertia)
+        except InputError as exc:
+            name = f"vary.params.{exc.key if exc.key in varied else varied[0]}" if varied else "model"
+            raise InputError(spec.source, name, f"design point {bad} ({where}): "
+                             + exc.reason.split(": ", 1)[-1]) from None
+        found = loaded_inertia_problem(params, values, inertia, share)
+        if found is not None:
+            key, problem = found
+            name = f"vary.unmodeled.{key}" if key in spec.factors else f"vary.params.{varied[0]}" if varied else "model"
+            raise InputError(spec.source, name, f"design point {bad} ({where}): {problem}")
 
 
-def _all_usable(mats: np.ndarray) -> bool:
-    """params.inertia_problem of every 2x2 matrix of mats (n x 2 x 2) is None, vectorised."""
+def _usable(mats: np.ndarray) -> np.ndarray:
+    """params.inertia_problem(m) is None for each 2x2 matrix m of mats (n x 2 x 2), vectorised."""
     from wmr_codegen.params import MAX_CONDITION
 
-    if not np.all(np.isfinite(mats)):
-        return False
     with np.errstate(all="ignore"):
-        eig = np.linalg.eigvalsh((mats + mats.transpose(0, 2, 1)) / 2)
-    if not np.all(np.isfinite(eig)):
-        return False
-    lo, hi = eig[:, 0], eig[:, -1]
-    return bool(np.all(lo > 0) and np.all(hi / lo <= MAX_CONDITION))
+        finite = np.all(np.isfinite(mats), axis=(1, 2))
+        eig = np.linalg.eigvalsh(np.where(finite[:, None, None], (mats + mats.transpose(0, 2, 1)) / 2, np.eye(2)))
+        lo, hi = eig[:, 0], eig[:, -1]
+        return finite & np.all(np.isfinite(eig), axis=1) & (lo > 0) & (hi / lo <= MAX_CONDITION)
 
 
 def check_saved_chunks(chunks: Path, saved: list) -> None:
