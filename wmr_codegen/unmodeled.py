@@ -83,11 +83,14 @@ def top_speed_source(values: Mapping[str, float] | None, file: str, key: str = "
     return (file, key) if (values or {}).get("motor_top_speed") else None
 
 
-def model_file(model) -> str:
-    """Where a model directory records its robot's optional keys (`generate` writes them there)."""
+def run_top_speed_source(values: Mapping[str, float] | None, file: str, model) -> tuple[str, str] | None:
+    """top_speed_source of a run: its table's (`values` read from `file`), or None: the model's,
+    which `generate` recorded in the directory's manifest.json under `unmodeled`."""
+    if values is not None:
+        return top_speed_source(values, file)
     from pathlib import Path
 
-    return str(Path(model.source) / "manifest.json")
+    return top_speed_source(model.unmodeled, str(Path(model.source) / "manifest.json"), "unmodeled.motor_top_speed")
 
 
 def describe(values: Mapping[str, float]) -> str:

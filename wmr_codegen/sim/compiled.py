@@ -351,8 +351,7 @@ def simulate(
     and wheel speeds (rad/s), drawn from `seed`; sensors: ideal (default), lab, field
     or a sensors TOML (their draws come from `seed` too); estimator: what the firmware makes
     of raw sensors, "ekf" (the default: the derived EKF and a wheel-speed observer), "cv" (the
-    generic constant-velocity EKF instead) or "hold" (the last fix and differenced encoders);
-    the ideal sensors run none, and an estimator given with them is refused.
+    generic constant-velocity EKF) or "hold" (the last fix, differenced encoders); none on ideal ones.
     Returns a Run: `.result` (every sample) and `.summary` (the figures of summary.json).
     """
     from wmr_codegen.controller.config import load_config
@@ -383,24 +382,19 @@ def simulate(
     # The checks generate makes, M of (5) included, naming the keyword (or the file).
     plant = None if params is None else plant_params(params, m, "wmr_codegen.simulate(params=...)")
     from wmr_codegen.sim.plant import plant_unmodeled
-    from wmr_codegen.unmodeled import model_file, robot_config, top_speed_source
+    from wmr_codegen.unmodeled import robot_config, run_top_speed_source
 
     unmodeled = None if params is None else plant_unmodeled(params, "wmr_codegen.simulate(params=...)")
     cfg = robot_config(cfg, m.unmodeled if unmodeled is None else unmodeled)  # v_max from motor_top_speed
-    if unmodeled is None:
-        top_from = top_speed_source(m.unmodeled, model_file(m), "unmodeled.motor_top_speed")
-    else:
-        top_from = top_speed_source(unmodeled, "wmr_codegen.simulate(params=...)" if isinstance(params, dict) else str(params))
-    check_reachable(sc, m.params, cfg, rate, top_from)
+    check_reachable(sc, m.params, cfg, rate, run_top_speed_source(
+        unmodeled, "wmr_codegen.simulate(params=...)" if isinstance(params, dict) else str(params), m))
     run = RunInputs(params=dict(plant) if plant else None, unmodeled=unmodeled, slip_scale=float(slip_scale), noise=tuple(float(v) for v in noise),
                     seed=int(seed), tau_max=tau_max, initial_pose=None if initial_pose is None else tuple(initial_pose),
                     tau_dist=None if tau_dist is None else tuple(tau_dist))
-    from wmr_codegen.sensors.suite import load_suite
+    from wmr_codegen.sensors.suite import estimator_for, load_suite
 
     suite = sensors if isinstance(sensors, SensorSuite) else load_suite(sensors)
     if any(noise) and not suite.ideal:
         raise InputError("wmr_codegen.simulate", "noise", f"white noise applies to the ideal sensors only; {suite.name!r} models its own")
-    from wmr_codegen.sensors.suite import estimator_for
-
     estimator = estimator_for(suite, estimator, "wmr_codegen.simulate", "estimator")
     return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator)

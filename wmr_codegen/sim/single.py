@@ -85,7 +85,7 @@ def run_single(
     m = Model.load(model)
     # The plant's unmodeled dynamics (issue 15): the --params table's optional keys, else the model's.
     from wmr_codegen.sim.plant import plant_unmodeled
-    from wmr_codegen.unmodeled import model_file, robot_config, top_speed_source
+    from wmr_codegen.unmodeled import robot_config, run_top_speed_source
 
     unmodeled = plant_unmodeled(params) if params else None
     robot = m.unmodeled if unmodeled is None else unmodeled
@@ -93,9 +93,8 @@ def run_single(
         raise InputError(str(params or m.source), next(iter(robot)), "unmodeled dynamics need --mode sampled with "
                          "--controller-impl casadi (the parametric loop's unmodeled variant)")
     cfg = robot_config(cfg, robot)  # v_max from the robot's motor_top_speed, when it has one
-    top_from = (top_speed_source(unmodeled, str(params)) if unmodeled is not None
-                else top_speed_source(robot, model_file(m), "unmodeled.motor_top_speed"))
-    check_reachable(sc, m.params, cfg, rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT, top_from)
+    check_reachable(sc, m.params, cfg, rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT,
+                    run_top_speed_source(unmodeled, str(params), m))
     controller = build_controller(m, cfg)
     # The C runs keep a CasADi run beside the C one, to compare them; the sampled
     # runs go through CasADi's mapaccum, whose memory grows with the step's work vector.

@@ -109,12 +109,12 @@ def check_spec(spec, duration_given: bool, param_keys: tuple[str, ...] | None) -
 
     model = Model.load(spec.model)
     check_factor_box(spec, model)
-    from wmr_codegen.unmodeled import model_file, robot_config, top_speed_source
+    from wmr_codegen.unmodeled import robot_config, run_top_speed_source, top_speed_source
 
     top = spec.factors.get("motor_top_speed")
     robot = {**model.unmodeled, **({"motor_top_speed": top.a} if top is not None else {})}
     top_from = (top_speed_source(robot, f, "vary.unmodeled.motor_top_speed") if top is not None
-                else top_speed_source(robot, model_file(model), "unmodeled.motor_top_speed"))
+                else run_top_speed_source(None, "", model))
     for name in spec.scenarios or (spec.scenario,):
         sc = scenario if name == spec.scenario else load_scenario(name)
         if spec.duration is not None:

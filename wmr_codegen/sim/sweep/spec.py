@@ -40,7 +40,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -171,9 +170,8 @@ def _dist(value: Any, file: str, key: str, *, nonnegative: bool = False, positiv
 
 
 def _resolve(text: str, base: Path, packaged_dir: str, names: tuple[str, ...] | None, file: str, key: str) -> str:
-    """A packaged name (kept as is for scenarios, made a path otherwise) or a path relative to the spec,
-    which must be a regular file: an empty string (the spec's own directory), a directory, or a link
-    to a device or FIFO is refused here, naming the spec and the key rather than what it points to."""
+    """A packaged name (kept as is for scenarios, made a path otherwise) or a path relative to the spec, of a
+    regular file: "", a directory or a device (or a link to one) is refused naming the spec and the key."""
     if names is not None and text in names:
         return text
     if text == "":
@@ -186,7 +184,7 @@ def _resolve(text: str, base: Path, packaged_dir: str, names: tuple[str, ...] | 
                 real = cand.resolve()
                 if not real.is_file():
                     what = "a directory" if real.is_dir() else "not a regular file (a device, FIFO or socket)"
-                    via = f" (a link to {real})" if real != Path(os.path.abspath(cand)) else ""
+                    via = f" (a link to {real})" if real != cand.parent.resolve() / cand.name else ""
                     raise InputError(file, key, f"{text!r}{via} is {what}; give a TOML file")
                 return str(real)
         except (OSError, ValueError) as exc:  # a name too long, a NUL byte, a loop of links
@@ -236,17 +234,13 @@ def _vary_sensors(vary: dict, f: str, sensors: str | None) -> dict[str, Dist]:
 
 
 def _counts(value: Any, file: str, key: str) -> Dist:
-    """vary.sensors.encoders.counts_per_rev: a whole number or a range [lo, hi] of whole numbers, by the
-    sensors TOML's own rule (sensors.suite.counts_per_rev); a run's draw is rounded to a whole count."""
+    """vary.sensors.encoders.counts_per_rev: a whole number or a range [lo, hi] of them, by the sensors
+    TOML's own rule (sensors.suite.counts_per_rev); a run's draw is rounded to a whole count."""
     from wmr_codegen.sensors.suite import counts_per_rev
 
-    if isinstance(value, dict):
-        raise InputError(file, key, "a whole number or a range [lo, hi] of whole numbers; not a Gaussian (counts are not negative)")
-    if not isinstance(value, list):
-        return Dist("fixed", float(counts_per_rev(value, file, key)))
-    if len(value) != 2:
-        raise InputError(file, key, f"a range is [lo, hi] (got {value!r})")
-    lo, hi = (float(counts_per_rev(v, file, key)) for v in value)
+    if isinstance(value, dict) or (isinstance(value, list) and len(value) != 2):
+        raise InputError(file, key, f"a whole number or a range [lo, hi] of whole numbers (got {value!r})")
+    lo, hi = (float(counts_per_rev(v, file, key)) for v in (value if isinstance(value, list) else [value, value]))
     if not lo <= hi:
         raise InputError(file, key, f"range [lo, hi] needs lo <= hi (got {value!r})")
     return Dist("uniform", lo, hi) if lo < hi else Dist("fixed", lo)
