@@ -94,6 +94,7 @@ class Model:
 
             recorded = table(manifest["unmodeled"], str(directory / "manifest.json"), "unmodeled", KEYS)
             model.unmodeled = validate_unmodeled(recorded, str(directory / "manifest.json"))
+            model._check_payload(str(directory / "manifest.json"))
         if "ratings" in manifest:
             from wmr_codegen.ratings import KEYS as RATINGS, validate_ratings
             from wmr_codegen.tomlio import check_keys, table
@@ -102,6 +103,20 @@ class Model:
             check_keys(recorded, RATINGS, str(directory / "manifest.json"), prefix="ratings.")
             model.rated = validate_ratings(recorded, str(directory / "manifest.json"))
         return model
+
+    def _check_payload(self, file: str) -> None:
+        """M + dM with the recorded payload, the matrix the plant integrates, must be usable in double
+        (params.loaded_inertia_problem; generate checked M alone, and the manifest is not hashed)."""
+        from wmr_codegen.params import loaded_inertia_problem
+
+        if "payload_M" not in self.functions:  # written before the payload existed: the loop refuses it by name
+            return
+        found = loaded_inertia_problem(self.params, self.unmodeled, lambda p: self.M(),
+                                       lambda p, pay: self._call("payload_M", pay))
+        if found is not None:
+            key, problem = found
+            raise InputError(file, f"unmodeled.{key}", f"out of range (got {self.unmodeled[key]!r}): {problem}; "
+                             "regenerate the directory with a payload that keeps it usable")
 
     @classmethod
     def from_source(cls, source: str, origin: Path) -> "Model":

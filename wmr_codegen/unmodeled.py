@@ -85,6 +85,22 @@ def robot_config(config, values: Mapping[str, float] | None):
     return config.replace(v_max=derived_v_max(top))
 
 
+def top_speed_source(values: Mapping[str, float] | None, file: str, key: str = "motor_top_speed") -> tuple[str, str] | None:
+    """(file, key) that the controller's v_max derives from (robot_config), or None when `values`
+    has no motor_top_speed (v_max is the configuration's): for errors that blame the speed bound."""
+    return (file, key) if (values or {}).get("motor_top_speed") else None
+
+
+def run_top_speed_source(values: Mapping[str, float] | None, file: str, model) -> tuple[str, str] | None:
+    """top_speed_source of a run: its table's (`values` read from `file`), or None: the model's,
+    which `generate` recorded in the directory's manifest.json under `unmodeled`."""
+    if values is not None:
+        return top_speed_source(values, file)
+    from pathlib import Path
+
+    return top_speed_source(model.unmodeled, str(Path(model.source) / "manifest.json"), "unmodeled.motor_top_speed")
+
+
 def describe(values: Mapping[str, float]) -> str:
     """One line of the keys that are not "none", with their units."""
     items = [f"{k} = {v:g} {UNITS[k]}" for k, v in values.items() if v]

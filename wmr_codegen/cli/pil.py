@@ -5,6 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from wmr_codegen.cli.common import name_arg, path_arg
 from wmr_codegen.errors import InputError
 
 
@@ -23,21 +24,22 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                 "  wmr-codegen pil --model build/my_robot --sensors lab --duration 2 --out runs/pil-mine"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--scenario", default="example1", metavar="NAME|FILE", help="example1, example2 or a scenario TOML (default: example1)")
-    p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML (default: packaged)")
+    p.add_argument("--scenario", default="example1", type=name_arg, metavar="NAME|FILE", help="example1, example2 or a scenario TOML (default: example1)")
+    p.add_argument("--config", metavar="FILE", type=path_arg, help="controller TOML (default: packaged)")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
     p.add_argument("--opt", choices=("O2", "Os"), default="O2",
                    help="target optimisation: O2 (default: fewer instructions, less stack) or Os (less text)")
-    p.add_argument("--sensors", default=None, metavar="ideal|lab|field|FILE",
-                   help="what the firmware measures (default ideal; see 'wmr-codegen simulate --help'); with raw "
-                        "sensors the target runs the estimator firmware (slip-aware EKF) before the controller")
+    p.add_argument("--sensors", default=None, type=name_arg, metavar="ideal|lab|field|FILE",
+                   help="what the firmware measures (default ideal; see 'wmr-codegen simulate --help': in a sensors TOML "
+                        "every key of a raw suite is required); with raw sensors the target runs the estimator firmware "
+                        "(slip-aware EKF) before the controller")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the sensors' draws (default 0)")
-    p.add_argument("--model", metavar="DIR", type=Path, help="a directory 'generate --params F --out DIR' wrote: the robot "
+    p.add_argument("--model", metavar="DIR", type=path_arg, help="a directory 'generate --params F --out DIR' wrote: the robot "
                    "(plant, controller and its ratings; default: the packaged Table 1 robot)")
     p.add_argument("--tau-max", type=float, metavar="NM", help="actuator limit in the plant, per wheel (0 = none; default: "
                    "the scenario's, else the robot's rated torque_limit)")
     p.add_argument("--slip-scale", type=float, metavar="K", help="factor on every slip signal of (31) (default 1)")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--out", type=path_arg, required=True, metavar="DIR")
     return p
 
 
@@ -46,19 +48,19 @@ def run(args: argparse.Namespace) -> int:
 
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import build_controller
+    from wmr_codegen.fsutil import PIL_KIND, check_output_dir
     from wmr_codegen.model import Model
     from wmr_codegen.pil.run import run_pil
     from wmr_codegen.pil.toolchain import require_tools
     from wmr_codegen.sensors.suite import load_suite
     from wmr_codegen.sim.scenario import load_scenario
 
+    # Before the tools, the build and QEMU: the checks of every other command (a path that cannot be
+    # written, another command's output), not a refusal after seconds of emulation.
+    check_output_dir(args.out, PIL_KIND)
     if args.duration is not None and not (math.isfinite(args.duration) and 1e-3 <= args.duration <= 3600):
         raise InputError("command line", "--duration", f"must be between 0.001 and 3600 s (got {args.duration})")
-    from wmr_codegen.fsutil import is_ours
-
     require_tools()
-    if not is_ours(args.out):  # say so before a long run, not after it
-        raise InputError(str(args.out), None, "exists and is not a wmr-codegen output directory; refusing to replace it")
     if args.seed < 0:
         raise InputError("command line", "--seed", f"must not be negative (got {args.seed})")
     scenario = load_scenario(args.scenario)

@@ -1,8 +1,7 @@
 """The parametric closed loop of one (model, controller, scenario, rate): built once, run many times.
 
-The sample itself (sensors, controller, clip, plant, and the in-loop figures)
-is defined once, in wmr_codegen.sim.loop.definition; this module runs it on one of
-its executors (wmr_codegen.sim.loop.executors):
+The sample itself (sensors, controller, clip, plant, and the in-loop figures) is defined once,
+in wmr_codegen.sim.loop.definition; this module runs it on one of its executors (loop.executors):
 
 - "compiled": the lane library from the cache keyed by the loop's inputs
   (loop.library), one run per call for `run_full` (the scalar C99 build) and
@@ -10,11 +9,10 @@ its executors (wmr_codegen.sim.loop.executors):
 - "sx": CasADi's SX virtual machine, when there is no C compiler (one line on
   stderr says so) or when asked for.
 
-theta = [plant parameters (Table 1 keys), slip scale, tau_dist (2), tau_max,
-steady_state_from] is a run-time input, so a sweep over masses, slips,
-disturbances, noise or actuator limits needs no regeneration nor recompilation.
-The plant takes theta; the controller keeps the nominal model it was built on
-(the mismatch a real robot has).
+theta = [plant parameters (Table 1 keys), slip scale, tau_dist (2), tau_max, steady_state_from,
+the sensors' and the estimator's numbers] is a run-time input, so a sweep over masses, slips,
+disturbances, noise or actuator limits needs no regeneration nor recompilation. The plant takes
+theta; the controller keeps the nominal model it was built on (the mismatch a real robot has).
 """
 from __future__ import annotations
 
@@ -338,20 +336,19 @@ def simulate(
     rate: float = 1000.0,
     backend: str = "auto",
     sensors: str | Path | SensorSuite | None = None,
-    estimator: str = "ekf",
+    estimator: str | None = None,
 ) -> Run:
     """The Python twin of `wmr-codegen simulate` (sampled mode): one closed loop, every sample.
 
     scenario: example1, example2, a scenario TOML or a Scenario. config: a controller TOML or a
-    ControllerConfig (None: the default); controller overrides its law. model: a directory `generate` wrote (the
-    plant and the controller then both come from it). params: the plant's
-    parameter table (a dict of Table 1 keys, or a TOML file); the controller
-    keeps the model's. slip_scale multiplies the slips of (31); noise is the
+    ControllerConfig (None: the default); controller overrides its law. model: a directory `generate`
+    wrote (the plant and the controller then both come from it). params: the plant's parameter table
+    (a dict of Table 1 keys, or a TOML file); the controller keeps the model's. slip_scale multiplies the slips of (31); noise is the
     standard deviation of the measurement noise on position (m), heading (rad)
     and wheel speeds (rad/s), drawn from `seed`; sensors: ideal (default), lab, field
-    or a sensors TOML (their draws come from `seed` too); estimator: what the firmware makes
-    of raw sensors, "ekf" (the derived EKF and a wheel-speed observer), "cv" (the generic
-    constant-velocity EKF instead) or "hold" (the last fix and differenced encoders).
+    or a sensors TOML (their draws come from `seed` too); estimator: what the firmware makes of raw
+    sensors, "ekf" (default: the derived EKF and a wheel-speed observer), "cv" (the generic
+    constant-velocity EKF) or "hold" (the last fix, differenced encoders); none on ideal ones.
     Returns a Run: `.result` (every sample) and `.summary` (the figures of summary.json).
     """
     from wmr_codegen.controller.config import load_config
@@ -381,22 +378,22 @@ def simulate(
         cfg = cfg.replace(law=controller)
     # The checks generate makes, M of (5) included, naming the keyword (or the file).
     plant = None if params is None else plant_params(params, m, "wmr_codegen.simulate(params=...)")
-    from wmr_codegen.sim.plant import plant_unmodeled
     from wmr_codegen.controller.robot import for_robot
-
+    from wmr_codegen.sim.plant import plant_unmodeled
+    from wmr_codegen.unmodeled import run_top_speed_source
     unmodeled = None if params is None else plant_unmodeled(params, "wmr_codegen.simulate(params=...)")
     cfg = for_robot(cfg, m, unmodeled=unmodeled)  # normalized keys in the robot's units (its ratings, its M)
     if tau_max is None and not sc.tau_max:  # the robot's rated torque limit, when the scenario sets none
         sc = sc.replace(tau_max=m.ratings.plant_torque_limit)
-    check_reachable(sc, m.params, cfg, rate)
-    run = RunInputs(params=dict(plant) if plant else None, unmodeled=unmodeled, slip_scale=float(slip_scale), noise=tuple(float(v) for v in noise),
-                    seed=int(seed), tau_max=tau_max, initial_pose=None if initial_pose is None else tuple(initial_pose),
-                    tau_dist=None if tau_dist is None else tuple(tau_dist))
-    from wmr_codegen.sensors.suite import load_suite
+    check_reachable(sc, m.params, cfg, rate, run_top_speed_source(
+        unmodeled, "wmr_codegen.simulate(params=...)" if isinstance(params, dict) else str(params), m))
+    run = RunInputs(params=dict(plant) if plant else None, unmodeled=unmodeled, slip_scale=float(slip_scale),
+                    noise=tuple(float(v) for v in noise), seed=int(seed), tau_max=tau_max, tau_dist=None if tau_dist is None else
+                    tuple(tau_dist), initial_pose=None if initial_pose is None else tuple(initial_pose))
+    from wmr_codegen.sensors.suite import estimator_for, load_suite
 
     suite = sensors if isinstance(sensors, SensorSuite) else load_suite(sensors)
     if any(noise) and not suite.ideal:
         raise InputError("wmr_codegen.simulate", "noise", f"white noise applies to the ideal sensors only; {suite.name!r} models its own")
-    if estimator not in ("ekf", "cv", "hold"):
-        raise InputError("wmr_codegen.simulate", "estimator", f"must be 'ekf', 'cv' or 'hold' (got {estimator!r})")
+    estimator = estimator_for(suite, estimator, "wmr_codegen.simulate", "estimator")
     return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator)

@@ -53,23 +53,25 @@ def run_single(
     tau_dist: tuple[float, float] | None = None,
     backend: str = "auto",
     sensors: str | Path | None = None,
-    estimator: str = "ekf",
+    estimator: str | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> Single:
     """Load, size-check and run one closed loop. None is "not given": the scenario's value,
-    the configuration's law, DEFAULT_RATE, the packaged model, the robot's rated torque limit.
-    slip_scale applies in the sampled mode (CasADi or C); params, noise, initial_pose and tau_dist
-    are inputs of the compiled parametric loop (mode sampled, controller_impl casadi); the caller
-    refuses them elsewhere. The continuous mode and the C implementations report through `progress`."""
+    the configuration's law, DEFAULT_RATE, the packaged model, the robot's rated torque limit, the
+    "ekf" estimator (given with the ideal sensors, which have none, it is refused). slip_scale
+    applies in the sampled mode (CasADi or C); params, noise, initial_pose and tau_dist are inputs
+    of the compiled parametric loop (mode sampled, controller_impl casadi); the caller refuses them
+    elsewhere. The continuous mode and the C implementations report through `progress`."""
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import N_DIAG, build_controller
     from wmr_codegen.model import Model
-    from wmr_codegen.sensors.suite import load_suite
+    from wmr_codegen.sensors.suite import estimator_for, load_suite
     from wmr_codegen.sim.scenario import check_reachable, load_scenario
 
     sc = load_scenario(scenario)
     own_duration = sc.duration
     suite = load_suite(sensors)
+    estimator = estimator_for(suite, estimator, "command line", "--estimator")
     if duration is not None:
         sc = sc.replace(duration=duration, steady_state_from=min(sc.steady_state_from, duration / 2))
     cfg = load_config(config)
@@ -85,6 +87,7 @@ def run_single(
     # The plant's unmodeled dynamics (issue 15): the --params table's optional keys, else the model's.
     from wmr_codegen.sim.plant import plant_unmodeled
     from wmr_codegen.controller.robot import for_robot
+    from wmr_codegen.unmodeled import run_top_speed_source
 
     unmodeled = plant_unmodeled(params) if params else None
     robot = m.unmodeled if unmodeled is None else unmodeled
@@ -94,7 +97,8 @@ def run_single(
         raise InputError(str(params or m.source), next(iter(robot)), "unmodeled dynamics need --mode sampled with "
                          "--controller-impl casadi (the parametric loop's unmodeled variant)" + hint)
     cfg = for_robot(cfg, m, unmodeled=unmodeled)  # normalized keys in the robot's units (its ratings, its M)
-    check_reachable(sc, m.params, cfg, rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT)
+    check_reachable(sc, m.params, cfg, rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT,
+                    run_top_speed_source(unmodeled, str(params), m))
     controller = build_controller(m, cfg)
     # The C runs keep a CasADi run beside the C one, to compare them; the sampled
     # runs go through CasADi's mapaccum, whose memory grows with the step's work vector.
@@ -128,3 +132,4 @@ def run_single(
     res.meta["sensors"] = suite.name
     res.meta["estimator"] = "none" if suite.ideal else estimator
     return Single(res, sc, cfg)
+

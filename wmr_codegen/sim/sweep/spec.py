@@ -25,7 +25,7 @@
     [vary.unmodeled]               # absolute values of the plant's unmodeled dynamics (wmr_codegen.unmodeled:
                                    # friction, payload, motor); motor_top_speed one value (v_max derives from it)
     [vary.sensors.encoders]        # a raw suite's run-time numbers (`sensors`), as in its TOML: counts_per_rev
-    [vary.sensors.gyro]            # (rounded to a whole count per run); noise_density, bias, bias_walk;
+    [vary.sensors.gyro]            # (whole numbers; a draw is rounded to a whole count); noise_density, bias, bias_walk;
     [vary.sensors.fixes]           # position_sigma, heading_sigma (> 0 only, with heading fixes), rate, dropout.
                                    # Columns sensors_<table>_<key>; fixes.latency is compiled in, not varied
 
@@ -170,15 +170,23 @@ def _dist(value: Any, file: str, key: str, *, nonnegative: bool = False, positiv
 
 
 def _resolve(text: str, base: Path, packaged_dir: str, names: tuple[str, ...] | None, file: str, key: str) -> str:
-    """A packaged name (kept as is for scenarios, made a path otherwise) or a path relative to the spec."""
+    """A packaged name (kept as is for scenarios, made a path otherwise) or a path relative to the spec, of a
+    regular file: "", a directory or a device (or a link to one) is refused naming the spec and the key."""
     if names is not None and text in names:
         return text
+    if text == "":
+        raise InputError(file, key, "is empty: give a packaged name or a TOML file (relative to this spec)")
     packaged = data_path(f"{packaged_dir}{text}") if packaged_dir is not None else None
     p = Path(text)
     for cand in ([base / p] if not p.is_absolute() else [p]) + ([packaged] if packaged else []):
         try:
             if cand.exists():
-                return str(cand.resolve())
+                real = cand.resolve()
+                if not real.is_file():
+                    what = "a directory" if real.is_dir() else "not a regular file (a device, FIFO or socket)"
+                    via = f" (a link to {real})" if real != cand.parent.resolve() / cand.name else ""
+                    raise InputError(file, key, f"{text!r}{via} is {what}; give a TOML file")
+                return str(real)
         except (OSError, ValueError) as exc:  # a name too long, a NUL byte, a loop of links
             raise InputError(file, key, f"not a usable path ({exc})"[:200]) from None
     raise InputError(file, key, f"no such file or packaged name: {text!r}")
@@ -219,9 +227,23 @@ def _vary_sensors(vary: dict, f: str, sensors: str | None) -> dict[str, Dist]:
         check_keys(group, keys, f, prefix=f"vary.sensors.{g}.")
         for k in keys:
             if k in group:
-                dists[(g, k)] = _dist(group[k], f, f"vary.sensors.{g}.{k}", nonnegative=k != "bias")
+                name = f"vary.sensors.{g}.{k}"
+                dists[(g, k)] = _counts(group[k], f, name) if k == "counts_per_rev" else _dist(group[k], f, name, nonnegative=k != "bias")
     check_sensor_factors(f, dists, suite)
     return {f"sensors_{g}_{k}": d for (g, k), d in dists.items()}
+
+
+def _counts(value: Any, file: str, key: str) -> Dist:
+    """vary.sensors.encoders.counts_per_rev: a whole number or a range [lo, hi] of them, by the sensors
+    TOML's own rule (sensors.suite.counts_per_rev); a run's draw is rounded to a whole count."""
+    from wmr_codegen.sensors.suite import counts_per_rev
+
+    if isinstance(value, dict) or (isinstance(value, list) and len(value) != 2):
+        raise InputError(file, key, f"a whole number or a range [lo, hi] of whole numbers (got {value!r})")
+    lo, hi = (float(counts_per_rev(v, file, key)) for v in (value if isinstance(value, list) else [value, value]))
+    if not lo <= hi:
+        raise InputError(file, key, f"range [lo, hi] needs lo <= hi (got {value!r})")
+    return Dist("uniform", lo, hi) if lo < hi else Dist("fixed", lo)
 
 
 def row_sensors(row, suite):
@@ -282,6 +304,8 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     scenario = scenarios[0]
     model = None
     if "model" in t:
+        if not isinstance(t["model"], str) or t["model"] == "":
+            raise InputError(f, "model", f"must be the path of a directory 'wmr-codegen generate' wrote (got {t['model']!r})")
         mp = Path(str(t["model"]))
         mp = mp if mp.is_absolute() else base / mp
         if not (mp / "model_functions.py").is_file():
