@@ -202,14 +202,17 @@ def test_null_pointers_and_bad_init_are_refused(packaged, params, precision):
     assert lib.wmr_estimator_step(est._state, None, DT, meas) == WMR_ERR_INPUT
     assert lib.wmr_estimator_step(est._state, ctypes.byref(frame), DT, None) == WMR_ERR_INPUT
     assert _kept(est) == before
-    pose, p = (est.real * 3)(0, 0, 0), (est.real * 4)(*params)
+    pose, p = (est.real * 3)(0, 0, 0), (est.real * len(params))(*params)
     assert lib.wmr_estimator_init(None, pose, p) == WMR_ERR_INPUT
     assert lib.wmr_estimator_init(est._state, None, p) == WMR_ERR_INPUT
     assert lib.wmr_estimator_init(est._state, pose, None) == WMR_ERR_INPUT
-    for i, bad in [(0, np.nan), (1, -1e-3), (2, np.inf), (3, -np.inf)]:
+    # Each parameter non-finite or negative; the output gain outside (0, 1]; no observer bandwidth.
+    bad_values = [(0, np.nan), (1, -1e-3), (2, np.inf), (3, -np.inf), (4, -1e-9), (5, np.nan), (6, -1.0),
+                  (7, 0.0), (7, 1.5), (7, np.inf), (8, 0.0), (8, -80.0)]
+    for i, bad in bad_values:
         q = list(params)
         q[i] = bad
-        assert est.init([0, 0, 0], q) == WMR_ERR_INPUT
+        assert est.init([0, 0, 0], q) == WMR_ERR_INPUT, (i, bad)
     assert est.init([0, np.nan, 0], params) == WMR_ERR_INPUT
     assert _kept(est) == before
 

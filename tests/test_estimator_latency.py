@@ -81,7 +81,7 @@ def test_the_present_estimate_is_the_late_ekf_moved_by_the_inputs_since(fns, par
     fw = build_firmware(fns, "ekf", L, True)
     meas, states = _run(fw, frames, params)
     sl = fw.slices()
-    q_params = ca.vertcat(params[0:2], fw.q_bias, fw.q_slip, fw.q_lateral)
+    q_params = ca.vertcat(params[0:2], params[4:7])
     checked = 0
     for k in range(L + 200, 2000, 97):
         if frames[k - 2 * L + 1 : k + 1, 6].any():

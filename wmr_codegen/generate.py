@@ -119,16 +119,18 @@ def render_controller_c(params: Mapping[str, float], config: ControllerConfig, m
     out.seconds["controller C export"] = time.perf_counter() - t0
 
 
-def render_estimator_c(params: Mapping[str, float], estimator_source: bytes, out: Rendered) -> None:
-    """Add the estimator firmware's C (lab suite at 1 kHz, estimator.cexport) to `out`."""
+def render_estimator_c(params: Mapping[str, float], estimator_source: bytes, out: Rendered,
+                       settings: Mapping[str, float] | None = None) -> None:
+    """Add the estimator firmware's C (lab suite at 1 kHz, estimator.cexport) to `out`; settings:
+    the configuration's [estimator] table, the header's defaults."""
     from wmr_codegen.estimator.cexport import DEFAULT_SUITE, banner_lines, config_dict, default_firmware, render_c
     from wmr_codegen.estimator.functions import from_source
     from wmr_codegen.sensors.suite import load_suite
 
     t0 = time.perf_counter()
     fw = default_firmware(from_source(estimator_source.decode(), Path("<generated>")).functions, load_suite(DEFAULT_SUITE))
-    digest = inputs_hash(params, {"estimator": config_dict(fw)})
-    out.files.update(render_c(fw, banner_lines(tool_versions(), digest, fw), digest))
+    digest = inputs_hash(params, {"estimator": config_dict(fw, settings)})
+    out.files.update(render_c(fw, banner_lines(tool_versions(), digest, fw), digest, settings))
     out.seconds["estimator C export"] = time.perf_counter() - t0
 
 
@@ -158,7 +160,7 @@ def render_all(params: Mapping[str, float], config: ControllerConfig, source: st
     normalized = config
     config = for_robot(config, model)
     render_controller_c(params, config, model, out)
-    render_estimator_c(params, out.files[ESTIMATOR_MODULE], out)
+    render_estimator_c(params, out.files[ESTIMATOR_MODULE], out, config.estimator_settings())
     render_plant_c(params, out.files[MODEL_MODULE], out)
     manifest = {
         "generator": "wmr-codegen",

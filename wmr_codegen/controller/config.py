@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from wmr_codegen.errors import InputError
+from wmr_codegen.estimator.settings import SETTINGS as ESTIMATOR_SETTINGS
 from wmr_codegen.tomlio import check_keys, number, read_toml
 
 LAWS = ("proposed", "linear", "world")
@@ -62,6 +63,12 @@ class ControllerConfig:
     Gamma_hat_max: float = 0.0
     gamma_hat_max: float = 0.0
     W_max: float = 0.0
+    # the estimator firmware's settings (estimator.settings): run-time inputs of the loop and of the C
+    q_bias: float = ESTIMATOR_SETTINGS["q_bias"]
+    q_slip: float = ESTIMATOR_SETTINGS["q_slip"]
+    q_lateral: float = ESTIMATOR_SETTINGS["q_lateral"]
+    output_gain: float = ESTIMATOR_SETTINGS["output_gain"]
+    wheel_bandwidth: float = ESTIMATOR_SETTINGS["wheel_bandwidth"]
     # Normalized keys (controller/scales.py): (key, value) pairs in the robot's own units, resolved
     # into the fields above on a robot by controller.robot.for_robot; empty = every field absolute.
     relative: tuple[tuple[str, Any], ...] = ()
@@ -94,6 +101,10 @@ class ControllerConfig:
         """xi_i of (6) in scaled input units: evenly spaced on the diagonal, hidden x 6."""
         t = np.linspace(-self.centre_span, self.centre_span, self.hidden)
         return np.repeat(t[:, None], N_INPUTS, axis=1)
+
+    def estimator_settings(self) -> dict[str, float]:
+        """The estimator firmware's settings, estimator.settings.SETTINGS' keys."""
+        return {k: getattr(self, k) for k in ESTIMATOR_SETTINGS}
 
     def W0(self) -> np.ndarray:
         """W_hat(0), (hidden+1) x 2, uniform in [W0_low, W0_high) from `seed`."""
@@ -140,6 +151,7 @@ _SECTIONS: dict[str, tuple[str, ...]] = {
     "rbf": ("hidden", "input_scale", "centre_span", "width", "Q", "weight_law_sign", "W0_low", "W0_high", "seed"),
     "guard": ("singularity", "mu", "v_max"),
     "adaptation": ("dead_zone", "Gamma_hat_max", "gamma_hat_max", "W_max"),
+    "estimator": tuple(ESTIMATOR_SETTINGS),
 }
 # The normalized keys of each section (controller/scales.py), beside the absolute ones.
 _RELATIVE: dict[str, tuple[str, ...]] = {
@@ -271,6 +283,8 @@ def validate(cfg: ControllerConfig, file: str) -> ControllerConfig:
         ("dynamic.torque_filter", cfg.torque_filter, False),
         ("dynamic.damping", cfg.damping, False), ("dynamic.damping_max", cfg.damping_max, False),
         ("dynamic.layer_gain_max", cfg.layer_gain_max, False),
+        ("estimator.q_bias", cfg.q_bias, False), ("estimator.q_slip", cfg.q_slip, False),
+        ("estimator.q_lateral", cfg.q_lateral, False), ("estimator.wheel_bandwidth", cfg.wheel_bandwidth, True),
     ):
         if val < 0 or (strict and val == 0):
             raise InputError(file, key, f"must be {'positive' if strict else 'non-negative'} (got {val!r})")
@@ -360,12 +374,16 @@ def _check_sizes_and_magnitudes(cfg: ControllerConfig, file: str) -> None:
         ("dynamic.torque_filter", cfg.torque_filter), ("dynamic.damping", cfg.damping), ("dynamic.damping_max", cfg.damping_max),
         ("dynamic.layer_gain_max", cfg.layer_gain_max),
         *((("kinematic.Lambda", x) for x in cfg.Lambda)), *((("dynamic.K", x) for x in cfg.K)),
+        ("estimator.q_bias", cfg.q_bias), ("estimator.q_slip", cfg.q_slip), ("estimator.q_lateral", cfg.q_lateral),
+        ("estimator.wheel_bandwidth", cfg.wheel_bandwidth),
     ):
         if not abs(val) <= MAX_GAIN:
             raise InputError(file, key, f"must be at most {MAX_GAIN:g} in magnitude (got {val!r})")
     for key, val in (("rbf.width", cfg.width), *((("rbf.input_scale", x) for x in cfg.input_scale))):
         if not MIN_SCALE <= val <= MAX_SCALE:
             raise InputError(file, key, f"must be from {MIN_SCALE:g} to {MAX_SCALE:g} (got {val!r})")
+    if not 0 < cfg.output_gain <= 1:
+        raise InputError(file, "estimator.output_gain", f"must satisfy 0 < output_gain <= 1 (got {cfg.output_gain!r})")
     if cfg.singularity == "damped" and not MIN_MU <= cfg.mu <= MAX_MU:
         raise InputError(file, "guard.mu", f"must be from {MIN_MU:g} to {MAX_MU:g} with the damped guard (got {cfg.mu!r})")
     if not abs(cfg.mu) <= MAX_MU:

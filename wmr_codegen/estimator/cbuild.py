@@ -13,6 +13,9 @@ import numpy as np
 
 from wmr_codegen.cbuild import shared_library
 from wmr_codegen.cfiles import ESTIMATOR_SOURCES
+from wmr_codegen.estimator.firmware import PARAMS
+
+N_PARAMS = len(PARAMS)  # wmr_est_params, in order
 
 _REAL = {"double": ctypes.c_double, "float": ctypes.c_float}
 
@@ -44,7 +47,7 @@ class CEstimator:
         self.lib = ctypes.CDLL(str(lib_path))
         self._state = ctypes.create_string_buffer(state_bytes(n_state))
         self.Frame = frame_type(precision)
-        self._frame, self._meas, self._pose, self._params = self.Frame(), (self.real * 5)(), (self.real * 3)(), (self.real * 4)()
+        self._frame, self._meas, self._pose, self._params = self.Frame(), (self.real * 5)(), (self.real * 3)(), (self.real * N_PARAMS)()
         self.lib.wmr_estimator_init.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
         self.lib.wmr_estimator_init.restype = ctypes.c_int
         self.lib.wmr_estimator_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, self.real, ctypes.c_void_p]
@@ -98,7 +101,7 @@ class CFirmwarePair:
 
     def init(self, pose0, params) -> None:
         pose = (ctypes.c_double * 3)(*map(float, pose0))
-        p = (ctypes.c_double * 4)(*map(float, params))
+        p = (ctypes.c_double * N_PARAMS)(*map(float, params))
         status = self.lib.wmr_sil_pair_init(self._state, pose, p)
         if status != 0:
             raise RuntimeError(f"wmr_estimator_init returned {status}")

@@ -23,13 +23,11 @@ from typing import Literal
 import numpy as np
 
 from wmr_codegen.estimator.functions import Buffered, EstimatorFunctions, load_functions
+from wmr_codegen.estimator.settings import Q_BIAS, Q_SLIP  # the random walks' defaults
 
 DEG = math.pi / 180.0
 LAB_CPR = 4096
 LAB_GYRO_DENSITY = 0.014 * DEG  # rad/s/sqrt(Hz), the lab suite of issue 14
-# Random-walk densities of the slip-aware filter (DECISIONS, "Estimator").
-Q_BIAS = 1e-4  # rad/s/sqrt(s)
-Q_SLIP = 0.1  # m/s/sqrt(s), s and eta' alike
 # robot_localization's default process_noise_covariance for x, y, yaw, vx, vyaw (per second).
 RL_PROCESS_NOISE = (0.05, 0.05, 0.06, 0.025, 0.02)
 # Initial standard deviations: position (m), heading (rad), b (rad/s), s and eta' (m/s);

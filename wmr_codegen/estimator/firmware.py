@@ -7,7 +7,11 @@ loop's sensor stage (sensors.stage) and exported as C (estimator.cexport) for th
           (counts x step, rad), the gyro rate (rad/s), the pose fix of L samples ago and whether
           it is new and valid (1) or absent (0; the fix values are then not read);
   params  [encoder_sigma, gyro_density, fix_position_sigma, fix_heading_sigma]: the sensors'
-          figures the filter is tuned with (rad per increment, rad/s/sqrt(Hz), m, rad);
+          figures the filter is tuned with (rad per increment, rad/s/sqrt(Hz), m, rad), then the
+          estimator's own settings (SETTINGS): the random walks of the gyro offset (rad/s/sqrt(s)),
+          the mean longitudinal and the lateral slip (m/s/sqrt(s)), the output predictor's gain
+          (0 < g <= 1) and the wheel observer's bandwidth (rad/s). All are run-time inputs, so a
+          sweep or a search varies them without a recompile, and the C takes them at init;
   meas    [x_M, y_M, theta, phi_R', phi_L']: what the controller sees;
   state   [xi (n), P (n x n, column-major), inputs (3 L), outputs (3 L), phi_hat (2), w_hat (2),
            q_prev (2), started]                             (the two buffers only when L > 0)
@@ -44,16 +48,16 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from wmr_codegen.estimator.filter import Q_BIAS, Q_SLIP, RL_PROCESS_NOISE, initial_covariance
+from wmr_codegen.estimator.filter import RL_PROCESS_NOISE, initial_covariance
+from wmr_codegen.estimator.settings import SETTINGS
 
 FRAME = ("enc_R", "enc_L", "gyro", "fix_x", "fix_y", "fix_theta", "fix_valid")
-PARAMS = ("encoder_sigma", "gyro_density", "fix_position_sigma", "fix_heading_sigma")
+SENSOR_PARAMS = ("encoder_sigma", "gyro_density", "fix_position_sigma", "fix_heading_sigma")
+# Then the estimator's own settings (estimator.settings: q_bias, q_slip, q_lateral, output_gain,
+# wheel_bandwidth; the generic filter uses robot_localization's process noise, not the q's).
+PARAMS = SENSOR_PARAMS + tuple(SETTINGS)
 KINDS = ("ekf", "cv")
 N_XI = {"ekf": 6, "cv": 5}  # the states of the slip-aware and the generic EKF (generated/estimator_functions.py)
-# The wheel-speed observer's bandwidth (rad/s, DECISIONS section 12): the one place it is set.
-WHEEL_BANDWIDTH = 80.0
-# The output predictor's share of the EKF's correction applied each sample: 1 = all of it.
-OUTPUT_GAIN = 1.0
 
 
 @dataclass(frozen=True)
@@ -63,15 +67,10 @@ class Firmware:
     kind: str
     latency: int  # samples: how far the EKF runs behind the present (the buffers' length)
     heading_fix: bool  # whether fixes carry a heading (else only the position is fused)
-    bandwidth: float
-    q_bias: float
-    q_slip: float
-    q_lateral: float
-    output_gain: float
     step: ca.Function  # (state, frame, params, dt) -> (meas, state_next)
     predict: ca.Function  # (state, frame, params, dt) -> (pred, w_next): the step without a fix and before the output
     correct: ca.Function  # (frame, params, pred) -> (xi_u, P_u): the fix's update of the EKF in pred
-    output: ca.Function  # (state, frame, xi, dt) -> (outputs, pose): the output predictor on the EKF's xi
+    output: ca.Function  # (state, frame, params, xi, dt) -> (outputs, pose): the output predictor on the EKF's xi
 
     @property
     def n_xi(self) -> int:
@@ -121,29 +120,22 @@ def state_size(kind: str, latency: int) -> int:
     return n + n * n + 6 * L + 7
 
 
-def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool, bandwidth: float = WHEEL_BANDWIDTH,
-                   q_bias: float = Q_BIAS, q_slip: float = Q_SLIP, q_lateral: float | None = None,
-                   output_gain: float = OUTPUT_GAIN) -> Firmware:
+def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool) -> Firmware:
     """The firmware on the emitted EKF functions `fns` (by name, generated/estimator_functions.py).
 
     kind: "ekf" or "cv"; latency: the fixes' delay in samples (the EKF runs that far behind);
-    heading_fix: whether a fix's heading is fused; bandwidth: the wheel observer's (rad/s);
-    q_bias, q_slip, q_lateral: the slip-aware filter's random walks of the gyro offset, the mean
-    longitudinal slip and the lateral slip (estimator.filter's defaults; DECISIONS section 13;
-    q_lateral None: q_slip); output_gain: the share of the EKF's correction the output predictor takes each
-    sample (0 < g <= 1; 1: all of it).
+    heading_fix: whether a fix's heading is fused. The sensors' figures and the settings are the
+    step's `params` input (PARAMS; settings_values gives the defaults).
     """
     if kind not in KINDS:
         raise ValueError(f"firmware kind must be one of {KINDS} (got {kind!r})")
-    if not 0.0 < float(output_gain) <= 1.0:
-        raise ValueError(f"output_gain must be in (0, 1] (got {output_gain!r})")
     n, L = N_XI[kind], int(latency)
     sl = state_slices(kind, L)
     N = state_size(kind, L)
     s, fr = ca.SX.sym("state", N), ca.SX.sym("frame", len(FRAME))
     p, dt = ca.SX.sym("params", len(PARAMS)), ca.SX.sym("dt")
-    q_lateral = q_slip if q_lateral is None else q_lateral
-    q_params = ca.vertcat(p[0:2], q_bias, q_slip, q_lateral)
+    # [sigma_enc, N_g, q_b, q_s, q_eta] of derive/estimator.py; the output gain; the observer's bandwidth
+    q_params, gain, wb = ca.vertcat(p[0:2], p[4:7]), p[7], p[8]
 
     def new_input(state, frame):
         """u_k = [dphi_R, dphi_L, omega_g]: no increment at the first sample."""
@@ -162,7 +154,6 @@ def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool, bandwi
         xi_p, P_p, _, _ = fns["cv_update_twist"](xi_c, P_c, z_tw, R_tw)
     q, started = fr[0:2], s[sl["started"]]
     phi_hat, w_hat = s[sl["phi_hat"]], s[sl["w_hat"]]
-    wb = float(bandwidth)
     phi0 = ca.if_else(started, phi_hat, q)  # the observer starts at the first reading
     r = q - phi0
     phi_next = phi0 + dt * w_hat + 2 * wb * dt * r
@@ -184,21 +175,20 @@ def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool, bandwi
 
     # -- output: the present pose from the EKF's, L samples behind -----------------------------
     xi_e = ca.SX.sym("xi", n)
-    outputs, pose = _output(fns, kind, L, sl, s, new_input(s, fr), xi_e, q_params, p[0:2], dt, float(output_gain))
-    output = ca.Function("wmr_est_output", [s, fr, xi_e, dt], [outputs, pose], ["state", "frame", "xi", "dt"],
+    outputs, pose = _output(fns, kind, L, sl, s, new_input(s, fr), xi_e, q_params, p[0:2], dt, gain)
+    output = ca.Function("wmr_est_output", [s, fr, p, xi_e, dt], [outputs, pose], ["state", "frame", "params", "xi", "dt"],
                          ["outputs", "pose"])
 
     # -- the step: the three, the fix's update selected by its flag ------------------------------
     xi_u_s, P_u_s = correct(fr, p, pred)
     xi_d = ca.if_else(fr[6], xi_u_s, xi_p)
     P_d = ca.if_else(fr[6], P_u_s, ca.reshape(P_p, n * n, 1))
-    outputs_s, pose_s = output(s, fr, xi_d, dt)
+    outputs_s, pose_s = output(s, fr, p, xi_d, dt)
     state_next = ca.vertcat(xi_d, P_d, *([pred[sl["inputs"]], outputs_s] if L > 0 else []), phi_next, w_next, q, ca.SX(1))
     meas = ca.vertcat(pose_s, w_next)
     step = ca.Function("wmr_est_step", [s, fr, p, dt], [meas, state_next], ["state", "frame", "params", "dt"],
                        ["meas", "state_next"])
-    return Firmware(kind, L, bool(heading_fix), wb, float(q_bias), float(q_slip), float(q_lateral), float(output_gain), step,
-                    predict, correct, output)
+    return Firmware(kind, L, bool(heading_fix), step, predict, correct, output)
 
 
 def _output(fns, kind, L, sl, s, u, xi_d, q_params, sensor_noise, dt, gain):
@@ -219,10 +209,19 @@ def _output(fns, kind, L, sl, s, u, xi_d, q_params, sensor_noise, dt, gain):
         z_tw = fns["cv_twist"](u, sensor_noise, dt)[0]
         moved = fns["cv_model"](ca.vertcat(out, z_tw), ca.DM(RL_PROCESS_NOISE), dt)[0][:3]
     diff = xi_d[:3] - outputs[3 * (L - 1) : 3 * L]
-    corr = diff if gain == 1.0 else gain * diff
+    corr = gain * diff
     out_next = moved + corr
     kept = outputs[: 3 * (L - 1)] + ca.repmat(corr, L - 1, 1) if L > 1 else ca.SX(0, 1)
     return ca.vertcat(out_next, kept), out_next
+
+
+def settings_values(settings=None) -> np.ndarray:
+    """The settings part of params, SETTINGS' order, with `settings` (a mapping) over the defaults."""
+    merged = {**SETTINGS, **dict(settings or {})}
+    unknown = set(merged) - set(SETTINGS)
+    if unknown:
+        raise ValueError(f"unknown estimator settings: {sorted(unknown)}")
+    return np.array([float(merged[k]) for k in SETTINGS])
 
 
 def _update(fns, kind, heading_fix, fix, p, xi_p, P_p):

@@ -68,13 +68,14 @@ def host_float_replay(controller: Controller, c_dir: Path, res: SimResult, targe
     return out
 
 
-def host_float_estimator_replay(c_dir: Path, target: PilTarget, suite, rate: float, pose0, n_state: int) -> np.ndarray:
+def host_float_estimator_replay(c_dir: Path, target: PilTarget, suite, rate: float, pose0, n_state: int,
+                                settings=None) -> np.ndarray:
     """The host float estimator (estimator.cbuild) on exactly the frames the target saw: meas (5 x n)."""
     from wmr_codegen.estimator.cbuild import load_estimator
     from wmr_codegen.sensors.stage import firmware_param_values
 
     est = load_estimator(c_dir, "float", n_state)
-    if est.init(pose0, firmware_param_values(suite, rate)) != 0:
+    if est.init(pose0, firmware_param_values(suite, rate, settings)) != 0:
         raise RuntimeError("wmr_estimator_init refused the suite's figures")
     out = np.empty((5, len(target.frames)))
     for k, f in enumerate(target.frames):
@@ -119,7 +120,7 @@ def pil_closed_loop(model: Model, controller: Controller, scenario: Scenario, tm
         if raw:
             from wmr_codegen.sensors.stage import firmware_param_values
 
-            target.init_estimator(scenario.initial_pose, firmware_param_values(sensors, rate))
+            target.init_estimator(scenario.initial_pose, firmware_param_values(sensors, rate, controller.config.estimator_settings()))
         pil = simulate_sil(model, controller, scenario, c_dir, "float", rate=rate, stepper=target, sensors=sensors, seed=seed,
                            firmware=firmware, cut="raw" if raw else "meas", slip_scale=slip_scale)
     finally:
@@ -178,7 +179,8 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
             from wmr_codegen.estimator.firmware import state_size
 
             n_state = state_size("ekf", suite.latency_samples(rate))
-            meas_host_same = host_float_estimator_replay(c_dir, target, suite, rate, scenario.initial_pose, n_state)
+            meas_host_same = host_float_estimator_replay(c_dir, target, suite, rate, scenario.initial_pose, n_state,
+                                                         controller.config.estimator_settings())
             meas_target = np.array(target.inputs)[:, :5].T
     tau_casadi = casadi_replay(controller, pil, target, dt)
     n = min(pil.t.size, host.t.size, dbl.t.size)

@@ -17,7 +17,7 @@ import numpy as np
 
 MAGIC = 0x50524D57
 VERSION = 1
-VERSION_RAW = 2  # the target runs the estimator firmware too (pil_target.c built with -DWMR_PIL_RAW)
+VERSION_RAW = 3  # the target runs the estimator firmware too (pil_target.c built with -DWMR_PIL_RAW)
 STEP, STOP, INIT = 1, 2, 3
 QEMU_ARGS = ["-machine", "mps2-an386", "-cpu", "cortex-m4", "-icount", "shift=0",
              "-semihosting-config", "enable=on,target=native",
@@ -102,7 +102,10 @@ class PilTarget:
 
     def init_estimator(self, pose0, params) -> None:
         """wmr_estimator_init on the target (raw only): the initial pose and wmr_est_params."""
-        os.write(self._to, self._request.pack(INIT, *map(float, pose0), *map(float, params), *([0.0] * (self._request.size // 4 - 8))))
+        values = [*map(float, pose0), *map(float, params)]
+        if len(values) > self._request.size // 4 - 1:
+            raise ValueError(f"{len(values)} init values do not fit a request of {self._request.size} bytes")
+        os.write(self._to, self._request.pack(INIT, *values, *([0.0] * (self._request.size // 4 - 1 - len(values)))))
         status = self._reply.unpack(self._read(self._reply.size))[0]
         if status != 0:
             raise RuntimeError(f"wmr_estimator_init returned {status} on the target")

@@ -21,7 +21,8 @@ Its draws (standard normal, one row a sample): gyro noise, bias walk, fix x, y, 
 the dropout draw (a fix is lost when that draw is below Phi^-1(dropout)).
 Run-time inputs (theta): the encoder step 2 pi / cpr, the gyro's per-sample deviation
 density / sqrt(dt), the walk's density sqrt(dt), the fix period in samples, the fix
-deviations and the dropout threshold. The latency (in samples) and whether fixes carry a
+deviations and the dropout threshold; then the estimator firmware's settings
+(estimator.firmware.SETTINGS, the configuration's [estimator] section). The latency (in samples) and whether fixes carry a
 heading are compiled in.
 """
 from __future__ import annotations
@@ -36,7 +37,9 @@ from wmr_codegen.sensors.suite import SensorSuite
 
 IDEAL_DRAWS = 5  # white noise on x_M, y_M, theta, phi_R', phi_L'
 RAW_DRAWS = 6
-RAW_THETA = ("encoder_step", "gyro_sd", "bias_walk_sd", "fix_period", "fix_position_sd", "fix_heading_sd", "dropout_threshold")
+SENSOR_THETA = ("encoder_step", "gyro_sd", "bias_walk_sd", "fix_period", "fix_position_sd", "fix_heading_sd", "dropout_threshold")
+SETTINGS_THETA = ("q_bias", "q_slip", "q_lateral", "output_gain", "wheel_bandwidth")  # estimator.firmware.SETTINGS
+RAW_THETA = SENSOR_THETA + SETTINGS_THETA
 IDEAL_THETA = ("noise_position", "noise_heading", "noise_wheel_speed")
 
 
@@ -67,15 +70,19 @@ def n_state(suite: SensorSuite, rate: float, firmware: str = "hold") -> int:
     return n_sensor_state(suite, rate) + _firmware_size(suite, rate, firmware)
 
 
-def theta_values(suite: SensorSuite, rate: float, noise: tuple[float, float, float]) -> list[float]:
-    """The stage's run-time inputs for one run (noise: the ideal suite's white noise deviations)."""
+def theta_values(suite: SensorSuite, rate: float, noise: tuple[float, float, float], settings=None) -> list[float]:
+    """The stage's run-time inputs for one run (noise: the ideal suite's white noise deviations;
+    settings: the estimator's, a mapping over estimator.firmware.SETTINGS' defaults)."""
     if suite.ideal:
         return [float(v) for v in noise]
+    from wmr_codegen.estimator.firmware import settings_values
+
     dt = 1.0 / rate
     # A threshold far below any draw when nothing is lost (-inf would make 0 * inf elsewhere).
     drop = NormalDist().inv_cdf(suite.fix_dropout) if suite.fix_dropout > 0 else -1e300
     return [2 * math.pi / suite.counts_per_rev, suite.gyro_noise_density / math.sqrt(dt), suite.gyro_bias_walk * math.sqrt(dt),
-            float(suite.fix_period_samples(rate)), suite.fix_position_sigma, suite.fix_heading_sigma, drop]
+            float(suite.fix_period_samples(rate)), suite.fix_position_sigma, suite.fix_heading_sigma, drop,
+            *settings_values(settings).tolist()]
 
 
 def initial_state(suite: SensorSuite, rate: float, pose, firmware: str = "hold") -> np.ndarray:
@@ -106,15 +113,17 @@ def firmware_params(suite: SensorSuite, rate: float, p) -> ca.SX:
     """The firmware's params (estimator.firmware.PARAMS) from the stage's theta entries p.
 
     The values a robot's firmware would be configured with: the encoder increment's deviation
-    step / sqrt(12), the gyro's density, the fixes' deviations.
+    step / sqrt(12), the gyro's density, the fixes' deviations, then the estimator's settings.
     """
     dt = 1.0 / rate
-    return ca.vertcat(p[0] / np.sqrt(12.0), p[1] * np.sqrt(dt), p[4], p[5])
+    n = len(SENSOR_THETA)
+    return ca.vertcat(p[0] / np.sqrt(12.0), p[1] * np.sqrt(dt), p[4], p[5], p[n : n + len(SETTINGS_THETA)])
 
 
-def firmware_param_values(suite: SensorSuite, rate: float) -> np.ndarray:
-    """firmware_params evaluated for one suite (what the C estimator is initialised with)."""
-    th = theta_values(suite, rate, (0.0, 0.0, 0.0))
+def firmware_param_values(suite: SensorSuite, rate: float, settings=None) -> np.ndarray:
+    """firmware_params evaluated for one suite and the estimator's settings (what the C
+    estimator is initialised with)."""
+    th = theta_values(suite, rate, (0.0, 0.0, 0.0), settings)
     return np.array(ca.evalf(firmware_params(suite, rate, ca.DM(th)))).ravel()
 
 
@@ -126,7 +135,7 @@ def raw_frame(suite: SensorSuite, rate: float, x: ca.SX, sens: ca.SX, draws: ca.
     """
     L = suite.latency_samples(rate)
     phi, bias, line = sens[0:2], sens[2], sens[3 : 3 + 3 * L]
-    step, gyro_sd, walk_sd, period, pos_sd, head_sd, drop = (p[i] for i in range(len(RAW_THETA)))
+    step, gyro_sd, walk_sd, period, pos_sd, head_sd, drop = (p[i] for i in range(len(SENSOR_THETA)))
     q = step * ca.floor(phi / step)  # what the encoders count
     gyro = yaw_rate + bias + gyro_sd * draws[0]
     delayed = line[3 * (L - 1) : 3 * L] if L > 0 else x[:3]

@@ -178,7 +178,7 @@ class ClosedLoop:
         tau_max = sc.tau_max if run.tau_max is None else run.tau_max
         if any(run.noise) and not self.sensors.ideal:
             raise ValueError(f"white noise applies to the ideal sensors only; the {self.sensors.name!r} suite models its own")
-        stage = sensor_stage.theta_values(self.suite_of(run), self.rate, run.noise)
+        stage = sensor_stage.theta_values(self.suite_of(run), self.rate, run.noise, self.controller.config.estimator_settings())
         extra: list[float] = []
         if self.unmodeled:
             extra = list(um.complete(self.model.unmodeled if run.unmodeled is None else run.unmodeled).values())

@@ -111,7 +111,7 @@ def simulate_sil(
         from wmr_codegen.estimator.cbuild import CFirmwarePair
 
         lib = CFirmwarePair(c_dir, precision)
-        lib.init(scenario.initial_pose, stage.firmware_param_values(suite, rate))
+        lib.init(scenario.initial_pose, stage.firmware_param_values(suite, rate, controller.config.estimator_settings()))
     else:
         lib = load_controller(c_dir, precision, controller.n_mem, N_DIAG)
     neutral = _neutral(scenario)

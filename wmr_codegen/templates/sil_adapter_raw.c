@@ -32,6 +32,11 @@ int wmr_sil_pair_init(void* user, const double* pose0, const double* params)
     p.gyro_density = (wmr_real)params[1];
     p.fix_position_sigma = (wmr_real)params[2];
     p.fix_heading_sigma = (wmr_real)params[3];
+    p.q_bias = (wmr_real)params[4];
+    p.q_slip = (wmr_real)params[5];
+    p.q_lateral = (wmr_real)params[6];
+    p.output_gain = (wmr_real)params[7];
+    p.wheel_bandwidth = (wmr_real)params[8];
     wmr_controller_init(&pair->ctl);
     return wmr_estimator_init(&pair->est, pose, &p);
 }

@@ -20,6 +20,7 @@ import casadi as ca
 import numpy as np
 
 from wmr_codegen.controller.config import ControllerConfig
+from wmr_codegen.estimator.settings import SETTINGS as ESTIMATOR_SETTINGS
 from wmr_codegen.sim.loop import lanes_c, library
 from wmr_codegen.sim.loop.definition import LoopDefinition
 from wmr_codegen.model import Model
@@ -39,7 +40,9 @@ def key_inputs(model: Model, config: ControllerConfig, scenario: Scenario, rate:
         "code": library.code_fingerprint(),
         "model_source_sha256": hashlib.sha256(source).hexdigest(),
         "model_params": {k: float(v) for k, v in sorted(model.params.items())},
-        "config": json.loads(json.dumps(config.to_dict(), sort_keys=True)),
+        # The estimator's settings are run-time inputs (theta), not part of what is compiled.
+        "config": json.loads(json.dumps({k: v for k, v in config.to_dict().items() if k not in ESTIMATOR_SETTINGS},
+                                        sort_keys=True)),
         "signals": {"target": [dataclasses.asdict(s) for s in scenario.target], "slip": [dataclasses.asdict(s) for s in scenario.slip]},
         "rate": float(rate), "substeps": int(substeps), "lanes": int(lanes), "isa": isa,
         "sensors": {"kind": "ideal"} if sensors is None or sensors.ideal else

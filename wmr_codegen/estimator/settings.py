@@ -1,0 +1,24 @@
+"""The estimator firmware's own settings and their defaults, the one place they are set.
+
+Run-time inputs of the firmware (estimator.firmware: the tail of its `params`), so a sweep or
+a search varies them without a recompile and the C takes them at init; a controller TOML
+sets them in its [estimator] table (controller.config). docs/DECISIONS.md sections 12, 13, 17.
+"""
+from __future__ import annotations
+
+# Random-walk densities of the slip-aware filter: the gyro's offset b (rad/s/sqrt(s)), the
+# mean longitudinal slip s and the lateral slip eta' (m/s/sqrt(s)); DECISIONS section 13.
+Q_BIAS = 1e-4
+Q_SLIP = 0.1
+SETTINGS: dict[str, float] = {
+    "q_bias": Q_BIAS,
+    "q_slip": Q_SLIP,
+    "q_lateral": Q_SLIP,
+    # The share of the EKF's correction the output predictor takes each sample, 0 < g <= 1:
+    # 1 makes the present pose the EKF's pose moved by the inputs since (DECISIONS section 17).
+    "output_gain": 1.0,
+    # The critically damped wheel-speed observer's bandwidth (rad/s; DECISIONS section 12).
+    "wheel_bandwidth": 80.0,
+}
+UNITS = {"q_bias": "rad/s/sqrt(s)", "q_slip": "m/s/sqrt(s)", "q_lateral": "m/s/sqrt(s)", "output_gain": "",
+         "wheel_bandwidth": "rad/s"}
