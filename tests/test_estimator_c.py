@@ -140,8 +140,8 @@ def test_float_build_stays_within_its_bound_and_keeps_P_symmetric_positive_defin
 
 
 def _kept(est) -> bytes:
-    """The bytes of the state that must survive a refusal: x and the params."""
-    return est.raw_state()[: (est.n_state + 4) * ctypes.sizeof(est.real)]
+    """The bytes of the state that must survive a refusal: x, the rings' head and the params."""
+    return est.kept_bytes()
 
 
 def _started(est, params):
@@ -178,14 +178,14 @@ def test_non_finite_frames_bad_flags_and_bad_dt_are_refused_with_the_state_uncha
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_a_lost_fix_may_hold_anything(packaged, params, precision):
     """fix_valid = 0: the fix's fields are not read, NaN and inf included."""
-    est = packaged[1][precision]
+    fw, est = packaged[0], packaged[1][precision]
     good = _started(est, params)
     good[6] = 0.0
     x0 = est.state()
     status, ref = est.step(good, DT)
     assert status == WMR_OK
     for bad in (np.nan, np.inf, -1e300):
-        est.set_state(x0)
+        est.set_state(x0, fw.latency, fw.n_core)
         f = good.copy()
         f[3:6] = bad
         status, meas = est.step(f, DT)

@@ -36,7 +36,6 @@
 #define casadi_s5 CASADI_PREFIX(s5)
 #define casadi_s6 CASADI_PREFIX(s6)
 #define casadi_s7 CASADI_PREFIX(s7)
-#define casadi_s8 CASADI_PREFIX(s8)
 #define casadi_sq CASADI_PREFIX(sq)
 
 casadi_real casadi_sq(casadi_real x) { return x*x;}
@@ -50,28 +49,27 @@ void wmr_est_float_casadi_version(int* major, int* minor, int* patch) {
 int wmr_est_float_casadi_int_size(void) { return (int) sizeof(casadi_int); }
 int wmr_est_float_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
-static const casadi_int casadi_s0[3] = {91, 1, 1};
+static const casadi_int casadi_s0[3] = {55, 1, 1};
 static const casadi_int casadi_s1[3] = {7, 1, 1};
-static const casadi_int casadi_s2[3] = {9, 1, 1};
-static const casadi_int casadi_s3[3] = {1, 1, 1};
-static const casadi_int casadi_s4[3] = {2, 1, 1};
-static const casadi_int casadi_s5[3] = {6, 1, 1};
-static const casadi_int casadi_s6[3] = {36, 1, 1};
-static const casadi_int casadi_s7[3] = {21, 1, 1};
-static const casadi_int casadi_s8[3] = {3, 1, 1};
+static const casadi_int casadi_s2[3] = {3, 1, 1};
+static const casadi_int casadi_s3[3] = {9, 1, 1};
+static const casadi_int casadi_s4[3] = {1, 1, 1};
+static const casadi_int casadi_s5[3] = {2, 1, 1};
+static const casadi_int casadi_s6[3] = {6, 1, 1};
+static const casadi_int casadi_s7[3] = {36, 1, 1};
 
-/* wmr_est_predict_f:(state[91],frame[7],params[9],dt)->(pred[91],w_next[2]) */
+/* wmr_est_predict_f:(core[55],frame[7],u_old[3],params[9],dt)->(pred[55],w_next[2],u_new[3]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20, a21, a22, a23;
   casadi_real a24, a25, a26, a27, a28, a29, a30, a31, a32, a33, a34, a35;
   casadi_real a36, a37, a38, a39, a40;
-  a00=arg[0][61];
+  a00=arg[2][1];
   a01=7.4999999999999997e-02f;
-  a02=arg[0][62];
+  a02=arg[2][2];
   a03=5.0000000000000000e-01f;
-  a04=arg[3][0];
+  a04=arg[4][0];
   a05=(a03*a04);
   a06=(a02*a05);
   a07=arg[0][3];
@@ -82,7 +80,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a08=cosf(a06);
   a09=(a01*a08);
   a10=(a00*a09);
-  a11=arg[0][60];
+  a11=arg[2][0];
   a09=(a11*a09);
   a10=(a10+a09);
   a09=arg[0][5];
@@ -142,7 +140,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a20=(a19*a12);
   a07=(a07-a20);
   a20=1.1250000000000000e-02f;
-  a21=arg[2][0];
+  a21=arg[3][0];
   a21=casadi_sq(a21);
   a20=(a20*a21);
   a21=casadi_sq(a08);
@@ -178,7 +176,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a30=(a17*a05);
   a07=(a07+a30);
   a30=casadi_sq(a17);
-  a31=arg[2][1];
+  a31=arg[3][1];
   a31=casadi_sq(a31);
   a32=(a31/a04);
   a30=(a30*a32);
@@ -335,7 +333,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res[0][24]=a05;
   res[0][25]=a15;
   res[0][26]=a22;
-  a22=arg[2][4];
+  a22=arg[3][4];
   a22=casadi_sq(a22);
   a22=(a04*a22);
   a25=(a25+a22);
@@ -346,7 +344,7 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res[0][31]=a38;
   res[0][32]=a23;
   res[0][33]=a26;
-  a26=arg[2][5];
+  a26=arg[3][5];
   a26=casadi_sq(a26);
   a26=(a04*a26);
   a30=(a30+a26);
@@ -357,142 +355,76 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   res[0][38]=a24;
   res[0][39]=a28;
   res[0][40]=a33;
-  a33=arg[2][6];
+  a33=arg[3][6];
   a33=casadi_sq(a33);
   a33=(a04*a33);
   a35=(a35+a33);
   res[0][41]=a35;
-  a35=arg[0][90];
-  a33=arg[1][0];
-  a28=arg[0][88];
-  a28=(a33-a28);
-  a28=(a35?a28:0);
-  res[0][42]=a28;
-  a28=arg[1][1];
-  a24=arg[0][89];
-  a24=(a28-a24);
-  a24=(a35?a24:0);
-  res[0][43]=a24;
-  a24=arg[1][2];
-  res[0][44]=a24;
-  a24=arg[0][42];
-  res[0][45]=a24;
-  a24=arg[0][43];
-  res[0][46]=a24;
-  a24=arg[0][44];
-  res[0][47]=a24;
-  a24=arg[0][45];
-  res[0][48]=a24;
-  a24=arg[0][46];
-  res[0][49]=a24;
-  a24=arg[0][47];
-  res[0][50]=a24;
-  a24=arg[0][48];
-  res[0][51]=a24;
-  a24=arg[0][49];
-  res[0][52]=a24;
-  a24=arg[0][50];
-  res[0][53]=a24;
-  a24=arg[0][51];
-  res[0][54]=a24;
-  a24=arg[0][52];
-  res[0][55]=a24;
-  a24=arg[0][53];
-  res[0][56]=a24;
-  a24=arg[0][54];
-  res[0][57]=a24;
-  a24=arg[0][55];
-  res[0][58]=a24;
-  a24=arg[0][56];
-  res[0][59]=a24;
-  a24=arg[0][57];
-  res[0][60]=a24;
-  a24=arg[0][58];
-  res[0][61]=a24;
-  a24=arg[0][59];
-  res[0][62]=a24;
-  a24=arg[0][63];
-  res[0][63]=a24;
-  a24=arg[0][64];
-  res[0][64]=a24;
-  a24=arg[0][65];
-  res[0][65]=a24;
-  a24=arg[0][66];
-  res[0][66]=a24;
-  a24=arg[0][67];
-  res[0][67]=a24;
-  a24=arg[0][68];
-  res[0][68]=a24;
-  a24=arg[0][69];
-  res[0][69]=a24;
-  a24=arg[0][70];
-  res[0][70]=a24;
-  a24=arg[0][71];
-  res[0][71]=a24;
-  a24=arg[0][72];
-  res[0][72]=a24;
-  a24=arg[0][73];
-  res[0][73]=a24;
-  a24=arg[0][74];
-  res[0][74]=a24;
-  a24=arg[0][75];
-  res[0][75]=a24;
-  a24=arg[0][76];
-  res[0][76]=a24;
-  a24=arg[0][77];
-  res[0][77]=a24;
-  a24=arg[0][78];
-  res[0][78]=a24;
-  a24=arg[0][79];
-  res[0][79]=a24;
-  a24=arg[0][80];
-  res[0][80]=a24;
-  a24=arg[0][81];
-  res[0][81]=a24;
-  a24=arg[0][82];
-  res[0][82]=a24;
-  a24=arg[0][83];
-  res[0][83]=a24;
-  a24=arg[0][84];
-  a24=(a35?a24:0);
-  a39=(!a35);
-  a19=(a39?a33:0);
-  a24=(a24+a19);
-  a19=arg[0][86];
-  a30=(a04*a19);
-  a30=(a24+a30);
-  a26=arg[2][8];
-  a23=(2.f*a26);
-  a23=(a23*a04);
-  a24=(a33-a24);
-  a38=(a23*a24);
-  a30=(a30+a38);
-  res[0][84]=a30;
-  a30=arg[0][85];
-  a35=(a35?a30:0);
-  a39=(a39?a28:0);
-  a35=(a35+a39);
-  a39=arg[0][87];
-  a30=(a04*a39);
-  a30=(a35+a30);
-  a35=(a28-a35);
-  a23=(a23*a35);
-  a30=(a30+a23);
-  res[0][85]=a30;
-  a26=casadi_sq(a26);
+  a35=arg[0][42];
+  res[0][42]=a35;
+  a35=arg[0][43];
+  res[0][43]=a35;
+  a35=arg[0][44];
+  res[0][44]=a35;
+  a35=arg[0][45];
+  res[0][45]=a35;
+  a35=arg[0][46];
+  res[0][46]=a35;
+  a35=arg[0][47];
+  res[0][47]=a35;
+  a35=arg[0][54];
+  a33=arg[0][48];
+  a33=(a35?a33:0);
+  a28=(!a35);
+  a24=arg[1][0];
+  a39=(a28?a24:0);
+  a33=(a33+a39);
+  a39=arg[0][50];
+  a19=(a04*a39);
+  a19=(a33+a19);
+  a30=arg[3][8];
+  a26=(2.f*a30);
   a26=(a26*a04);
-  a24=(a26*a24);
-  a19=(a19+a24);
-  res[0][86]=a19;
-  a26=(a26*a35);
-  a39=(a39+a26);
-  res[0][87]=a39;
-  res[0][88]=a33;
-  res[0][89]=a28;
-  a28=1.f;
-  res[0][90]=a28;
-  res[1][0]=a19;
-  res[1][1]=a39;
+  a33=(a24-a33);
+  a23=(a26*a33);
+  a19=(a19+a23);
+  res[0][48]=a19;
+  a19=arg[0][49];
+  a19=(a35?a19:0);
+  a23=arg[1][1];
+  a28=(a28?a23:0);
+  a19=(a19+a28);
+  a28=arg[0][51];
+  a38=(a04*a28);
+  a38=(a19+a38);
+  a19=(a23-a19);
+  a26=(a26*a19);
+  a38=(a38+a26);
+  res[0][49]=a38;
+  a30=casadi_sq(a30);
+  a30=(a30*a04);
+  a33=(a30*a33);
+  a39=(a39+a33);
+  res[0][50]=a39;
+  a30=(a30*a19);
+  a28=(a28+a30);
+  res[0][51]=a28;
+  res[0][52]=a24;
+  res[0][53]=a23;
+  a30=1.f;
+  res[0][54]=a30;
+  res[1][0]=a39;
+  res[1][1]=a28;
+  a28=arg[0][52];
+  a24=(a24-a28);
+  a24=(a35?a24:0);
+  res[2][0]=a24;
+  a24=arg[0][53];
+  a23=(a23-a24);
+  a35=(a35?a23:0);
+  res[2][1]=a35;
+  a35=arg[1][2];
+  res[2][2]=a35;
   return 0;
 }
 
@@ -514,9 +446,9 @@ void wmr_est_predict_f_incref(void) {
 void wmr_est_predict_f_decref(void) {
 }
 
-casadi_int wmr_est_predict_f_n_in(void) { return 4;}
+casadi_int wmr_est_predict_f_n_in(void) { return 5;}
 
-casadi_int wmr_est_predict_f_n_out(void) { return 2;}
+casadi_int wmr_est_predict_f_n_out(void) { return 3;}
 
 casadi_real wmr_est_predict_f_default_in(casadi_int i) {
   switch (i) {
@@ -526,10 +458,11 @@ casadi_real wmr_est_predict_f_default_in(casadi_int i) {
 
 const char* wmr_est_predict_f_name_in(casadi_int i) {
   switch (i) {
-    case 0: return "state";
+    case 0: return "core";
     case 1: return "frame";
-    case 2: return "params";
-    case 3: return "dt";
+    case 2: return "u_old";
+    case 3: return "params";
+    case 4: return "dt";
     default: return 0;
   }
 }
@@ -538,6 +471,7 @@ const char* wmr_est_predict_f_name_out(casadi_int i) {
   switch (i) {
     case 0: return "pred";
     case 1: return "w_next";
+    case 2: return "u_new";
     default: return 0;
   }
 }
@@ -548,6 +482,7 @@ const casadi_int* wmr_est_predict_f_sparsity_in(casadi_int i) {
     case 1: return casadi_s1;
     case 2: return casadi_s2;
     case 3: return casadi_s3;
+    case 4: return casadi_s4;
     default: return 0;
   }
 }
@@ -555,28 +490,29 @@ const casadi_int* wmr_est_predict_f_sparsity_in(casadi_int i) {
 const casadi_int* wmr_est_predict_f_sparsity_out(casadi_int i) {
   switch (i) {
     case 0: return casadi_s0;
-    case 1: return casadi_s4;
+    case 1: return casadi_s5;
+    case 2: return casadi_s2;
     default: return 0;
   }
 }
 
 int wmr_est_predict_f_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 4;
-  if (sz_res) *sz_res = 2;
+  if (sz_arg) *sz_arg = 5;
+  if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
 }
 
 int wmr_est_predict_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 4*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;
 }
 
-/* wmr_est_correct_f:(frame[7],params[9],pred[91])->(xi_u[6],P_u[36]) */
+/* wmr_est_correct_f:(frame[7],params[9],pred[55])->(xi_u[6],P_u[36]) */
 static int casadi_f1(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
@@ -1341,7 +1277,7 @@ const char* wmr_est_correct_f_name_out(casadi_int i) {
 const casadi_int* wmr_est_correct_f_sparsity_in(casadi_int i) {
   switch (i) {
     case 0: return casadi_s1;
-    case 1: return casadi_s2;
+    case 1: return casadi_s3;
     case 2: return casadi_s0;
     default: return 0;
   }
@@ -1349,8 +1285,8 @@ const casadi_int* wmr_est_correct_f_sparsity_in(casadi_int i) {
 
 const casadi_int* wmr_est_correct_f_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s5;
-    case 1: return casadi_s6;
+    case 0: return casadi_s6;
+    case 1: return casadi_s7;
     default: return 0;
   }
 }
@@ -1371,133 +1307,100 @@ int wmr_est_correct_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_
   return 0;
 }
 
-/* wmr_est_output_f:(state[91],frame[7],params[9],xi[6],dt)->(outputs[21],pose[3]) */
+/* wmr_est_output_f:(core[55],frame[7],stored_old[3],params[9],xi[6],dt)->(tail[6],stored_new[3],pose[3]) */
 static int casadi_f2(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   (void)arg; (void)res; (void)iw; (void)w; (void)mem;
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14, a15, a16, a17;
-  a00=arg[0][90];
-  a01=arg[1][1];
-  a02=arg[0][89];
-  a01=(a01-a02);
-  a02=7.4999999999999997e-02f;
-  a03=arg[1][2];
-  a04=5.0000000000000000e-01f;
-  a05=arg[4][0];
-  a04=(a04*a05);
-  a06=(a03*a04);
-  a07=arg[3][3];
-  a04=(a07*a04);
-  a06=(a06-a04);
-  a04=arg[0][65];
-  a06=(a06+a04);
-  a08=cosf(a06);
-  a09=(a02*a08);
-  a10=(a01*a09);
-  a11=arg[1][0];
-  a12=arg[0][88];
-  a11=(a11-a12);
-  a09=(a11*a09);
-  a10=(a10+a09);
-  a10=(a00?a10:0);
-  a09=arg[3][5];
-  a06=sinf(a06);
-  a12=(a05*a06);
-  a13=(a09*a12);
-  a10=(a10-a13);
-  a13=arg[3][4];
-  a08=(a05*a08);
-  a14=(a13*a08);
-  a10=(a10+a14);
-  a14=arg[0][63];
-  a10=(a10+a14);
-  a15=arg[2][7];
-  a16=arg[3][0];
-  a17=arg[0][81];
-  a16=(a16-a17);
-  a16=(a15*a16);
-  a10=(a10+a16);
-  res[0][0]=a10;
-  a02=(a02*a06);
-  a01=(a01*a02);
-  a11=(a11*a02);
-  a01=(a01+a11);
-  a00=(a00?a01:0);
-  a09=(a09*a08);
-  a00=(a00+a09);
-  a13=(a13*a12);
-  a00=(a00+a13);
-  a13=arg[0][64];
-  a00=(a00+a13);
-  a12=arg[3][1];
-  a09=arg[0][82];
-  a12=(a12-a09);
-  a12=(a15*a12);
-  a00=(a00+a12);
-  res[0][1]=a00;
-  a03=(a03-a07);
-  a05=(a05*a03);
-  a05=(a05+a04);
-  a03=arg[3][2];
-  a07=arg[0][83];
-  a03=(a03-a07);
-  a15=(a15*a03);
-  a05=(a05+a15);
+  casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
+  a00=arg[0][42];
+  a01=arg[3][7];
+  a02=arg[4][0];
+  a03=arg[2][0];
+  a03=(a03+a00);
+  a02=(a02-a03);
+  a02=(a01*a02);
+  a00=(a00+a02);
+  res[0][0]=a00;
+  a03=arg[0][43];
+  a04=arg[4][1];
+  a05=arg[2][1];
+  a05=(a05+a03);
+  a04=(a04-a05);
+  a04=(a01*a04);
+  a03=(a03+a04);
+  res[0][1]=a03;
+  a05=arg[0][44];
+  a06=arg[4][2];
+  a07=arg[2][2];
+  a07=(a07+a05);
+  a06=(a06-a07);
+  a01=(a01*a06);
+  a05=(a05+a01);
   res[0][2]=a05;
-  a14=(a14+a16);
-  res[0][3]=a14;
-  a13=(a13+a12);
-  res[0][4]=a13;
-  a04=(a04+a15);
-  res[0][5]=a04;
-  a04=arg[0][66];
-  a04=(a04+a16);
-  res[0][6]=a04;
-  a04=arg[0][67];
-  a04=(a04+a12);
-  res[0][7]=a04;
-  a04=arg[0][68];
-  a04=(a04+a15);
-  res[0][8]=a04;
-  a04=arg[0][69];
-  a04=(a04+a16);
-  res[0][9]=a04;
-  a04=arg[0][70];
-  a04=(a04+a12);
-  res[0][10]=a04;
-  a04=arg[0][71];
-  a04=(a04+a15);
-  res[0][11]=a04;
-  a04=arg[0][72];
-  a04=(a04+a16);
-  res[0][12]=a04;
-  a04=arg[0][73];
-  a04=(a04+a12);
-  res[0][13]=a04;
-  a04=arg[0][74];
-  a04=(a04+a15);
-  res[0][14]=a04;
-  a04=arg[0][75];
-  a04=(a04+a16);
-  res[0][15]=a04;
-  a04=arg[0][76];
-  a04=(a04+a12);
-  res[0][16]=a04;
-  a04=arg[0][77];
-  a04=(a04+a15);
-  res[0][17]=a04;
-  a04=arg[0][78];
-  a04=(a04+a16);
-  res[0][18]=a04;
-  a04=arg[0][79];
-  a04=(a04+a12);
-  res[0][19]=a04;
-  a04=arg[0][80];
-  a04=(a04+a15);
-  res[0][20]=a04;
-  res[1][0]=a10;
-  res[1][1]=a00;
+  a06=arg[0][54];
+  a07=arg[1][1];
+  a08=arg[0][53];
+  a07=(a07-a08);
+  a08=7.4999999999999997e-02f;
+  a09=arg[1][2];
+  a10=5.0000000000000000e-01f;
+  a11=arg[5][0];
+  a10=(a10*a11);
+  a12=(a09*a10);
+  a13=arg[4][3];
+  a10=(a13*a10);
+  a12=(a12-a10);
+  a10=arg[0][47];
+  a12=(a12+a10);
+  a14=cosf(a12);
+  a15=(a08*a14);
+  a16=(a07*a15);
+  a17=arg[1][0];
+  a18=arg[0][52];
+  a17=(a17-a18);
+  a15=(a17*a15);
+  a16=(a16+a15);
+  a16=(a06?a16:0);
+  a15=arg[4][5];
+  a12=sinf(a12);
+  a18=(a11*a12);
+  a19=(a15*a18);
+  a16=(a16-a19);
+  a19=arg[4][4];
+  a14=(a11*a14);
+  a20=(a19*a14);
+  a16=(a16+a20);
+  a20=arg[0][45];
+  a16=(a16+a20);
+  a16=(a16+a02);
+  res[0][3]=a16;
+  a08=(a08*a12);
+  a07=(a07*a08);
+  a17=(a17*a08);
+  a07=(a07+a17);
+  a06=(a06?a07:0);
+  a15=(a15*a14);
+  a06=(a06+a15);
+  a19=(a19*a18);
+  a06=(a06+a19);
+  a19=arg[0][46];
+  a06=(a06+a19);
+  a06=(a06+a04);
+  res[0][4]=a06;
+  a09=(a09-a13);
+  a11=(a11*a09);
+  a11=(a11+a10);
+  a11=(a11+a01);
+  res[0][5]=a11;
+  a00=(a16-a00);
+  res[1][0]=a00;
+  a03=(a06-a03);
+  res[1][1]=a03;
+  a05=(a11-a05);
   res[1][2]=a05;
+  res[2][0]=a16;
+  res[2][1]=a06;
+  res[2][2]=a11;
   return 0;
 }
 
@@ -1519,9 +1422,9 @@ void wmr_est_output_f_incref(void) {
 void wmr_est_output_f_decref(void) {
 }
 
-casadi_int wmr_est_output_f_n_in(void) { return 5;}
+casadi_int wmr_est_output_f_n_in(void) { return 6;}
 
-casadi_int wmr_est_output_f_n_out(void) { return 2;}
+casadi_int wmr_est_output_f_n_out(void) { return 3;}
 
 casadi_real wmr_est_output_f_default_in(casadi_int i) {
   switch (i) {
@@ -1531,19 +1434,21 @@ casadi_real wmr_est_output_f_default_in(casadi_int i) {
 
 const char* wmr_est_output_f_name_in(casadi_int i) {
   switch (i) {
-    case 0: return "state";
+    case 0: return "core";
     case 1: return "frame";
-    case 2: return "params";
-    case 3: return "xi";
-    case 4: return "dt";
+    case 2: return "stored_old";
+    case 3: return "params";
+    case 4: return "xi";
+    case 5: return "dt";
     default: return 0;
   }
 }
 
 const char* wmr_est_output_f_name_out(casadi_int i) {
   switch (i) {
-    case 0: return "outputs";
-    case 1: return "pose";
+    case 0: return "tail";
+    case 1: return "stored_new";
+    case 2: return "pose";
     default: return 0;
   }
 }
@@ -1553,31 +1458,33 @@ const casadi_int* wmr_est_output_f_sparsity_in(casadi_int i) {
     case 0: return casadi_s0;
     case 1: return casadi_s1;
     case 2: return casadi_s2;
-    case 3: return casadi_s5;
-    case 4: return casadi_s3;
+    case 3: return casadi_s3;
+    case 4: return casadi_s6;
+    case 5: return casadi_s4;
     default: return 0;
   }
 }
 
 const casadi_int* wmr_est_output_f_sparsity_out(casadi_int i) {
   switch (i) {
-    case 0: return casadi_s7;
-    case 1: return casadi_s8;
+    case 0: return casadi_s6;
+    case 1: return casadi_s2;
+    case 2: return casadi_s2;
     default: return 0;
   }
 }
 
 int wmr_est_output_f_work(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 5;
-  if (sz_res) *sz_res = 2;
+  if (sz_arg) *sz_arg = 6;
+  if (sz_res) *sz_res = 3;
   if (sz_iw) *sz_iw = 0;
   if (sz_w) *sz_w = 0;
   return 0;
 }
 
 int wmr_est_output_f_work_bytes(casadi_int *sz_arg, casadi_int* sz_res, casadi_int *sz_iw, casadi_int *sz_w) {
-  if (sz_arg) *sz_arg = 5*sizeof(const casadi_real*);
-  if (sz_res) *sz_res = 2*sizeof(casadi_real*);
+  if (sz_arg) *sz_arg = 6*sizeof(const casadi_real*);
+  if (sz_res) *sz_res = 3*sizeof(casadi_real*);
   if (sz_iw) *sz_iw = 0*sizeof(casadi_int);
   if (sz_w) *sz_w = 0*sizeof(casadi_real);
   return 0;

@@ -24,11 +24,13 @@
 #endif
 
 /* The CasADi kernels (wmr_est_double.c, wmr_est_float.c), the three cuts of the firmware step:
- * predict: (state, frame, params, dt) -> (pred, w_next), the EKF (WMR_EST_LATENCY samples behind
- * the present) predicted with the input of that time, the wheel observer and the input buffer;
+ * predict: (core, frame, u_old, params, dt) -> (pred, w_next, u_new), the EKF (WMR_EST_LATENCY
+ * samples behind the present) predicted with the input of that time u_old, and the wheel observer;
  * correct: (frame, params, pred) -> (xi_u, P_u), the fix's update at the EKF's time;
- * output: (state, frame, params, xi, dt) -> (outputs, pose), the output predictor: the present pose from
- * the EKF's estimate xi and the motion since. */
+ * output: (core, frame, stored_old, params, xi, dt) -> (tail, stored_new, pose), the output
+ * predictor: the present pose from the EKF's estimate xi and the motion since. The two buffers
+ * (inputs, output poses) are rings of WMR_EST_LATENCY slots; the cuts read the oldest entry and
+ * give the newest, so a step costs the same whatever the latency. */
 int WMR_EST_PREDICT(const wmr_real** arg, wmr_real** res, int* iw, wmr_real* w, int mem);
 int WMR_EST_CORRECT(const wmr_real** arg, wmr_real** res, int* iw, wmr_real* w, int mem);
 int WMR_EST_OUTPUT(const wmr_real** arg, wmr_real** res, int* iw, wmr_real* w, int mem);
@@ -104,20 +106,31 @@ int wmr_estimator_init(wmr_estimator_state* state, const wmr_real pose0[3], cons
     for (i = 0; i < WMR_EST_NXI * WMR_EST_NXI; ++i) {
         state->x[WMR_EST_NXI + i] = wmr_est_P0[i];
     }
-    /* The last WMR_EST_LATENCY samples: at rest (no input) at pose0. */
+    /* The last WMR_EST_LATENCY samples: at rest (no input) at pose0, no correction yet. */
     for (j = 0; j < WMR_EST_LATENCY; ++j) {
         for (i = 0; i < 3; ++i) {
             state->x[WMR_EST_OUTPUTS + 3 * j + i] = pose0[i];
         }
     }
+#if WMR_EST_LATENCY > 0
+    for (i = 0; i < 3; ++i) {
+        state->x[WMR_EST_TAIL + 3 + i] = pose0[i]; /* the present pose; the offset stays 0 */
+    }
+#endif
+    state->head = 0;
     for (i = 0; i < 9; ++i) {
         state->params[i] = p[i];
     }
     return WMR_OK;
 }
 
+/* A zero input and pose for the cuts' buffer arguments when there is no buffer (L = 0). */
+static const wmr_real wmr_est_zero3[3] = {WMR_LIT(0.0), WMR_LIT(0.0), WMR_LIT(0.0)};
+
 int wmr_estimator_step(wmr_estimator_state* state, const wmr_est_frame* frame, wmr_real dt, wmr_meas* meas_out) {
     const wmr_real* src;
+    const wmr_real* u_old = wmr_est_zero3;
+    const wmr_real* stored_old = wmr_est_zero3;
     wmr_real* in;
     int i, valid;
     if (!state || !frame || !meas_out || (frame->fix_valid != 0 && frame->fix_valid != 1)) {
@@ -138,12 +151,22 @@ int wmr_estimator_step(wmr_estimator_state* state, const wmr_est_frame* frame, w
     if (!est_all_finite(in, WMR_EST_FRAME_SIZE) || !est_all_finite(&state->dt, 1) || !(dt > WMR_LIT(0.0))) {
         return WMR_ERR_INPUT;
     }
+#if WMR_EST_LATENCY > 0
+    if (state->head < 0 || state->head >= WMR_EST_LATENCY) {
+        return WMR_ERR_INPUT; /* not a state that init made */
+    }
+    /* The rings' slot `head` holds the oldest entry: the input and the output pose of L samples ago. */
+    u_old = state->x + WMR_EST_INPUTS + 3 * state->head;
+    stored_old = state->x + WMR_EST_OUTPUTS + 3 * state->head;
+#endif
     state->arg[0] = state->x;
     state->arg[1] = in;
-    state->arg[2] = state->params;
-    state->arg[3] = &state->dt;
+    state->arg[2] = u_old;
+    state->arg[3] = state->params;
+    state->arg[4] = &state->dt;
     state->res[0] = state->pred;
     state->res[1] = state->w_next;
+    state->res[2] = state->u_new;
     if (WMR_EST_PREDICT(state->arg, state->res, state->iw, state->w, 0) != 0) {
         return WMR_ERR_KERNEL;
     }
@@ -167,31 +190,66 @@ int wmr_estimator_step(wmr_estimator_state* state, const wmr_est_frame* frame, w
     /* The output predictor on the EKF's estimate (pred's first WMR_EST_NXI values). */
     state->arg[0] = state->x;
     state->arg[1] = in;
-    state->arg[2] = state->params;
-    state->arg[3] = state->pred;
-    state->arg[4] = &state->dt;
+    state->arg[2] = stored_old;
+    state->arg[3] = state->params;
+    state->arg[4] = state->pred;
+    state->arg[5] = &state->dt;
 #if WMR_EST_LATENCY > 0
-    state->res[0] = state->pred + WMR_EST_OUTPUTS;
+    state->res[0] = state->pred + WMR_EST_TAIL;
 #else
     state->res[0] = 0; /* no buffer: the present pose is the EKF's */
 #endif
-    state->res[1] = state->meas;
+    state->res[1] = state->stored_new;
+    state->res[2] = state->meas;
     if (WMR_EST_OUTPUT(state->arg, state->res, state->iw, state->w, 0) != 0) {
         return WMR_ERR_KERNEL;
     }
     state->meas[3] = state->w_next[0];
     state->meas[4] = state->w_next[1];
-    if (!est_all_finite(state->pred, WMR_EST_STATE_SIZE) || !est_all_finite(state->meas, 5)) {
+    if (!est_all_finite(state->pred, WMR_EST_CORE_SIZE) || !est_all_finite(state->meas, 5)
+        || !est_all_finite(state->u_new, 3) || !est_all_finite(state->stored_new, 3)) {
         return WMR_ERR_OUTPUT;
     }
-    for (i = 0; i < WMR_EST_STATE_SIZE; ++i) {
+    for (i = 0; i < WMR_EST_CORE_SIZE; ++i) {
         state->x[i] = state->pred[i];
     }
+#if WMR_EST_LATENCY > 0
+    /* The newest entries replace the oldest: the rings advance by one slot. */
+    for (i = 0; i < 3; ++i) {
+        state->x[WMR_EST_INPUTS + 3 * state->head + i] = state->u_new[i];
+        state->x[WMR_EST_OUTPUTS + 3 * state->head + i] = state->stored_new[i];
+    }
+    state->head = state->head + 1 == WMR_EST_LATENCY ? 0 : state->head + 1;
+#endif
     meas_out->x_M = state->meas[0];
     meas_out->y_M = state->meas[1];
     meas_out->theta = state->meas[2];
     meas_out->phidot_R = state->meas[3];
     meas_out->phidot_L = state->meas[4];
+    return WMR_OK;
+}
+
+int wmr_estimator_state_vector(const wmr_estimator_state* state, wmr_real* out) {
+    int i;
+    if (!state || !out) {
+        return WMR_ERR_INPUT;
+    }
+    for (i = 0; i < WMR_EST_CORE_SIZE; ++i) {
+        out[i] = state->x[i];
+    }
+#if WMR_EST_LATENCY > 0
+    {
+        int j, slot;
+        for (j = 0; j < WMR_EST_LATENCY; ++j) {
+            /* The j-th newest entry is j + 1 slots behind head. */
+            slot = (state->head - 1 - j + 2 * WMR_EST_LATENCY) % WMR_EST_LATENCY;
+            for (i = 0; i < 3; ++i) {
+                out[WMR_EST_INPUTS + 3 * j + i] = state->x[WMR_EST_INPUTS + 3 * slot + i];
+                out[WMR_EST_OUTPUTS + 3 * j + i] = state->x[WMR_EST_OUTPUTS + 3 * slot + i];
+            }
+        }
+    }
+#endif
     return WMR_OK;
 }
 

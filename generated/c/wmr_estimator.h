@@ -4,7 +4,7 @@
  * pose fixes (position and heading) 7 samples late (the EKF runs that far behind, an output predictor brings it to now).
  * Parameters and configuration SHA-256: 5818c846e8141667b502203dc4af903c02253f0f16a2b05c5472842d71b258fd
  * Do not edit: regenerate with `wmr-codegen generate`.
- * Operations: predict 242 and output 61 (every sample), correct 629 (samples with a valid fix).
+ * Operations: predict 242 and output 52 (every sample), correct 629 (samples with a valid fix).
  *
  * Build with wmr_est_double.c, or with -DWMR_USE_FLOAT and wmr_est_float.c, beside the
  * controller (wmr_controller.h gives wmr_real, wmr_meas and the status codes). Nothing is
@@ -20,16 +20,18 @@ extern "C" {
 #endif
 
 #define WMR_EST_KIND "ekf"
-#define WMR_EST_STATE_SIZE 91 /* [xi (6), P (6x6, column-major), inputs (3 x 7), output poses (3 x 7), observer angles (2), observer speeds (2), previous encoder angles (2), started flag] */
+#define WMR_EST_STATE_SIZE 97 /* [xi (6), P (6x6, column-major), output offset (3), present pose (3), observer angles (2), observer speeds (2), previous encoder angles (2), started flag], then the rings of inputs (3 x 7) and output poses (3 x 7) */
 #define WMR_EST_NXI 6
 #define WMR_EST_LATENCY 7 /* samples: a fix describes the pose of this many samples ago, and the EKF runs that far behind */
 #define WMR_EST_HEADING_FIX 1 /* 1: a fix's heading is fused; 0: its position only */
-#define WMR_EST_INPUTS 42 /* where the input buffer (3 x WMR_EST_LATENCY) starts in the state */
-#define WMR_EST_OUTPUTS 63 /* where the output predictor's poses (3 x WMR_EST_LATENCY) start */
+#define WMR_EST_CORE_SIZE 55 /* the state before the two rings */
+#define WMR_EST_TAIL 42 /* where the output predictor's offset (3) and present pose (3) are in the state */
+#define WMR_EST_INPUTS 55 /* where the ring of inputs (3 x WMR_EST_LATENCY) starts in the state */
+#define WMR_EST_OUTPUTS 76 /* where the ring of output poses (3 x WMR_EST_LATENCY) starts */
 #define WMR_EST_UPD_SIZE 42
 #define WMR_EST_FRAME_SIZE 7
-#define WMR_EST_SZ_ARG 5
-#define WMR_EST_SZ_RES 2
+#define WMR_EST_SZ_ARG 6
+#define WMR_EST_SZ_RES 3
 #define WMR_EST_SZ_IW 1
 #define WMR_EST_SZ_W 48
 
@@ -66,12 +68,15 @@ typedef struct {
  * The rest is scratch. Wheel speeds: a critically damped observer (params->wheel_bandwidth). */
 typedef struct {
     wmr_real x[WMR_EST_STATE_SIZE];
+    int head; /* the rings' slot that holds the oldest entry */
     wmr_real params[9];
-    wmr_real pred[WMR_EST_STATE_SIZE];
+    wmr_real pred[WMR_EST_CORE_SIZE];
     wmr_real upd[WMR_EST_UPD_SIZE];
     wmr_real in[WMR_EST_FRAME_SIZE];
     wmr_real meas[5];
     wmr_real w_next[2];
+    wmr_real u_new[3];
+    wmr_real stored_new[3];
     wmr_real dt;
     wmr_real w[WMR_EST_SZ_W];
     int iw[WMR_EST_SZ_IW];
@@ -95,6 +100,10 @@ int wmr_estimator_init(wmr_estimator_state* state, const wmr_real pose0[3], cons
  * WMR_ERR_OUTPUT (the estimate would not be finite) or WMR_ERR_KERNEL. On any nonzero status
  * the state and meas_out are left exactly as they were. */
 int wmr_estimator_step(wmr_estimator_state* state, const wmr_est_frame* frame, wmr_real dt, wmr_meas* meas_out);
+
+/* The state in the firmware definition's order (estimator.firmware: the core, then each ring from
+ * its newest entry to its oldest) into out[WMR_EST_STATE_SIZE]: for tests and logging. */
+int wmr_estimator_state_vector(const wmr_estimator_state* state, wmr_real* out);
 
 /* SHA-256 of the parameters and firmware configuration that generated this code. */
 const char* wmr_estimator_inputs_hash(void);

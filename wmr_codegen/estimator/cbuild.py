@@ -53,6 +53,8 @@ class CEstimator:
         self.lib.wmr_estimator_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, self.real, ctypes.c_void_p]
         self.lib.wmr_estimator_step.restype = ctypes.c_int
         self.lib.wmr_estimator_inputs_hash.restype = ctypes.c_char_p
+        self.lib.wmr_estimator_state_vector.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        self.lib.wmr_estimator_state_vector.restype = ctypes.c_int
 
     def init(self, pose, params) -> int:
         self._pose[:] = [float(v) for v in pose]
@@ -60,11 +62,29 @@ class CEstimator:
         return self.lib.wmr_estimator_init(self._state, self._pose, self._params)
 
     def state(self) -> np.ndarray:
-        """The firmware state x (the first member of the struct), in double."""
-        return np.array((self.real * self.n_state).from_buffer(self._state)[:], dtype=float)
+        """The firmware state in the definition's order (estimator.firmware: the core, then each
+        ring newest first), from wmr_estimator_state_vector, in double."""
+        out = (self.real * self.n_state)()
+        if self.lib.wmr_estimator_state_vector(self._state, out) != 0:
+            raise RuntimeError("wmr_estimator_state_vector refused the state")
+        return np.array(out[:], dtype=float)
 
-    def set_state(self, x) -> None:
-        (self.real * self.n_state).from_buffer(self._state)[:] = [float(v) for v in x]
+    def set_state(self, x, latency: int, n_core: int) -> None:
+        """Set the state from the definition's order: the rings laid out with their head at slot 0
+        (the oldest entry in slot 0, the newest in slot L - 1)."""
+        x = [float(v) for v in x]
+        raw = list(x[:n_core])
+        for ring in range(2):
+            entries = [x[n_core + 3 * (ring * latency + j) : n_core + 3 * (ring * latency + j) + 3] for j in range(latency)]
+            raw += [v for e in reversed(entries) for v in e]
+        (self.real * self.n_state).from_buffer(self._state)[:] = raw
+        ctypes.c_int.from_buffer(self._state, ctypes.sizeof(self.real) * self.n_state).value = 0
+
+    def kept_bytes(self) -> bytes:
+        """The bytes that a refused step must leave as they were: x, the rings' head, the params."""
+        r = ctypes.sizeof(self.real)
+        params_at = -(-(self.n_state * r + ctypes.sizeof(ctypes.c_int)) // r) * r
+        return bytes(self._state.raw[: params_at + N_PARAMS * r])
 
     def raw_state(self) -> bytes:
         return bytes(self._state.raw)

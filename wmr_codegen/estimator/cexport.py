@@ -97,9 +97,10 @@ def header_source(fw: Firmware, lines: list[str], settings: Mapping[str, float] 
     kernels = [*kernel_functions(fw, "double"), *kernel_functions(fw, "float")]
     ops = [arithmetic_operation_count(f) for f in kernels[:3]]
     sl = fw.slices()
-    buffers = f"inputs (3 x {fw.latency}), output poses (3 x {fw.latency}), " if fw.latency else ""
-    doc = (f"[xi ({fw.n_xi}), P ({fw.n_xi}x{fw.n_xi}, column-major), {buffers}"
-           "observer angles (2), observer speeds (2), previous encoder angles (2), started flag]")
+    tail = "output offset (3), present pose (3), " if fw.latency else ""
+    rings = f", then the rings of inputs (3 x {fw.latency}) and output poses (3 x {fw.latency})" if fw.latency else ""
+    doc = (f"[xi ({fw.n_xi}), P ({fw.n_xi}x{fw.n_xi}, column-major), {tail}"
+           f"observer angles (2), observer speeds (2), previous encoder angles (2), started flag]{rings}")
     body = lines + [
         f"Operations: predict {ops[0]} and output {ops[2]} (every sample), correct {ops[1]} (samples with a valid fix).",
         "",
@@ -110,7 +111,8 @@ def header_source(fw: Firmware, lines: list[str], settings: Mapping[str, float] 
     return render_template(
         "wmr_estimator.h.in", banner=_c_banner(body), n_state=fw.n_state, n_xi=fw.n_xi, latency=fw.latency,
         n_upd=fw.n_xi + fw.n_xi**2, n_frame=len(FRAME), state_doc=doc,
-        inputs=sl["inputs"].start if fw.latency else sl["phi_hat"].start, outputs=sl["outputs"].start if fw.latency else sl["phi_hat"].start,
+        n_core=fw.n_core, tail=sl["tail"].start if fw.latency else fw.n_core,
+        inputs=sl["inputs"].start if fw.latency else fw.n_core, outputs=sl["outputs"].start if fw.latency else fw.n_core,
         heading=int(fw.heading_fix), kind=fw.kind, **{k: _c_real(v) for k, v in _settings(settings).items()},
         sz_arg=max(k.sz_arg() for k in kernels), sz_res=max(k.sz_res() for k in kernels),
         sz_iw=max(1, *(k.sz_iw() for k in kernels)), sz_w=max(1, *(k.sz_w() for k in kernels)),

@@ -13,8 +13,9 @@ loop's sensor stage (sensors.stage) and exported as C (estimator.cexport) for th
           (0 < g <= 1) and the wheel observer's bandwidth (rad/s). All are run-time inputs, so a
           sweep or a search varies them without a recompile, and the C takes them at init;
   meas    [x_M, y_M, theta, phi_R', phi_L']: what the controller sees;
-  state   [xi (n), P (n x n, column-major), inputs (3 L), outputs (3 L), phi_hat (2), w_hat (2),
-           q_prev (2), started]                             (the two buffers only when L > 0)
+  state   the core [xi (n), P (n x n, column-major), offset (3), out (3), phi_hat (2), w_hat (2),
+          q_prev (2), started], then the buffers inputs (3 L) and outputs (3 L), newest first
+          (offset, out and the buffers only when L > 0)
 
 A delayed-horizon filter, the structure of PX4's EKF2 (docs/DECISIONS.md, "The delayed-horizon
 estimator"). A fix describes the pose of L samples ago, so the EKF of derive/estimator.py ("ekf":
@@ -22,23 +23,24 @@ slip-aware; "cv": the generic constant-velocity filter) runs L samples behind th
 sample it is predicted with the input of L samples ago (the `inputs` buffer holds the encoder
 increments and gyro rates of the last L samples) and fused with the fix, which then describes
 exactly the EKF's own time. Nothing is shifted and nothing is approximated, however many fixes
-are in flight. An output predictor brings the estimate to the present: `outputs` holds its last
-L poses, the newest (the present estimate) first. Each sample the newest is propagated by the
-newest input through the same kinematics (the slip-aware filter's f with the EKF's bias and
-slips; the generic filter's constant velocity with the encoders' and gyro's twist); then the
-EKF's pose is compared with the output's pose of the same time (the oldest), and the difference
-is added to every pose (times `output_gain`, 1 by default: the present estimate is then the
-EKF's pose plus the motion since). With L = 0 there is no buffer and the measurement is the
-EKF's pose.
+are in flight. An output predictor brings the estimate to the present: `out`, the present pose,
+is propagated each sample by the newest input through the same kinematics (the slip-aware
+filter's f with the EKF's bias and slips; the generic filter's constant velocity with the
+encoders' and gyro's twist), and `outputs` holds its last L poses; then the EKF's pose is
+compared with the output's pose of the same time (the oldest), and the difference is added to
+the present pose and to every pose kept (times `output_gain`, 1 by default: the present estimate
+is then the EKF's pose plus the motion since). The buffer holds each pose minus `offset`, the sum
+of the corrections so far, so adding a correction to the offset adds it to every entry; each
+sample touches one entry of each buffer, and the C keeps them as rings. With L = 0 there is no
+buffer and the measurement is the EKF's pose.
 
 The wheel speeds come from a critically damped second-order observer on each encoder angle. At
 the first sample (started = 0) there is no increment and the observer starts at the encoder
 reading, so the firmware needs no sample index.
 
 The step is the composition of three cuts that the C export runs as three kernels: `predict`
-(the EKF's prediction with the delayed input, the observer, the input buffer), `correct` (the
-fix's update, run only when it is valid) and `output` (the output predictor on the EKF's
-estimate). The selection between the first two is CasADi's if_else, (c ? a : 0) + (!c ? b : 0),
+(the EKF's prediction with the delayed input, the observer), `correct` (the fix's update, run
+only when it is valid) and `output` (the output predictor on the EKF's estimate). The selection between the first two is CasADi's if_else, (c ? a : 0) + (!c ? b : 0),
 which the C repeats as (valid ? a : b) + 0, so that the double C equals `step` bit for bit.
 """
 from __future__ import annotations
@@ -68,9 +70,11 @@ class Firmware:
     latency: int  # samples: how far the EKF runs behind the present (the buffers' length)
     heading_fix: bool  # whether fixes carry a heading (else only the position is fused)
     step: ca.Function  # (state, frame, params, dt) -> (meas, state_next)
-    predict: ca.Function  # (state, frame, params, dt) -> (pred, w_next): the step without a fix and before the output
+    # The cuts act on the core of the state and on one entry of each buffer, so that a C
+    # firmware keeps the buffers as rings and each sample costs the same whatever L is:
+    predict: ca.Function  # (core, frame, u_old, params, dt) -> (pred, w_next, u_new)
     correct: ca.Function  # (frame, params, pred) -> (xi_u, P_u): the fix's update of the EKF in pred
-    output: ca.Function  # (state, frame, params, xi, dt) -> (outputs, pose): the output predictor on the EKF's xi
+    output: ca.Function  # (core, frame, stored_old, params, xi, dt) -> (tail, stored_new, pose)
 
     @property
     def n_xi(self) -> int:
@@ -79,6 +83,10 @@ class Firmware:
     @property
     def n_state(self) -> int:
         return state_size(self.kind, self.latency)
+
+    @property
+    def n_core(self) -> int:
+        return core_size(self.kind, self.latency)
 
     @property
     def P0(self) -> np.ndarray:
@@ -94,30 +102,41 @@ class Firmware:
 
 def initial_state(kind: str, latency: int, pose) -> np.ndarray:
     """At rest at a known pose for the last L samples: no bias, no slip, P0 of estimator.filter,
-    no input (zero increments and rates), not yet started."""
+    no input (zero increments and rates), no correction yet, not yet started."""
     pose = np.asarray(pose, float)
     xi0 = np.r_[pose, np.zeros(N_XI[kind] - 3)]
     P0 = initial_covariance("slip" if kind == "ekf" else "cv")
     L = int(latency)
+    output = np.r_[np.zeros(3), pose] if L > 0 else np.zeros(0)  # the offset, the present pose
     buffers = np.r_[np.zeros(3 * L), np.tile(pose, L)] if L > 0 else np.zeros(0)
-    return np.r_[xi0, P0.ravel(order="F"), buffers, np.zeros(7)]
+    return np.r_[xi0, P0.ravel(order="F"), output, np.zeros(7), buffers]
 
 
 def state_slices(kind: str, latency: int) -> dict[str, slice]:
+    """The core [xi, P, (offset, out), phi_hat, w_hat, q_prev, started], then the two buffers."""
     n, L = N_XI[kind], int(latency)
     edges = [("xi", n), ("P", n * n)]
     if L > 0:
-        edges += [("inputs", 3 * L), ("outputs", 3 * L)]
+        edges += [("offset", 3), ("out", 3)]
     edges += [("phi_hat", 2), ("w_hat", 2), ("q_prev", 2), ("started", 1)]
+    if L > 0:
+        edges += [("inputs", 3 * L), ("outputs", 3 * L)]
     out, i = {}, 0
     for name, size in edges:
         out[name], i = slice(i, i + size), i + size
+    if L > 0:
+        out["tail"] = slice(out["offset"].start, out["out"].stop)  # what the output cut writes of the core
+    out["core"] = slice(0, core_size(kind, L))
     return out
 
 
-def state_size(kind: str, latency: int) -> int:
+def core_size(kind: str, latency: int) -> int:
     n, L = N_XI[kind], int(latency)
-    return n + n * n + 6 * L + 7
+    return n + n * n + (6 if L > 0 else 0) + 7
+
+
+def state_size(kind: str, latency: int) -> int:
+    return core_size(kind, latency) + 6 * int(latency)
 
 
 def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool) -> Firmware:
@@ -131,8 +150,8 @@ def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool) -> Fir
         raise ValueError(f"firmware kind must be one of {KINDS} (got {kind!r})")
     n, L = N_XI[kind], int(latency)
     sl = state_slices(kind, L)
-    N = state_size(kind, L)
-    s, fr = ca.SX.sym("state", N), ca.SX.sym("frame", len(FRAME))
+    n_core = core_size(kind, L)
+    core, fr = ca.SX.sym("core", n_core), ca.SX.sym("frame", len(FRAME))
     p, dt = ca.SX.sym("params", len(PARAMS)), ca.SX.sym("dt")
     # [sigma_enc, N_g, q_b, q_s, q_eta] of derive/estimator.py; the output gain; the observer's bandwidth
     q_params, gain, wb = ca.vertcat(p[0:2], p[4:7]), p[7], p[8]
@@ -142,77 +161,82 @@ def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool) -> Fir
         q, q_prev, started = frame[0:2], state[sl["q_prev"]], state[sl["started"]]
         return ca.vertcat(ca.if_else(started, q - q_prev, ca.SX.zeros(2)), frame[2])
 
-    # -- predict: the EKF with the input of L samples ago; the observer; the input buffer --------
-    xi, P = s[sl["xi"]], ca.reshape(s[sl["P"]], n, n)
-    u = new_input(s, fr)
-    u_ekf = s[sl["inputs"]][3 * (L - 1) : 3 * L] if L > 0 else u
+    # -- predict: the EKF with the input of L samples ago; the observer ------------------------
+    u_old = ca.SX.sym("u_old", 3)
+    xi, P = core[sl["xi"]], ca.reshape(core[sl["P"]], n, n)
+    u = new_input(core, fr)
+    u_ekf = u_old if L > 0 else u
     if kind == "ekf":
         xi_p, P_p = fns["ekf_predict"](xi, P, u_ekf, q_params, dt)
     else:
         xi_c, P_c = fns["cv_predict"](xi, P, ca.DM(RL_PROCESS_NOISE), dt)
         z_tw, R_tw = fns["cv_twist"](u_ekf, p[0:2], dt)
         xi_p, P_p, _, _ = fns["cv_update_twist"](xi_c, P_c, z_tw, R_tw)
-    q, started = fr[0:2], s[sl["started"]]
-    phi_hat, w_hat = s[sl["phi_hat"]], s[sl["w_hat"]]
+    q, started = fr[0:2], core[sl["started"]]
+    phi_hat, w_hat = core[sl["phi_hat"]], core[sl["w_hat"]]
     phi0 = ca.if_else(started, phi_hat, q)  # the observer starts at the first reading
     r = q - phi0
     phi_next = phi0 + dt * w_hat + 2 * wb * dt * r
     w_next = w_hat + wb * wb * dt * r
     parts = [xi_p, ca.reshape(P_p, n * n, 1)]
     if L > 0:
-        inputs_next = ca.vertcat(u, s[sl["inputs"]][: 3 * (L - 1)])
-        parts += [inputs_next, s[sl["outputs"]]]  # the output cut overwrites them
-    parts += [phi_next, w_next, q, ca.SX(1)]
-    pred = ca.vertcat(*parts)
-    predict = ca.Function("wmr_est_predict", [s, fr, p, dt], [pred, w_next], ["state", "frame", "params", "dt"],
-                          ["pred", "w_next"])
+        parts.append(core[sl["tail"]])  # the output cut overwrites it
+    pred = ca.vertcat(*parts, phi_next, w_next, q, ca.SX(1))
+    predict = ca.Function("wmr_est_predict", [core, fr, u_old, p, dt], [pred, w_next, u],
+                          ["core", "frame", "u_old", "params", "dt"], ["pred", "w_next", "u_new"])
 
     # -- correct: the fix, fused at its own time (the EKF's) -------------------------------------
-    pr = ca.SX.sym("pred", N)
+    pr = ca.SX.sym("pred", n_core)
     xi_u, P_u = _update(fns, kind, heading_fix, fr[3:6], p, pr[sl["xi"]], ca.reshape(pr[sl["P"]], n, n))
     correct = ca.Function("wmr_est_correct", [fr, p, pr], [xi_u, ca.reshape(P_u, n * n, 1)], ["frame", "params", "pred"],
                           ["xi_u", "P_u"])
 
     # -- output: the present pose from the EKF's, L samples behind -----------------------------
-    xi_e = ca.SX.sym("xi", n)
-    outputs, pose = _output(fns, kind, L, sl, s, new_input(s, fr), xi_e, q_params, p[0:2], dt, gain)
-    output = ca.Function("wmr_est_output", [s, fr, p, xi_e, dt], [outputs, pose], ["state", "frame", "params", "xi", "dt"],
-                         ["outputs", "pose"])
+    xi_e, stored_old = ca.SX.sym("xi", n), ca.SX.sym("stored_old", 3)
+    tail, stored_new, pose = _output(fns, kind, L, sl, core, new_input(core, fr), stored_old, xi_e, q_params, p[0:2], dt,
+                                     gain)
+    output = ca.Function("wmr_est_output", [core, fr, stored_old, p, xi_e, dt], [tail, stored_new, pose],
+                         ["core", "frame", "stored_old", "params", "xi", "dt"], ["tail", "stored_new", "pose"])
 
-    # -- the step: the three, the fix's update selected by its flag ------------------------------
-    xi_u_s, P_u_s = correct(fr, p, pred)
-    xi_d = ca.if_else(fr[6], xi_u_s, xi_p)
-    P_d = ca.if_else(fr[6], P_u_s, ca.reshape(P_p, n * n, 1))
-    outputs_s, pose_s = output(s, fr, p, xi_d, dt)
-    state_next = ca.vertcat(xi_d, P_d, *([pred[sl["inputs"]], outputs_s] if L > 0 else []), phi_next, w_next, q, ca.SX(1))
-    meas = ca.vertcat(pose_s, w_next)
-    step = ca.Function("wmr_est_step", [s, fr, p, dt], [meas, state_next], ["state", "frame", "params", "dt"],
-                       ["meas", "state_next"])
+    # -- the step on the whole state: the buffers as shift registers, newest first ---------------
+    s = ca.SX.sym("state", state_size(kind, L))
+    c = s[sl["core"]]
+    inputs, outputs = (s[sl["inputs"]], s[sl["outputs"]]) if L > 0 else (ca.SX(0, 1), ca.SX(0, 1))
+    oldest = slice(3 * (L - 1), 3 * L)
+    pred_s, w_s, u_new = predict(c, fr, inputs[oldest] if L > 0 else ca.SX.zeros(3), p, dt)
+    xi_u_s, P_u_s = correct(fr, p, pred_s)
+    xi_p_s, P_p_s = pred_s[sl["xi"]], pred_s[sl["P"]]
+    xi_d, P_d = ca.if_else(fr[6], xi_u_s, xi_p_s), ca.if_else(fr[6], P_u_s, P_p_s)
+    tail_s, stored_s, pose_s = output(c, fr, outputs[oldest] if L > 0 else ca.SX.zeros(3), p, xi_d, dt)
+    core_next = ca.vertcat(xi_d, P_d, tail_s, pred_s[sl["P"].stop + tail_s.numel():])
+    buffers = [ca.vertcat(u_new, inputs[: 3 * (L - 1)]), ca.vertcat(stored_s, outputs[: 3 * (L - 1)])] if L > 0 else []
+    step = ca.Function("wmr_est_step", [s, fr, p, dt], [ca.vertcat(pose_s, w_s), ca.vertcat(core_next, *buffers)],
+                       ["state", "frame", "params", "dt"], ["meas", "state_next"])
     return Firmware(kind, L, bool(heading_fix), step, predict, correct, output)
 
 
-def _output(fns, kind, L, sl, s, u, xi_d, q_params, sensor_noise, dt, gain):
-    """(outputs, pose): the output predictor's poses after this sample, and the present pose.
+def _output(fns, kind, L, sl, core, u, stored_old, xi_d, q_params, sensor_noise, dt, gain):
+    """(tail, stored_new, pose): the output predictor's offset and present pose, the entry its
+    buffer gets, and the present pose.
 
-    The newest pose is propagated by the newest input u through the filter's own kinematics;
-    then the EKF's pose xi_d[:3] (L samples behind) is compared with the output's pose of that
-    time, the oldest in `outputs`, and gain times the difference is added to the new pose and
-    to every pose kept.
+    The present pose `out` is propagated by the newest input u through the filter's own
+    kinematics; the EKF's pose xi_d[:3] (L samples behind) is compared with the output's pose of
+    that time, the buffer's oldest entry; gain times the difference is the correction. It is
+    added to the present pose and to every pose of the buffer, which holds each pose minus the
+    offset (the sum of the corrections) at its time, so that adding the correction to the offset
+    adds it to every entry: O(1) a sample, the buffer a ring in C.
     """
     if L == 0:
-        return ca.SX(0, 1), xi_d[:3]
-    outputs = s[sl["outputs"]]
-    out = outputs[0:3]
+        return ca.SX(0, 1), ca.SX(0, 1), xi_d[:3]
+    offset, out = core[sl["offset"]], core[sl["out"]]
     if kind == "ekf":
         moved = fns["ekf_model"](ca.vertcat(out, xi_d[3:]), u, q_params, dt)[0][:3]
     else:
         z_tw = fns["cv_twist"](u, sensor_noise, dt)[0]
         moved = fns["cv_model"](ca.vertcat(out, z_tw), ca.DM(RL_PROCESS_NOISE), dt)[0][:3]
-    diff = xi_d[:3] - outputs[3 * (L - 1) : 3 * L]
-    corr = gain * diff
-    out_next = moved + corr
-    kept = outputs[: 3 * (L - 1)] + ca.repmat(corr, L - 1, 1) if L > 1 else ca.SX(0, 1)
-    return ca.vertcat(out_next, kept), out_next
+    corr = gain * (xi_d[:3] - (stored_old + offset))
+    offset_next, out_next = offset + corr, moved + corr
+    return ca.vertcat(offset_next, out_next), out_next - offset_next, out_next
 
 
 def settings_values(settings=None) -> np.ndarray:
