@@ -1,8 +1,14 @@
 """Scenarios (Section 4): target trajectory, slips (31), initial posture, plant options.
 
-Every time signal is a harmonic form offset + rate t + cos cos(omega t) + sin sin(omega t):
-it covers the line (32), the curve (34) and the slips (31), and its derivatives are
-exact, so nothing is parsed or evaluated from the file.
+The slips, and the harmonic target, are time signals of the harmonic form
+offset + rate t + cos cos(omega t) + sin sin(omega t): it covers the line (32), the curve
+(34) and the slips (31), and its derivatives are exact, so nothing is parsed or evaluated
+from the file. The target may instead be a path (sim.paths): waypoints, smoothed and timed
+for the robot by `time_scenario`, or timed poses.
+
+The closed loop takes the target as data: `Scenario.reference_stream` evaluates it once per
+run at the controller's instants, and every executor reads that stream, so a new path needs
+no recompilation. The slips stay compiled into the loop.
 """
 from __future__ import annotations
 
@@ -18,6 +24,11 @@ from wmr_codegen.errors import InputError
 from wmr_codegen.tomlio import check_keys, number, read_toml, table
 
 BUILTIN = ("example1", "example2")
+
+
+def packaged() -> tuple[str, ...]:
+    """The names of the packaged scenarios: the paper's two examples and the paths (data/scenarios/*.toml)."""
+    return tuple(sorted({*BUILTIN, *(p.stem for p in data_path("scenarios").glob("*.toml"))}))
 _SIGNAL_KEYS = ("offset", "rate", "cos", "sin", "omega")
 # Every number of a scenario is a length (m), a speed, an angle, a frequency or a
 # torque; 1e6 in SI units is far beyond any robot, and keeps omega**2 and the
@@ -47,35 +58,108 @@ class Signal:
 
 
 @dataclass(frozen=True)
+class HarmonicTarget:
+    """x_D and y_D as harmonic signals of time (the paper's (32) and (34)): SX expressions of t."""
+
+    x: Signal
+    y: Signal
+    symbolic = "SX"
+
+    def __iter__(self):
+        return iter((self.x, self.y))
+
+    def __getitem__(self, i: int) -> Signal:
+        return (self.x, self.y)[i]
+
+    def ref(self, t) -> ca.SX:
+        return ca.vertcat(self.x.value(t), self.y.value(t), self.x.value(t, 1), self.y.value(t, 1))
+
+    def ref_acc(self, t) -> ca.SX:
+        return ca.vertcat(self.x.value(t, 2), self.y.value(t, 2))
+
+    def values(self, t, order: int = 0) -> np.ndarray:
+        """(2, n) at numpy times t (CasADi's arithmetic on DM, libm's sin and cos)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return np.array([np.asarray(s.value(t, order), dtype=float).ravel() * np.ones_like(t) for s in (self.x, self.y)])
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     duration: float
     steady_state_from: float
-    initial_pose: tuple[float, float, float]
+    initial_pose: tuple[float, float, float] | None  # None: on the path, at rest (time_scenario fills it in)
     initial_wheel_speeds: tuple[float, float]
-    target: tuple[Signal, Signal]
+    target: HarmonicTarget | object  # or a sim.paths target: WaypointPath (untimed) or TimedPath
     slip: tuple[Signal, Signal, Signal]  # gamma_R', gamma_L', eta'
     tau_max: float = 0.0
     tau_dist: tuple[float, float] = (0.0, 0.0)
     source: str = field(default="", compare=False)
 
+    def __post_init__(self):
+        if isinstance(self.target, tuple):  # (Signal, Signal), as before targets had their own type
+            object.__setattr__(self, "target", HarmonicTarget(*self.target))
+
     def replace(self, **changes) -> "Scenario":
         return dataclasses.replace(self, **changes)
 
-    # CasADi expressions of time -----------------------------------------
-    def ref(self, t) -> ca.SX:
-        """[x_D, y_D, x_D', y_D'] at t."""
-        x, y = self.target
-        return ca.vertcat(x.value(t), y.value(t), x.value(t, 1), y.value(t, 1))
+    # The target -----------------------------------------------------------
+    def ref(self, t):
+        """[x_D, y_D, x_D', y_D'] at t, a CasADi expression (SX for harmonic targets, MX for paths)."""
+        return self.target.ref(t)
 
-    def ref_acc(self, t) -> ca.SX:
-        x, y = self.target
-        return ca.vertcat(x.value(t, 2), y.value(t, 2))
+    def ref_acc(self, t):
+        return self.target.ref_acc(t)
+
+    @property
+    def symbolic(self) -> str:
+        """The CasADi symbol type ref() takes: "SX", or "MX" (a path's B-spline)."""
+        return "SX" if self._own_reference() else self.target.symbolic
+
+    def _own_reference(self) -> bool:
+        """A subclass that writes its own ref(t): its expressions, not the target's fields, are the target."""
+        return type(self).ref is not Scenario.ref or type(self).ref_acc is not Scenario.ref_acc
+
+    def target_values(self, t, order: int = 0) -> np.ndarray:
+        """The target's position (order 0), velocity (1) or acceleration (2) at numpy times t: (2, n)."""
+        if not self._own_reference():
+            return self.target.values(t, order)
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        ts = ca.SX.sym("t")
+        expr = self.ref(ts)[2 * order : 2 * order + 2] if order < 2 else self.ref_acc(ts)
+        return np.array(ca.Function("target", [ts], [expr]).map(t.size)(ca.DM(t).T), dtype=float).reshape(2, -1)
+
+    def reference_stream(self, rate: float, n: int) -> np.ndarray:
+        """[x_D, y_D, x_D', y_D'] at the controller's instants t_k = k dt, k = 0 .. n-1: (n, 4).
+
+        The closed loop's reference input, the same for every run of a scenario. A harmonic target
+        (or a subclass's own ref) is its SX expression of k dt evaluated by CasADi, the very
+        operations the loop compiled in before it took the reference as data; a path is its
+        spline evaluated by numpy at arange(n) dt."""
+        dt = 1.0 / float(rate)
+        if self.symbolic == "SX":
+            k = ca.SX.sym("k")
+            f = ca.Function("reference", [k], [self.ref(k * dt)])
+            out = np.array(f.map(n)(ca.DM(np.arange(n, dtype=float)).T), dtype=float).reshape(4, n) if n else np.zeros((4, 0))
+            return np.ascontiguousarray(out.T)
+        t = np.arange(n) * dt
+        return np.ascontiguousarray(np.vstack([self.target.values(t, 0), self.target.values(t, 1)]).T)
 
     def slip_values(self, t, order: int = 0) -> ca.SX:
         return ca.vertcat(*(s.value(t, order) for s in self.slip))
 
+    def slip_digest(self) -> str:
+        """SHA-256 of the slip signals as the loop compiles them in: the serialized SX of slip_values(t)
+        and its rate, so that the cache key follows what the expressions are, not how they were written."""
+        import hashlib
+
+        t = ca.SX.sym("t")
+        f = ca.Function("slips", [t], [self.slip_values(t), self.slip_values(t, 1)])
+        return hashlib.sha256(f.serialize().encode()).hexdigest()
+
     def initial_state(self) -> list[float]:
+        if self.initial_pose is None:
+            raise ValueError(f"{self.source or self.name}: the initial pose is on the path; time the scenario first (time_scenario)")
         return [*self.initial_pose, *self.initial_wheel_speeds]
 
 
@@ -91,24 +175,36 @@ def _pair(value, n: int, file: str, key: str) -> tuple[float, ...]:
     return tuple(number(v, file, key, bound=MAX_MAGNITUDE) for v in value)
 
 
+def _target(value, f: str, base: Path):
+    """The [target] table: the harmonic form ([target.x], [target.y]) or a path (sim.paths.target)."""
+    from wmr_codegen.sim.paths.target import PATH_KEYS, load_path_target
+
+    if isinstance(value, dict) and not {"x", "y"} & set(value) and set(PATH_KEYS) & set(value):
+        return load_path_target(value, f, base)
+    target = table(value, f, "target", ("x", "y"))
+    check_keys(target, ("x", "y"), f, prefix="target.", required=("x", "y"))
+    return HarmonicTarget(_signal(target["x"], f, "target.x"), _signal(target["y"], f, "target.y"))
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """A built-in scenario by name (example1, example2) or a TOML file."""
+    """A packaged scenario by name (example1, example2, the paths of data/scenarios) or a TOML file."""
     text = str(name_or_path)
-    path = data_path(f"scenarios/{text}.toml") if text in BUILTIN else Path(text)
+    path = data_path(f"scenarios/{text}.toml") if text in packaged() else Path(text)
     f = str(path)
     t = read_toml(path)
     check_keys(
         t, ("duration", "steady_state_from", "initial_pose", "initial_wheel_speeds", "target", "slip", "plant"),
-        f, required=("duration", "initial_pose", "target", "slip"),
+        f, required=("duration", "target", "slip"),
     )
+    target = _target(t["target"], f, path.parent)
+    if "initial_pose" not in t and isinstance(target, HarmonicTarget):
+        raise InputError(f, "initial_pose", "missing (a path's target may leave it out: the robot then starts on it)")
     # The sample count (duration x rate) is checked against its limit by the command
     # that runs the scenario (wmr_codegen.sim.limits); here only the number itself.
     duration = number(t["duration"], f, "duration", positive=True)
     ss = number(t.get("steady_state_from", duration / 2), f, "steady_state_from", nonnegative=True)
     if ss >= duration:
         raise InputError(f, "steady_state_from", f"must be before the end of the run ({duration} s)")
-    target = table(t["target"], f, "target", ("x", "y"))
-    check_keys(target, ("x", "y"), f, prefix="target.", required=("x", "y"))
     slip = table(t["slip"], f, "slip", ("gamma_R", "gamma_L", "eta"))
     check_keys(slip, ("gamma_R", "gamma_L", "eta"), f, prefix="slip.")
     plant = table(t.get("plant", {}), f, "plant", ("tau_max", "tau_dist"))
@@ -117,9 +213,9 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         name=path.stem,
         duration=duration,
         steady_state_from=ss,
-        initial_pose=_pair(t["initial_pose"], 3, f, "initial_pose"),
+        initial_pose=_pair(t["initial_pose"], 3, f, "initial_pose") if "initial_pose" in t else None,
         initial_wheel_speeds=_pair(t.get("initial_wheel_speeds", [0.0, 0.0]), 2, f, "initial_wheel_speeds"),
-        target=(_signal(target["x"], f, "target.x"), _signal(target["y"], f, "target.y")),
+        target=target,
         slip=tuple(_signal(slip.get(k, {}), f, f"slip.{k}") for k in ("gamma_R", "gamma_L", "eta")),
         tau_max=number(plant.get("tau_max", 0.0), f, "plant.tau_max", nonnegative=True, bound=MAX_MAGNITUDE),
         tau_dist=_pair(plant.get("tau_dist", [0.0, 0.0]), 2, f, "plant.tau_dist"),
@@ -135,7 +231,7 @@ def peak_target_speed(scenario: Scenario, rate: float) -> float:
     """The target's largest speed |p_D'| (m/s) at the samples of the steady-state window."""
     t0, t1 = scenario.steady_state_from, scenario.duration
     t = np.linspace(t0, t1, int(min(max((t1 - t0) * rate, 1.0), _SPEED_SAMPLES - 1)) + 1)
-    vx, vy = (np.array(s.value(t, 1), dtype=float).ravel() for s in scenario.target)
+    vx, vy = scenario.target_values(t, 1)
     return float(np.max(np.hypot(vx, vy)))
 
 
@@ -163,3 +259,36 @@ def check_reachable(scenario: Scenario, params: dict[str, float], config, rate: 
             f"tracked point move at {top:.3g} m/s at most (r = {params['r']:g} m, c = {params['c']:g} m, "
             f"b = {params['b']:g} m); slow the target down or raise v_max",
         )
+
+
+def time_scenario(scenario: Scenario, model, config) -> Scenario:
+    """The scenario with its target ready for a run of `model` under `config` (sim.paths).
+
+    Waypoints are smoothed and timed by the speed profile the robot's ratings allow
+    (paths.profile.robot_ratings: for now guard.v_max and the scenario's tau_max, so apply a
+    --tau-max before this) over the scenario's duration; a path without an initial pose starts
+    the robot on it at rest, P on the path's start and heading along it. Harmonic targets pass."""
+    from wmr_codegen.sim.paths.profile import path_limits, robot_ratings
+    from wmr_codegen.sim.paths.spline import TimedPath
+    from wmr_codegen.sim.paths.target import WaypointPath, time_waypoints
+
+    target, f = scenario.target, scenario.source or scenario.name
+    if isinstance(target, WaypointPath):
+        if scenario.tau_max <= 0:
+            raise InputError(f, "plant.tau_max", "a waypoint path is timed by the acceleration the torque limit allows: give "
+                             "the scenario a limit (plant.tau_max) or the run one (--tau-max)")
+        limits = path_limits(robot_ratings(model.params, config, scenario.tau_max), model.params, model.M(), target.speed)
+        try:
+            target = time_waypoints(target, limits, scenario.duration)
+        except ValueError as exc:
+            raise InputError(target.source or f, "target", str(exc)) from None
+        scenario = scenario.replace(target=target)
+    if isinstance(target, TimedPath) and target.horizon < scenario.duration:
+        raise InputError(target.origin or f, None, f"its timed poses end at t = {target.horizon:g} s, before the run does "
+                         f"({scenario.duration:g} s): shorten the run (duration, --duration) or extend the poses")
+    if scenario.initial_pose is None:
+        p0, heading = target.start()
+        c = float(model.params["c"])
+        pose = (float(p0[0] - c * np.cos(heading)), float(p0[1] - c * np.sin(heading)), heading)
+        scenario = scenario.replace(initial_pose=pose)
+    return scenario

@@ -262,7 +262,7 @@ def spec_path(name_or_path: str | Path) -> Path:
 
 def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = None) -> Spec:
     """A packaged spec by name (robustness, postures) or a SPEC.toml; every error names file and key."""
-    from wmr_codegen.sim.scenario import BUILTIN
+    from wmr_codegen.sim.scenario import packaged
 
     path = spec_path(name_or_path)
     f = str(path)
@@ -278,7 +278,7 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     names = t["scenario"] if isinstance(t["scenario"], list) else [t["scenario"]]
     if not names or len(names) > 16 or len(set(map(str, names))) != len(names):
         raise InputError(f, "scenario", f"a scenario or a list of 1 to 16 different ones (got {t['scenario']!r})"[:200])
-    scenarios = tuple(_resolve(str(n), base, "scenarios/", BUILTIN, f, "scenario") for n in names)
+    scenarios = tuple(_resolve(str(n), base, "scenarios/", packaged(), f, "scenario") for n in names)
     scenario = scenarios[0]
     model = None
     if "model" in t:
