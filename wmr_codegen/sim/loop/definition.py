@@ -13,7 +13,9 @@ Signals of one sample k (t_k = k dt):
   noise   the sensor stage's standard normal draws at k (sensors.stage)
   sens    the sensor stage's state (none for the ideal suite)
   meas    what the controller sees: sensors(x, sens, noise, k, theta)
-  ref     [x_D, y_D, x_D', y_D'] of the scenario at t_k
+  ref     [x_D, y_D, x_D', y_D'] of the scenario at t_k: an input stream (Scenario.reference_stream),
+          the same for every run of the scenario, as k is; the target is not compiled in, so a
+          new path needs no recompilation (the slips are)
   mem     the controller's memory (adaptive states of (15), (20), (23), ...)
   tau     the commanded torque; applied = clip(tau, tau_max)
   theta   run-time inputs: [plant parameters (Table 1 keys), slip scale, tau_dist (2), tau_max,
@@ -46,6 +48,7 @@ from wmr_codegen.sim.scenario import Scenario
 
 NOISE_ROWS = sensor_stage.IDEAL_DRAWS  # the ideal suite's white noise on x_M, y_M, theta, phi_R', phi_L'
 N_X = 5
+N_REF = 4  # [x_D, y_D, x_D', y_D'] a sample: the reference stream's row
 THETA_TAIL = ("slip_scale", "tau_dist_R", "tau_dist_L", "tau_max", "steady_state_from")
 IDEAL = SensorSuite("ideal")
 N_ACT = 2  # the unmodeled variant's actuator state: the motor's torque on each wheel
@@ -103,7 +106,6 @@ class LoopDefinition:
         t = k * dt  # equals numpy's arange(n) * dt bit for bit
 
         # -- the stages ----------------------------------------------------------------------
-        self.reference = ca.Function("reference", [k], [sc.ref(t)], ["k"], ["ref"])
         # Sensors: the ideal suite's exact state plus white noise, or encoders, gyro and fixes
         # (sensors.stage); the gyro measures the plant's true yaw rate, its slip included.
         slip_k = th[n_par] * sc.slip_values(t), th[n_par] * sc.slip_values(t, 1)
@@ -192,7 +194,7 @@ class LoopDefinition:
         self.plant = ca.Function("plant", [x, tau, k, th], [rk4(x, tau, t, p)], ["x", "wheel", "k", "theta"], ["x_next"])
 
     def _compose(self) -> None:
-        """sample(s, k, noise, theta, q) -> (s_next, y): the stages in order, and the figures."""
+        """sample(s, k, ref, noise, theta, q) -> (s_next, y): the stages in order, and the figures."""
         ctl, n_par = self.controller, self.n_par
         n_mem, n_sens, n_acc = ctl.n_mem, self.n_sens, accumulator.N_ACC
         n_act = self.n_act
@@ -200,7 +202,7 @@ class LoopDefinition:
         noise, th = ca.SX.sym("noise", self.n_draws), ca.SX.sym("theta", self.n_theta)
         x, mem = s[:N_X], s[N_X : N_X + n_mem]
         sens, acc = s[N_X + n_mem : N_X + n_mem + n_sens], s[N_X + n_mem + n_sens : N_X + n_mem + n_sens + n_acc]
-        ref = self.reference(k)
+        ref = ca.SX.sym("ref", N_REF)
         meas, sens_mid = self.sensors(x, sens, noise, k, th)
         tau, mem_next, diag = ctl.step(meas, ref, mem, self.dt)
         applied = self.clip(tau, th)
@@ -225,18 +227,18 @@ class LoopDefinition:
         q = ca.vertcat(*q_syms)
         self.derived = ca.Function("wmr_cl_derived", [th], [ca.vertcat(*q_exprs)], ["theta"], ["q"])
         s_next, y = ca.cse([s_next, y])
-        self.sample = ca.Function("wmr_cl_sample", [s, k, noise, th, q], [s_next, y],
-                                  ["s", "k", "noise", "theta", "q"], ["s_next", "y"])
+        self.sample = ca.Function("wmr_cl_sample", [s, k, ref, noise, th, q], [s_next, y],
+                                  ["s", "k", "ref", "noise", "theta", "q"], ["s_next", "y"])
         self.layout = Layout(N_X, n_mem, n_sens, n_acc, self.n_draws, th.numel(), q.numel(), y.numel(), self.n_w, tuple(self.param_keys),
                              n_act)
 
     def controller_port(self, cut: str = "meas") -> tuple[ca.Function, ca.Function]:
         """The stages around the controller, for an executor that brings its own controller.
 
-        before(x, sens, noise, k, theta) -> (meas, ref, sens'), after(x, tau, mem, sens', k, ref,
-        theta) -> (applied, e_true, x_next, sens_next): the sensors and the reference ahead of
-        it, the clip, the true error, the plant and the sensors' own advance behind it (the SIL
-        and PIL executors).
+        before(x, sens, noise, k, theta) -> (meas, sens'), after(x, tau, mem, sens', k, ref,
+        theta) -> (applied, e_true, x_next, sens_next): the sensors ahead of it, the clip, the
+        true error, the plant and the sensors' own advance behind it (the SIL and PIL
+        executors). The reference is the stream the executor reads, as `sample`'s.
 
         cut "raw" (raw suites): the stages stop at the raw sensor frame (estimator.firmware.FRAME)
         and the executor brings the firmware too; before gives the frame in place of meas, and
@@ -257,7 +259,7 @@ class LoopDefinition:
             meas, sens_mid = self.sensors(x, sens, noise, k, th)
         else:
             raise ValueError(f"cut must be 'meas' or 'raw' (got {cut!r})")
-        before = ca.Function("wmr_cl_before", [x, sens, noise, k, th], [meas, self.reference(k), sens_mid])
+        before = ca.Function("wmr_cl_before", [x, sens, noise, k, th], [meas, sens_mid])
         applied = self.clip(tau, th)
         x_next = self.plant(x, applied, k, th)
         after = ca.Function("wmr_cl_after", [x, tau, mem, sens, k, ref, th],
