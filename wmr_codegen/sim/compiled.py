@@ -12,7 +12,9 @@ its executors (wmr_codegen.sim.loop.executors):
 
 theta = [plant parameters (Table 1 keys), slip scale, tau_dist (2), tau_max,
 steady_state_from] is a run-time input, so a sweep over masses, slips,
-disturbances, noise or actuator limits needs no regeneration nor recompilation.
+disturbances, noise or actuator limits needs no regeneration nor recompilation. The
+target is one too: the reference stream (Scenario.reference_stream), computed once
+per loop and read by every run, so a new path needs no recompilation either.
 The plant takes theta; the controller keeps the nominal model it was built on
 (the mismatch a real robot has).
 """
@@ -112,6 +114,7 @@ class ClosedLoop:
         self.library: Path | None = None
         self.backend = "sx"
         self._definition: LoopDefinition | None = None
+        self._reference: np.ndarray | None = None
         self._executors: dict[int, object] = {}
         self._cc = None
         if backend != "sx":
@@ -134,6 +137,13 @@ class ClosedLoop:
             self._definition = LoopDefinition(self.model, self.controller, self.scenario, self.rate, self.substeps, self.sensors,
                                               self.firmware, self.unmodeled)
         return self._definition
+
+    @property
+    def reference(self) -> np.ndarray:
+        """The scenario's reference at the loop's samples, (n, 4): one buffer for every run."""
+        if self._reference is None:
+            self._reference = self.scenario.reference_stream(self.rate, self.n)
+        return self._reference
 
     def _executor(self, lanes: int) -> LaneLibrary:
         if lanes not in self._executors:
@@ -217,7 +227,7 @@ class ClosedLoop:
             def draws(j: int, out: np.ndarray) -> None:
                 """Run j's standard normal draws, (n, rows) in row order; theta scales them."""
                 np.random.default_rng(runs[j].seed).standard_normal((self.n, rows), out=out)
-        return TH, ex.run(TH, S, self.n, draws, record=record, threads=threads)
+        return TH, ex.run(TH, S, self.n, self.reference, draws, record=record, threads=threads)
 
     def run_full(self, run: RunInputs = RunInputs()) -> SimResult:
         """Every sample of one run, as runner.simulate_sampled returns it (the scalar build)."""
@@ -358,7 +368,7 @@ def simulate(
     from wmr_codegen.controller.core import build_controller
     from wmr_codegen.sim import limits
     from wmr_codegen.sim.plant import plant_params
-    from wmr_codegen.sim.scenario import check_reachable, load_scenario
+    from wmr_codegen.sim.scenario import check_reachable, load_scenario, time_scenario
 
     # The same checks as the command line, naming the keyword.
     _api_number(slip_scale, "slip_scale", nonnegative=True)
@@ -386,6 +396,7 @@ def simulate(
 
     unmodeled = None if params is None else plant_unmodeled(params, "wmr_codegen.simulate(params=...)")
     cfg = robot_config(cfg, m.unmodeled if unmodeled is None else unmodeled)  # v_max from motor_top_speed
+    sc = time_scenario(sc if tau_max is None else sc.replace(tau_max=float(tau_max)), m, cfg)  # a path, timed for this robot
     check_reachable(sc, m.params, cfg, rate)
     run = RunInputs(params=dict(plant) if plant else None, unmodeled=unmodeled, slip_scale=float(slip_scale), noise=tuple(float(v) for v in noise),
                     seed=int(seed), tau_max=tau_max, initial_pose=None if initial_pose is None else tuple(initial_pose),

@@ -120,8 +120,8 @@ def simulate_sil(
     t0 = time.perf_counter()
     sens0 = (stage.sensor_initial_state(suite, rate, scenario.initial_pose) if cut == "raw" else
              stage.initial_state(suite, rate, scenario.initial_pose, loop.firmware))
-    Y = stages.run(loop.theta(run), np.asarray(scenario.initial_state(), float), sens0, loop.n, loop.dt, lib, draws,
-                   progress=progress)
+    Y = stages.run(loop.theta(run), np.asarray(scenario.initial_state(), float), sens0, loop.n, loop.dt, lib, loop.reference,
+                   draws, progress=progress)
     wall = time.perf_counter() - t0
     return _sampled_result(Y, loop.times[: Y.shape[1]], controller, wall, f"sil-{precision}",
                            {"rate": rate, "substeps": substeps, "controller_impl": "c" if precision == "double" else "c-float",
@@ -158,8 +158,10 @@ def simulate_continuous(
     failure the run stops, says when and why, and keeps every chunk done.
     """
     n_adapt = controller.n_adapt
-    x, adapt = ca.SX.sym("x", 5), ca.SX.sym("adapt", n_adapt)
-    tau_s, t_off = ca.SX.sym("t"), ca.SX.sym("t_offset")
+    # A path's reference is CasADi's bspline of t, which takes MX; the harmonic forms stay SX.
+    sym = ca.MX.sym if scenario.symbolic == "MX" else ca.SX.sym
+    x, adapt = sym("x", 5), sym("adapt", n_adapt)
+    tau_s, t_off = sym("t"), sym("t_offset")
     t = tau_s + t_off
     tau, adapt_dot, diag = controller.law(x, scenario.ref(t), scenario.ref_acc(t), adapt)
     applied = _clip(tau, scenario.tau_max)
@@ -169,7 +171,7 @@ def simulate_continuous(
     grid = list(np.arange(1, n_out + 1) * output_dt)
     opts = integrator_options(integrator, chunk, max_steps)
     F = ca.integrator("closed_loop", integrator, {"x": z, "t": tau_s, "p": t_off, "ode": ca.vertcat(xdot, adapt_dot)}, 0.0, grid, opts)
-    t_abs = ca.SX.sym("t_abs")
+    t_abs = sym("t_abs")
     tau_o, _, diag_o = controller.law(x, scenario.ref(t_abs), scenario.ref_acc(t_abs), adapt)
     outputs = ca.Function(
         "outputs", [z, t_abs],

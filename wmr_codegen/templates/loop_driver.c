@@ -3,6 +3,7 @@
  * Buffers are numpy row-major arrays with the runs as the last axis (stride runs):
  *   theta (n_theta, stride), state (n_s, stride) in/out,
  *   noise (runs, n, n_noise) (each run's standard normal draws in a row; row 0 is run noise_r0) or NULL,
+ *   ref (n, N_REF): the reference stream [x_D, y_D, x_D', y_D'] of samples k0 .. k0 + n - 1, the same for every run,
  *   y (n, n_y, stride) or NULL.
  * Nothing is allocated; every call keeps its work on its own stack (reentrant). */
 #include <math.h>
@@ -13,6 +14,7 @@ ${prelude}
 #define N_THETA ${n_theta}
 #define N_Q ${n_q}
 #define N_NOISE ${n_noise}
+#define N_REF ${n_ref}
 #define N_Y ${n_y}
 #define LANES ${lanes}
 #if LANES == 1
@@ -28,11 +30,11 @@ static void wmr_store(double *p, V v) { memcpy(p, &v, sizeof v); }
 
 /* Runs r0 .. r1 - 1 (r1 - r0 a multiple of LANES) over samples k0 .. k0 + n - 1. */
 int wmr_loop_run(long n, long k0, long stride, long r0, long r1, const double *theta, double *state,
-                 const double *noise, long noise_r0, double *y)
+                 const double *noise, long noise_r0, const double *ref, double *y)
 {
     long r, k;
     int j;
-    if (n < 0 || stride < 1 || r0 < 0 || r1 > stride || r0 > r1 || (r1 - r0) % LANES != 0 || noise_r0 > r0) return 1;
+    if (n < 0 || !ref || stride < 1 || r0 < 0 || r1 > stride || r0 > r1 || (r1 - r0) % LANES != 0 || noise_r0 > r0) return 1;
     for (r = r0; r < r1; r += LANES) {
         V th[N_THETA], q[N_Q > 0 ? N_Q : 1], s[2][N_S], nz[N_NOISE], yk[N_Y];
         int cur = 0, l;
@@ -45,7 +47,7 @@ int wmr_loop_run(long n, long k0, long stride, long r0, long r1, const double *t
             if (noise)
                 for (l = 0; l < LANES; ++l)
                     for (j = 0; j < N_NOISE; ++j) WMR_LANE(nz[j], l) = noise[((r - noise_r0 + l) * n + k) * N_NOISE + j];
-            wmr_cl_sample(s[cur], &kk, nz, th, q, s[1 - cur], yk);
+            wmr_cl_sample(s[cur], &kk, ref + k * N_REF, nz, th, q, s[1 - cur], yk);
             if (y)
                 for (j = 0; j < N_Y; ++j) wmr_store(y + (k * N_Y + j) * stride + r, yk[j]);
             cur = 1 - cur;

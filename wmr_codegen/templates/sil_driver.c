@@ -4,7 +4,8 @@
  * firmware, sil_adapter_raw.c) or a host callback that talks to the target. It receives
  * N_IN values: the measurement (5), or the raw sensor frame (7) when the stages stop there,
  * and reports in `seen` the measurement its controller saw. Buffers: theta (N_THETA), x0 (N_X), sens0 (N_SENS, the sensor
- * stage's state), noise (n, N_NOISE) or NULL, y (n, N_Y) row-major. Nothing is allocated. */
+ * stage's state), noise (n, N_NOISE) or NULL, refs (n, 4) the reference stream [x_D, y_D, x_D', y_D'], y (n, N_Y)
+ * row-major. Nothing is allocated. */
 #include <math.h>
 #include <string.h>
 
@@ -27,10 +28,10 @@ typedef int (*wmr_controller_port)(void* user, const double* in, const double* r
 /* Samples 0 .. n - 1; returns how many were recorded (fewer when the state stops being
  * finite; that sample is the last one recorded), or -status when the controller refused. */
 long wmr_sil_run(long n, double dt, const double* theta, const double* x0, const double* sens0, const double* noise,
-                 wmr_controller_port controller, void* user, double* y)
+                 const double* refs, wmr_controller_port controller, void* user, double* y)
 {
     static const double zeros[N_NOISE];
-    double x[N_X], x_next[N_X], in[N_IN], meas[N_X], ref[4], tau[2], diag[N_DIAG], mem[N_MEM], applied[2], e[2];
+    double x[N_X], x_next[N_X], in[N_IN], meas[N_X], tau[2], diag[N_DIAG], mem[N_MEM], applied[2], e[2];
     double sens[N_SENS + 1], sens_mid[N_SENS + 1]; /* + 1: no zero-length arrays in C99 */
     long k;
     int j, status, finite;
@@ -39,7 +40,8 @@ long wmr_sil_run(long n, double dt, const double* theta, const double* x0, const
     for (k = 0; k < n; ++k) {
         const double kk = (double)k;
         double* yk = y + k * N_Y;
-        wmr_cl_before(x, sens, noise ? noise + k * N_NOISE : zeros, &kk, theta, in, ref, sens_mid);
+        const double* ref = refs + k * 4;
+        wmr_cl_before(x, sens, noise ? noise + k * N_NOISE : zeros, &kk, theta, in, sens_mid);
         status = controller(user, in, ref, dt, tau, diag, mem, meas);
         if (status != 0) return -(long)status;
         wmr_cl_after(x, tau, mem, sens_mid, &kk, ref, theta, applied, e, x_next, sens);

@@ -7,12 +7,11 @@
   the controller's place: the exported C (SIL) or the target over the PIL link.
 
 All of them take the same run-time inputs (theta, the initial lane state, the
-sensor draws) and give the same y layout, so a result does not depend on the
+sensor draws, the reference stream) and give the same y layout, so a result does not depend on the
 executor beyond rounding; the tests state the bounds.
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 from collections.abc import Callable
 
@@ -21,7 +20,7 @@ import numpy as np
 
 from wmr_codegen.controller.config import ControllerConfig
 from wmr_codegen.sim.loop import lanes_c, library
-from wmr_codegen.sim.loop.definition import LoopDefinition
+from wmr_codegen.sim.loop.definition import N_REF, LoopDefinition
 from wmr_codegen.model import Model
 from wmr_codegen.sim.scenario import Scenario
 
@@ -40,7 +39,9 @@ def key_inputs(model: Model, config: ControllerConfig, scenario: Scenario, rate:
         "model_source_sha256": hashlib.sha256(source).hexdigest(),
         "model_params": {k: float(v) for k, v in sorted(model.params.items())},
         "config": json.loads(json.dumps(config.to_dict(), sort_keys=True)),
-        "signals": {"target": [dataclasses.asdict(s) for s in scenario.target], "slip": [dataclasses.asdict(s) for s in scenario.slip]},
+        # The slips as the loop compiles them in (their serialized SX: a subclass that writes its own
+        # cannot alias another's); the target is a run-time input, the reference stream.
+        "signals": {"slip_sx_sha256": scenario.slip_digest(), "target": "reference stream"},
         "rate": float(rate), "substeps": int(substeps), "lanes": int(lanes), "isa": isa,
         "sensors": {"kind": "ideal"} if sensors is None or sensors.ideal else
         {**sensors.structure(), "latency_samples": sensors.latency_samples(rate), "firmware": firmware,
@@ -65,11 +66,12 @@ def render_c(defn: LoopDefinition, lanes: int, title: str, vmath: str = "libm", 
     from wmr_codegen.provenance import tool_versions
 
     lay = defn.layout
-    sample = lanes_c.emit_function(defn.sample, "wmr_cl_sample", lanes, shared=frozenset({1}), vmath=vmath)
+    sample = lanes_c.emit_function(defn.sample, "wmr_cl_sample", lanes, shared=frozenset({1, 2}), vmath=vmath)
     derived = lanes_c.emit_function(defn.derived, "wmr_cl_derived", lanes, vmath=vmath)
     text = render_template(
         "loop_driver.c", version=tool_versions()["wmr-codegen"], title=title, lanes=lanes, prelude=lanes_c.prelude(lanes, vmath, width),
-        n_s=lay.n_s, n_theta=lay.n_theta, n_q=lay.n_q, n_noise=lay.n_noise, n_y=lay.n_y, derived=derived.code, sample=sample.code,
+        n_s=lay.n_s, n_theta=lay.n_theta, n_q=lay.n_q, n_noise=lay.n_noise, n_ref=N_REF, n_y=lay.n_y, derived=derived.code,
+        sample=sample.code,
     )
     facts = {"layout": lay.to_dict(), "mem0": defn.controller.mem0.tolist(),
              "instructions": {"per_lane": sample.n_lane, "shared": sample.n_shared}}
@@ -91,13 +93,14 @@ class SXExecutor:
         self.defn = defn
         self._horizons: dict[int, ca.Function] = {}
 
-    def run(self, theta: np.ndarray, state: np.ndarray, n: int, noise: np.ndarray | library.Draws | None = None,
+    def run(self, theta: np.ndarray, state: np.ndarray, n: int, ref: np.ndarray, noise: np.ndarray | library.Draws | None = None,
             record: bool = False, threads: int = 1) -> tuple[np.ndarray, np.ndarray | None]:
         """The LaneLibrary.run contract, run by run."""
         if n not in self._horizons:
             self._horizons[n] = self.defn.sample.mapaccum(n)
         F, lay = self._horizons[n], self.defn.layout
         K = ca.DM(np.arange(n, dtype=float)).T
+        REF = ca.DM(library.reference_buffer(ref, n).T)
         R = theta.shape[1]
         out_s, out_y = np.empty_like(state, dtype=float), (np.empty((n, lay.n_y, R)) if record else None)
         for r in range(R):
@@ -110,7 +113,7 @@ class SXExecutor:
                 nz = nz.T
             else:
                 nz = noise[r].T
-            S, Y = F(state[:, r], K, nz, theta[:, r], q)
+            S, Y = F(state[:, r], K, REF, nz, theta[:, r], q)
             out_s[:, r] = np.array(S[:, -1]).ravel() if n else state[:, r]
             if record:
                 out_y[:, :, r] = np.array(Y).T

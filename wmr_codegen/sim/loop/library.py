@@ -3,7 +3,8 @@
 The key is the SHA-256 of what the library is a function of: the loop's
 code (the package sources that shape the graph), the model (its generated
 source and parameters), the controller configuration, the scenario's
-compiled-in signals (target and slips), the rate and substeps, the variant
+compiled-in signals (the slips, by their serialized SX; the target is the
+reference stream, a run-time input), the rate and substeps, the variant
 (lanes, instruction set), CasADi's version and the compiler (its name, its
 `--version` line and the flags). None of that needs the CasADi graph, so a
 hit loads the library without building one. Beside each library lives a
@@ -37,7 +38,7 @@ COMMON_FLAGS = ["-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno
 ISA_FLAGS = {"native": ["-march=native"], "portable": []}
 # The package sources whose text shapes the loop's graph: a change to any of them is a new key.
 _CODE = ("controller/config.py", "controller/core.py", "controller/laws.py", "sim/loop/accumulator.py", "sim/loop/definition.py",
-         "sim/loop/lanes_c.py", "sensors/stage.py", "estimator/filter.py", "estimator/firmware.py", "sim/plant.py", "sim/scenario.py", "templates/loop_driver.c",
+         "sim/loop/lanes_c.py", "sensors/stage.py", "estimator/filter.py", "estimator/firmware.py", "sim/plant.py", "templates/loop_driver.c",
          "templates/sil_driver.c")
 
 
@@ -138,6 +139,14 @@ def build(inputs: dict, cc: str, source: Callable[[], tuple[str, dict]]) -> Entr
 Draws = Callable[[int, np.ndarray], None]
 
 
+def reference_buffer(ref: np.ndarray, n: int) -> np.ndarray:
+    """The reference stream as the libraries read it: (n, 4) C-contiguous doubles, one row a sample."""
+    buf = np.ascontiguousarray(ref, dtype=float)
+    if buf.shape != (n, 4):
+        raise ValueError(f"the reference stream must be (n, 4) = ({n}, 4) (got {buf.shape})")
+    return buf
+
+
 class LaneLibrary:
     """`wmr_loop_run` of a compiled loop, called through ctypes on numpy buffers (GIL released)."""
 
@@ -146,13 +155,15 @@ class LaneLibrary:
         self._lib = ctypes.CDLL(str(path))
         self._run = self._lib.wmr_loop_run
         self._run.restype = ctypes.c_int
-        self._run.argtypes = [ctypes.c_long] * 5 + [ctypes.c_void_p] * 3 + [ctypes.c_long, ctypes.c_void_p]
+        self._run.argtypes = [ctypes.c_long] * 5 + [ctypes.c_void_p] * 3 + [ctypes.c_long, ctypes.c_void_p, ctypes.c_void_p]
         self.lanes = int(self._lib.wmr_loop_lanes())
         self.n_s, self.n_theta, self.n_noise, self.n_y = n_s, n_theta, n_noise, n_y
 
-    def run(self, theta: np.ndarray, state: np.ndarray, n: int, noise: np.ndarray | Draws | None = None,
+    def run(self, theta: np.ndarray, state: np.ndarray, n: int, ref: np.ndarray, noise: np.ndarray | Draws | None = None,
             record: bool = False, threads: int = 1) -> tuple[np.ndarray, np.ndarray | None]:
         """Runs (the columns of theta and state) over n samples: final state, and y (n, n_y, R) if record.
+
+        ref: the reference stream (n, 4), one buffer that every run and thread reads.
 
         noise: (R, n, n_noise) standard normal draws, or a function draws(j, out) that
         fills run j's (called in the thread that runs it: numpy releases the GIL while it
@@ -163,6 +174,7 @@ class LaneLibrary:
         width = -(-R // self.lanes) * self.lanes
         pad = lambda a: np.ascontiguousarray(np.concatenate([a, np.repeat(a[..., -1:], width - R, axis=-1)], axis=-1) if width > R else a, dtype=float)  # noqa: E731
         th, st = pad(theta), pad(state).copy()
+        rf = reference_buffer(ref, n)
         nz = None if noise is None or callable(noise) else np.ascontiguousarray(noise[np.minimum(np.arange(width), R - 1)], dtype=float)
         y = np.empty((n, self.n_y, width)) if record else None
         blocks = width // self.lanes
@@ -172,7 +184,7 @@ class LaneLibrary:
 
         def call(span: tuple[int, int]) -> None:
             if not callable(noise):
-                status = self._run(n, 0, width, span[0], span[1], ptr(th), ptr(st), ptr(nz), 0, ptr(y))
+                status = self._run(n, 0, width, span[0], span[1], ptr(th), ptr(st), ptr(nz), 0, ptr(rf), ptr(y))
             else:
                 # One block of draws at a time in a buffer this thread reuses: no page faults
                 # on a fresh chunk-sized buffer, and memory for one block only.
@@ -181,7 +193,7 @@ class LaneLibrary:
                 for r in range(span[0], span[1], self.lanes):
                     for j in range(self.lanes):
                         noise(min(r + j, R - 1), block[j])
-                    status |= self._run(n, 0, width, r, r + self.lanes, ptr(th), ptr(st), ptr(block), r, ptr(y))
+                    status |= self._run(n, 0, width, r, r + self.lanes, ptr(th), ptr(st), ptr(block), r, ptr(rf), ptr(y))
             if status != 0:
                 raise RuntimeError(f"{self.path.name}: wmr_loop_run refused its arguments")
 

@@ -1,7 +1,7 @@
 """The SIL and PIL executor: the loop's stages compiled around a controller port.
 
-The stages ahead of the controller (sensors, reference) and behind it (clip,
-true error, plant) are those of the loop definition (`controller_port`),
+The stages ahead of the controller (sensors) and behind it (clip, true error,
+plant) are those of the loop definition (`controller_port`),
 emitted as scalar C (loop.lanes_c) into a library cached like the lane
 library. Its driver (templates/sil_driver.c) calls the controller through a
 function pointer each sample: the exported C controller's own adapter
@@ -66,11 +66,13 @@ class PortLibrary:
         self._lib = ctypes.CDLL(str(path))
         self._run = self._lib.wmr_sil_run
         self._run.restype = ctypes.c_long
-        self._run.argtypes = [ctypes.c_long, ctypes.c_double, *[ctypes.c_void_p] * 7]
+        self._run.argtypes = [ctypes.c_long, ctypes.c_double, *[ctypes.c_void_p] * 8]
 
-    def run(self, theta: np.ndarray, x0: np.ndarray, sens0: np.ndarray, n: int, dt: float, controller,
+    def run(self, theta: np.ndarray, x0: np.ndarray, sens0: np.ndarray, n: int, dt: float, controller, ref: np.ndarray,
             noise: np.ndarray | None = None, progress: Callable[[float], None] | None = None) -> np.ndarray:
         """y (n_y, n') of one run; n' < n if the state stopped being finite.
+
+        ref: the reference stream (n, 4) the controller tracks (Scenario.reference_stream).
 
         controller: an object with port() -> (function address, user pointer) (the
         C controller, cbuild.CController), or a Stepper called back from C.
@@ -80,6 +82,7 @@ class PortLibrary:
         x = np.ascontiguousarray(x0, dtype=float)
         s0 = np.ascontiguousarray(np.r_[sens0, 0.0], dtype=float)  # never empty
         nz = None if noise is None else np.ascontiguousarray(noise, dtype=float)
+        rf = library.reference_buffer(ref, n)
         y = np.empty((n, self.n_y))
         errors: list[BaseException] = []
         if hasattr(controller, "port"):
@@ -87,8 +90,8 @@ class PortLibrary:
         else:
             keep = PORT(_callback(controller, self.n_mem, self.n_in, n, progress, errors))
             fn, user = ctypes.cast(keep, ctypes.c_void_p), None
-        got = self._run(n, dt, th.ctypes.data, x.ctypes.data, s0.ctypes.data, None if nz is None else nz.ctypes.data, fn, user,
-                        y.ctypes.data)
+        got = self._run(n, dt, th.ctypes.data, x.ctypes.data, s0.ctypes.data, None if nz is None else nz.ctypes.data,
+                        rf.ctypes.data, fn, user, y.ctypes.data)
         if errors:
             raise errors[0]
         if got < 0:
