@@ -72,7 +72,8 @@ def speed_bound(unmodeled: Mapping[str, float] | None, v_max: float) -> float:
 
 
 def _signals(sc: Scenario, t: np.ndarray, order: int) -> np.ndarray:
-    return np.array([np.asarray(s.value(t, order), dtype=float).ravel() * np.ones_like(t) for s in sc.target])
+    """The target's velocity (order 1) or acceleration (2), (2, n): a harmonic form's or a path's."""
+    return sc.target_values(t, order)
 
 
 def wheel_demand(sc: Scenario, params: Mapping[str, float], slip_scale: np.ndarray, theta0: np.ndarray,
