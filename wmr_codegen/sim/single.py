@@ -64,7 +64,7 @@ def run_single(
     from wmr_codegen.controller.core import N_DIAG, build_controller
     from wmr_codegen.model import Model
     from wmr_codegen.sensors.suite import load_suite
-    from wmr_codegen.sim.scenario import check_reachable, load_scenario
+    from wmr_codegen.sim.scenario import check_reachable, load_scenario, time_scenario
 
     sc = load_scenario(scenario)
     own_duration = sc.duration
@@ -91,6 +91,7 @@ def run_single(
         raise InputError(str(params or m.source), next(iter(robot)), "unmodeled dynamics need --mode sampled with "
                          "--controller-impl casadi (the parametric loop's unmodeled variant)")
     cfg = robot_config(cfg, robot)  # v_max from the robot's motor_top_speed, when it has one
+    sc = time_scenario(sc, m, cfg)  # a path timed for this robot, its duration and tau_max
     check_reachable(sc, m.params, cfg, rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT)
     controller = build_controller(m, cfg)
     # The C runs keep a CasADi run beside the C one, to compare them; the sampled
