@@ -62,7 +62,11 @@ def run(args: argparse.Namespace) -> int:
     if args.duration:
         scenario = scenario.replace(duration=args.duration, steady_state_from=min(scenario.steady_state_from, args.duration / 2))
     model = Model.load()
-    controller = build_controller(model, load_config(args.config))
+    config = load_config(args.config)
+    from wmr_codegen.sim.scenario import time_scenario
+
+    scenario = time_scenario(scenario, model, config)  # a path, timed for the robot
+    controller = build_controller(model, config)
     try:
         s = run_pil(model, controller, scenario, args.out, progress=lambda msg: print(f"pil: {msg} ...", file=sys.stderr),
                     opt=f"-{args.opt}", sensors=suite, seed=args.seed)

@@ -19,7 +19,8 @@ from wmr_codegen.sim.scenario import Scenario
 def perfect_velocity_tracking(model: Model, cfg: ControllerConfig, scenario: Scenario, rate: float = 1000.0) -> dict:
     """Integrate pose and Gamma_hat with v = v_d (RK4, 1/rate); return e over time."""
     kin = desired_velocity_function(model, cfg)
-    z, t = ca.SX.sym("z", 4), ca.SX.sym("t")  # [x_M, y_M, theta, Gamma_hat]
+    sym = ca.MX.sym if scenario.symbolic == "MX" else ca.SX.sym  # a path's bspline takes MX
+    z, t = sym("z", 4), sym("t")  # [x_M, y_M, theta, Gamma_hat]
     dt = 1.0 / rate
 
     def f(zz, tt):

@@ -83,7 +83,7 @@ def timeseries_csv(res: SimResult, every: int = 1) -> str:
 
 
 def target_path(scenario: Scenario, t: np.ndarray) -> np.ndarray:
-    return np.array([[float(s.value(tt)) for tt in t] for s in scenario.target])
+    return scenario.target_values(np.asarray(t, dtype=float), 0)
 
 
 def plot_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str) -> list[str]:

@@ -114,7 +114,10 @@ def check_spec(spec, duration_given: bool, param_keys: tuple[str, ...] | None) -
         if spec.duration is not None:
             sc = sc.replace(duration=spec.duration, steady_state_from=min(sc.steady_state_from, spec.duration / 2))
         for cfg in configs:
-            check_reachable(sc, model.params, robot_config(cfg, robot), spec.rate)
+            from wmr_codegen.sim.sweep.run import timed_for_spec
+
+            rc = robot_config(cfg, robot)
+            check_reachable(timed_for_spec(spec.to_json(), sc, model, rc), model.params, rc, spec.rate)
 
 
 def check_factor_box(spec, model) -> None:
