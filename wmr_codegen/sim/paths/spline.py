@@ -60,7 +60,8 @@ class TimedPath:
     def expr(self, t: ca.MX, order: int = 0) -> ca.MX:
         """[x, y] or its order-th derivative as a CasADi expression of t (MX)."""
         s = self._splines[order]
-        return ca.vertcat(*(ca.bspline(t, ca.DM(s.c[:, j]).T, [list(s.t)], [s.k], 1, {}) for j in range(2)))
+        n = len(s.t) - s.k - 1  # scipy pads a derivative's coefficients; CasADi takes exactly these
+        return ca.vertcat(*(ca.bspline(t, ca.DM(s.c[:n, j]).T, [list(s.t)], [s.k], 1, {}) for j in range(2)))
 
     def ref(self, t) -> ca.MX:
         return ca.vertcat(self.expr(t, 0), self.expr(t, 1))
