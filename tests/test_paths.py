@@ -262,3 +262,20 @@ def test_a_waypoint_path_without_a_torque_limit_is_refused(tmp_path):
     code, _, err = cli("simulate", "--scenario", str(f), "--out", str(tmp_path / "out"))
     line = one_error_line(err)
     assert code == 2 and "key 'plant.tau_max'" in line and "--tau-max" in line, line
+
+
+def test_the_continuous_mode_follows_a_path_through_casadis_bspline():
+    """ref(t) and ref_acc(t) as MX expressions (casadi.bspline) equal the numpy spline the loop's stream
+    comes from, and cvodes integrates the closed loop on them."""
+    from wmr_codegen.controller.core import build_controller
+    from wmr_codegen.sim.runner import simulate_continuous
+
+    sc, model = _timed("rounded_square", duration=1.0)
+    t = ca.MX.sym("t")
+    f = ca.Function("f", [t], [sc.ref(t), sc.ref_acc(t)])
+    ts = np.linspace(0.0, 1.0, 201)
+    ref, acc = (np.array(v) for v in f.map(ts.size)(ca.DM(ts).T))
+    assert np.abs(ref - sc.reference_stream(200.0, 201).T).max() < 1e-12
+    assert np.abs(acc - sc.target.values(ts, 2)).max() < 1e-12
+    res = simulate_continuous(model, build_controller(model, load_config()), sc)
+    assert res.status == "ok" and res.t[-1] == pytest.approx(1.0) and np.abs(res.diag[:2]).max() < 0.05
