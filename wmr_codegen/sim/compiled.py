@@ -35,7 +35,7 @@ from wmr_codegen.sim.loop import accumulator, executors
 from wmr_codegen.sim.loop.definition import IDEAL, NOISE_ROWS, LoopDefinition, initial_state
 from wmr_codegen.sensors import stage as sensor_stage
 from wmr_codegen.sensors.suite import SensorSuite
-from wmr_codegen.sim.loop.library import LaneLibrary, cache_dir  # noqa: F401 (cache_dir is part of this API)
+from wmr_codegen.sim.loop.library import LaneLibrary, cache_dir, default_vmath, native_lanes  # noqa: F401 (part of this API)
 from wmr_codegen.errors import InputError
 from wmr_codegen.model import Model
 from wmr_codegen.cbuild import find_compiler
@@ -44,23 +44,6 @@ from wmr_codegen.sim.scenario import Scenario
 
 BACKENDS = ("auto", "compiled", "sx")
 VMATHS = ("libmvec", "libm")
-
-
-@functools.lru_cache(maxsize=1)
-def native_lanes() -> int:
-    """8 doubles per vector with AVX-512, 4 with AVX2, else 2 (SSE2 and the like)."""
-    try:
-        flags = next((ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("flags")), "")
-    except OSError:
-        flags = ""
-    return 8 if " avx512f" in flags else 4 if " avx2" in flags else 2
-
-
-def default_vmath() -> str:
-    """glibc's vector sin/cos/exp/pow on x86-64 Linux, else the exact lane loops over libm."""
-    import platform
-
-    return "libmvec" if sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64") else "libm"
 
 
 @dataclass(frozen=True)
@@ -114,7 +97,6 @@ class ClosedLoop:
         self.library: Path | None = None
         self.backend = "sx"
         self._definition: LoopDefinition | None = None
-        self._reference: np.ndarray | None = None
         self._executors: dict[int, object] = {}
         self._cc = None
         if backend != "sx":
@@ -138,12 +120,10 @@ class ClosedLoop:
                                               self.firmware, self.unmodeled)
         return self._definition
 
-    @property
+    @functools.cached_property
     def reference(self) -> np.ndarray:
         """The scenario's reference at the loop's samples, (n, 4): one buffer for every run."""
-        if self._reference is None:
-            self._reference = self.scenario.reference_stream(self.rate, self.n)
-        return self._reference
+        return self.scenario.reference_stream(self.rate, self.n)
 
     def _executor(self, lanes: int) -> LaneLibrary:
         if lanes not in self._executors:

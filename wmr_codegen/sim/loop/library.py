@@ -42,6 +42,23 @@ _CODE = ("controller/config.py", "controller/core.py", "controller/laws.py", "si
          "templates/sil_driver.c")
 
 
+@functools.lru_cache(maxsize=1)
+def native_lanes() -> int:
+    """8 doubles per vector with AVX-512, 4 with AVX2, else 2 (SSE2 and the like)."""
+    try:
+        flags = next((ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("flags")), "")
+    except OSError:
+        flags = ""
+    return 8 if " avx512f" in flags else 4 if " avx2" in flags else 2
+
+
+def default_vmath() -> str:
+    """glibc's vector sin/cos/exp/pow on x86-64 Linux, else the exact lane loops over libm."""
+    import platform
+
+    return "libmvec" if sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64") else "libm"
+
+
 def cache_dir() -> Path:
     """Where compiled closed loops live: $WMR_CODEGEN_CACHE, else the user's cache directory."""
     env = os.environ.get("WMR_CODEGEN_CACHE")
