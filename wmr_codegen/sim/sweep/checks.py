@@ -75,7 +75,8 @@ def check_spec(spec, duration_given: bool, param_keys: tuple[str, ...] | None) -
     factor box and the target's speed. spec: a sweep.spec.Spec."""
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import N_DIAG, memory_size
-    from wmr_codegen.sim.scenario import check_reachable, load_scenario
+    from wmr_codegen.sim.scenario import check_reachable, load_scenario, time_scenario
+    from wmr_codegen.sim.sweep.spec import timing_tau_max
 
     f = spec.source
     scenario = load_scenario(spec.scenario)
@@ -113,11 +114,10 @@ def check_spec(spec, duration_given: bool, param_keys: tuple[str, ...] | None) -
         sc = scenario if name == spec.scenario else load_scenario(name)
         if spec.duration is not None:
             sc = sc.replace(duration=spec.duration, steady_state_from=min(sc.steady_state_from, spec.duration / 2))
+        sc = sc.replace(tau_max=timing_tau_max(spec.to_json(), sc.tau_max))
         for cfg in configs:
-            from wmr_codegen.sim.sweep.run import timed_for_spec
-
             rc = robot_config(cfg, robot)
-            check_reachable(timed_for_spec(spec.to_json(), sc, model, rc), model.params, rc, spec.rate)
+            check_reachable(time_scenario(sc, model, rc), model.params, rc, spec.rate)
 
 
 def check_factor_box(spec, model) -> None:

@@ -26,7 +26,7 @@ from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
 from wmr_codegen.sim.sweep.checks import check_saved_chunks
 from wmr_codegen.sim.sweep.judge import feasibility_columns, resolve_spec, success  # noqa: F401 (this module's API)
-from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, row_sensors
+from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, row_sensors, timing_tau_max
 
 CHUNKS = "chunks"
 RESULTS = "results.parquet"
@@ -102,24 +102,12 @@ def _setup(spec: dict, controller: int, scenario: int = 0):
         from wmr_codegen.sensors.suite import load_suite
 
         suite = load_suite(spec.get("sensors"))
-        sc = timed_for_spec(spec, sc, model, cfg)
+        from wmr_codegen.sim.scenario import time_scenario
+
+        sc = time_scenario(sc.replace(tau_max=timing_tau_max(spec, sc.tau_max)), model, cfg)
         _SETUP[key] = (model, ctl, sc, closed_loop(model, ctl, sc, rate=spec["rate"], sensors=suite,
                                                    unmodeled=bool(swept or model.unmodeled)))
     return _SETUP[key]
-
-
-def timed_for_spec(spec: dict, scenario, model, cfg):
-    """The scenario with its path timed (sim.scenario.time_scenario) for the spec's runs: against the lowest
-    actuator limit the spec gives a run (vary.tau_max), so that every run's limit allows the path's
-    accelerations; the one reference is then shared by every run of the spec."""
-    from wmr_codegen.sim.scenario import time_scenario
-
-    given = spec.get("factors", {}).get("tau_max")
-    if given is not None:
-        limits = [float(v) for v in (given if isinstance(given, list) else [given])]
-        positive = [v for v in limits if v > 0]
-        scenario = scenario.replace(tau_max=min(positive) if positive else 0.0)
-    return time_scenario(scenario, model, cfg)
 
 
 def run_inputs(model, scenario, row: dict, suite=None):

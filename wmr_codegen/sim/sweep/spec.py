@@ -169,6 +169,17 @@ def _dist(value: Any, file: str, key: str, *, nonnegative: bool = False, positiv
     return Dist("fixed", number(value, file, key, nonnegative=nonnegative, positive=positive, bound=MAX_MAGNITUDE))
 
 
+def timing_tau_max(spec: dict, scenario_tau_max: float) -> float:
+    """The actuator limit a spec's path is timed against (sim.scenario.time_scenario): the lowest a run gets
+    (vary.tau_max; 0, no limit, only if every run has none), so that every run's limit allows the path's
+    accelerations, and the one reference is shared by every run; without vary.tau_max, the scenario's."""
+    given = spec.get("factors", {}).get("tau_max")
+    if given is None:
+        return scenario_tau_max
+    positive = [float(v) for v in (given if isinstance(given, list) else [given]) if float(v) > 0]
+    return min(positive) if positive else 0.0
+
+
 def _resolve(text: str, base: Path, packaged_dir: str, names: tuple[str, ...] | None, file: str, key: str) -> str:
     """A packaged name (kept as is for scenarios, made a path otherwise) or a path relative to the spec."""
     if names is not None and text in names:
