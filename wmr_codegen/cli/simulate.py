@@ -38,7 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--scenario", default="example1", metavar="NAME|FILE", help="example1, example2 or a scenario TOML (default: example1)")
+    p.add_argument("--scenario", default="example1", metavar="NAME|FILE", help="example1, example2, a packaged path (figure_eight, rounded_square, aisle_uturn) or a scenario TOML (default: example1)")
     p.add_argument("--controller", choices=("proposed", "linear", "world"), help="control law (default: the config's, proposed)")
     p.add_argument("--config", metavar="FILE", type=Path, help="controller TOML (default: packaged controller_smooth.toml, chatter-free under a limit; the paper's values are controller_paper.toml)")
     p.add_argument("--mode", choices=("sampled", "continuous"), default="sampled")
