@@ -24,7 +24,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                 "  wmr-codegen pil --model build/my_robot --sensors lab --duration 2 --out runs/pil-mine"),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--scenario", default="example1", type=name_arg, metavar="NAME|FILE", help="example1, example2 or a scenario TOML (default: example1)")
+    p.add_argument("--scenario", default="example1", type=name_arg, metavar="NAME|FILE", help="example1, example2, a packaged path (figure_eight, rounded_square, aisle_uturn) or a scenario TOML (default: example1)")
     p.add_argument("--config", metavar="FILE", type=path_arg, help="controller TOML (default: packaged)")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
     p.add_argument("--opt", choices=("O2", "Os"), default="O2",
@@ -71,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
         scenario = scenario.replace(duration=args.duration, steady_state_from=min(scenario.steady_state_from, args.duration / 2))
     from wmr_codegen.controller.robot import for_robot
     from wmr_codegen.sim import limits
+    from wmr_codegen.sim.scenario import time_scenario
 
     tau_max = limits.finite_option(args.tau_max, "--tau-max", nonnegative=True)
     slip_scale = limits.finite_option(args.slip_scale, "--slip-scale", nonnegative=True)
@@ -79,7 +80,9 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(str(model.source), next(iter(model.unmodeled)), "unmodeled dynamics need 'simulate' with "
                          "--controller-impl casadi (the parametric loop's unmodeled variant)")
     scenario = scenario.replace(tau_max=tau_max if tau_max is not None else scenario.tau_max or model.ratings.plant_torque_limit)
-    controller = build_controller(model, for_robot(load_config(args.config), model))
+    config = for_robot(load_config(args.config), model)
+    scenario = time_scenario(scenario, model, config)  # a path, timed for the robot
+    controller = build_controller(model, config)
     try:
         s = run_pil(model, controller, scenario, args.out, progress=lambda msg: print(f"pil: {msg} ...", file=sys.stderr),
                     opt=f"-{args.opt}", sensors=suite, seed=args.seed,

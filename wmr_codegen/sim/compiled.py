@@ -11,8 +11,10 @@ in wmr_codegen.sim.loop.definition; this module runs it on one of its executors 
 
 theta = [plant parameters (Table 1 keys), slip scale, tau_dist (2), tau_max, steady_state_from,
 the sensors' and the estimator's numbers] is a run-time input, so a sweep over masses, slips,
-disturbances, noise or actuator limits needs no regeneration nor recompilation. The plant takes
-theta; the controller keeps the nominal model it was built on (the mismatch a real robot has).
+disturbances, noise or actuator limits needs no regeneration nor recompilation. The target is
+one too: the reference stream (Scenario.reference_stream), computed once per loop and read by
+every run, so a new path needs no recompilation either. The plant takes theta; the controller
+keeps the nominal model it was built on (the mismatch a real robot has).
 """
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ from wmr_codegen.sim.loop import accumulator, executors
 from wmr_codegen.sim.loop.definition import IDEAL, NOISE_ROWS, LoopDefinition, initial_state
 from wmr_codegen.sensors import stage as sensor_stage
 from wmr_codegen.sensors.suite import SensorSuite
-from wmr_codegen.sim.loop.library import LaneLibrary, cache_dir  # noqa: F401 (cache_dir is part of this API)
+from wmr_codegen.sim.loop.library import LaneLibrary, cache_dir, default_vmath, native_lanes  # noqa: F401 (part of this API)
 from wmr_codegen.errors import InputError
 from wmr_codegen.model import Model
 from wmr_codegen.cbuild import find_compiler
@@ -40,23 +42,6 @@ from wmr_codegen.sim.scenario import Scenario
 
 BACKENDS = ("auto", "compiled", "sx")
 VMATHS = ("libmvec", "libm")
-
-
-@functools.lru_cache(maxsize=1)
-def native_lanes() -> int:
-    """8 doubles per vector with AVX-512, 4 with AVX2, else 2 (SSE2 and the like)."""
-    try:
-        flags = next((ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("flags")), "")
-    except OSError:
-        flags = ""
-    return 8 if " avx512f" in flags else 4 if " avx2" in flags else 2
-
-
-def default_vmath() -> str:
-    """glibc's vector sin/cos/exp/pow on x86-64 Linux, else the exact lane loops over libm."""
-    import platform
-
-    return "libmvec" if sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64") else "libm"
 
 
 @dataclass(frozen=True)
@@ -132,6 +117,11 @@ class ClosedLoop:
             self._definition = LoopDefinition(self.model, self.controller, self.scenario, self.rate, self.substeps, self.sensors,
                                               self.firmware, self.unmodeled)
         return self._definition
+
+    @functools.cached_property
+    def reference(self) -> np.ndarray:
+        """The scenario's reference at the loop's samples, (n, 4): one buffer for every run."""
+        return self.scenario.reference_stream(self.rate, self.n)
 
     def _executor(self, lanes: int) -> LaneLibrary:
         if lanes not in self._executors:
@@ -215,7 +205,7 @@ class ClosedLoop:
             def draws(j: int, out: np.ndarray) -> None:
                 """Run j's standard normal draws, (n, rows) in row order; theta scales them."""
                 np.random.default_rng(runs[j].seed).standard_normal((self.n, rows), out=out)
-        return TH, ex.run(TH, S, self.n, draws, record=record, threads=threads)
+        return TH, ex.run(TH, S, self.n, self.reference, draws, record=record, threads=threads)
 
     def run_full(self, run: RunInputs = RunInputs()) -> SimResult:
         """Every sample of one run, as runner.simulate_sampled returns it (the scalar build)."""
@@ -355,7 +345,7 @@ def simulate(
     from wmr_codegen.controller.core import build_controller
     from wmr_codegen.sim import limits
     from wmr_codegen.sim.plant import plant_params
-    from wmr_codegen.sim.scenario import check_reachable, load_scenario
+    from wmr_codegen.sim.scenario import check_reachable, load_scenario, time_scenario
 
     # The same checks as the command line, naming the keyword.
     _api_number(slip_scale, "slip_scale", nonnegative=True)
@@ -385,6 +375,7 @@ def simulate(
     cfg = for_robot(cfg, m, unmodeled=unmodeled)  # normalized keys in the robot's units (its ratings, its M)
     if tau_max is None and not sc.tau_max:  # the robot's rated torque limit, when the scenario sets none
         sc = sc.replace(tau_max=m.ratings.plant_torque_limit)
+    sc = time_scenario(sc if tau_max is None else sc.replace(tau_max=float(tau_max)), m, cfg)  # a path, timed for this robot
     check_reachable(sc, m.params, cfg, rate, run_top_speed_source(
         unmodeled, "wmr_codegen.simulate(params=...)" if isinstance(params, dict) else str(params), m))
     run = RunInputs(params=dict(plant) if plant else None, unmodeled=unmodeled, slip_scale=float(slip_scale),

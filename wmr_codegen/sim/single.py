@@ -66,7 +66,7 @@ def run_single(
     from wmr_codegen.controller.core import N_DIAG, build_controller
     from wmr_codegen.model import Model
     from wmr_codegen.sensors.suite import estimator_for, load_suite
-    from wmr_codegen.sim.scenario import check_reachable, load_scenario
+    from wmr_codegen.sim.scenario import check_reachable, load_scenario, time_scenario
 
     sc = load_scenario(scenario)
     own_duration = sc.duration
@@ -97,6 +97,7 @@ def run_single(
         raise InputError(str(params or m.source), next(iter(robot)), "unmodeled dynamics need --mode sampled with "
                          "--controller-impl casadi (the parametric loop's unmodeled variant)" + hint)
     cfg = for_robot(cfg, m, unmodeled=unmodeled)  # normalized keys in the robot's units (its ratings, its M)
+    sc = time_scenario(sc, m, cfg)  # a path timed for this robot, its duration and tau_max
     check_reachable(sc, m.params, cfg, rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT,
                     run_top_speed_source(unmodeled, str(params), m))
     controller = build_controller(m, cfg)

@@ -26,7 +26,7 @@ from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
 from wmr_codegen.sim.sweep.checks import check_design_rows, check_saved_chunks
 from wmr_codegen.sim.sweep.judge import feasibility_columns, resolve_spec, success  # noqa: F401 (this module's API)
-from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, row_sensors
+from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, row_sensors, timing_tau_max
 
 CHUNKS = "chunks"
 RESULTS = "results.parquet"
@@ -105,6 +105,9 @@ def _setup(spec: dict, controller: int, scenario: int = 0):
         from wmr_codegen.sensors.suite import load_suite
 
         suite = load_suite(spec.get("sensors"))
+        from wmr_codegen.sim.scenario import time_scenario
+
+        sc = time_scenario(sc.replace(tau_max=timing_tau_max(spec, sc.tau_max)), model, cfg)
         _SETUP[key] = (model, ctl, sc, closed_loop(model, ctl, sc, rate=spec["rate"], sensors=suite,
                                                    unmodeled=bool(swept or model.unmodeled)))
     return _SETUP[key]

@@ -169,6 +169,17 @@ def _dist(value: Any, file: str, key: str, *, nonnegative: bool = False, positiv
     return Dist("fixed", number(value, file, key, nonnegative=nonnegative, positive=positive, bound=MAX_MAGNITUDE))
 
 
+def timing_tau_max(spec: dict, scenario_tau_max: float) -> float:
+    """The actuator limit a spec's path is timed against (sim.scenario.time_scenario): the lowest a run gets
+    (vary.tau_max; 0, no limit, only if every run has none), so that every run's limit allows the path's
+    accelerations, and the one reference is shared by every run; without vary.tau_max, the scenario's."""
+    given = spec.get("factors", {}).get("tau_max")
+    if given is None:
+        return scenario_tau_max
+    positive = [float(v) for v in (given if isinstance(given, list) else [given]) if float(v) > 0]
+    return min(positive) if positive else 0.0
+
+
 def _resolve(text: str, base: Path, packaged_dir: str, names: tuple[str, ...] | None, file: str, key: str) -> str:
     """A packaged name (kept as is for scenarios, made a path otherwise) or a path relative to the spec, of a
     regular file: "", a directory or a device (or a link to one) is refused naming the spec and the key."""
@@ -284,7 +295,7 @@ def spec_path(name_or_path: str | Path) -> Path:
 
 def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = None) -> Spec:
     """A packaged spec by name (robustness, postures) or a SPEC.toml; every error names file and key."""
-    from wmr_codegen.sim.scenario import BUILTIN
+    from wmr_codegen.sim.scenario import packaged
 
     path = spec_path(name_or_path)
     f = str(path)
@@ -300,7 +311,7 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     names = t["scenario"] if isinstance(t["scenario"], list) else [t["scenario"]]
     if not names or len(names) > 16 or len(set(map(str, names))) != len(names):
         raise InputError(f, "scenario", f"a scenario or a list of 1 to 16 different ones (got {t['scenario']!r})"[:200])
-    scenarios = tuple(_resolve(str(n), base, "scenarios/", BUILTIN, f, "scenario") for n in names)
+    scenarios = tuple(_resolve(str(n), base, "scenarios/", packaged(), f, "scenario") for n in names)
     scenario = scenarios[0]
     model = None
     if "model" in t:
