@@ -121,13 +121,13 @@ def test_compiled_and_sx_paths_give_the_same_trajectory(model, tuned, short, loo
 def test_in_loop_metrics_equal_summarize_of_the_full_series(model, tuned, short, loop, run):
     full = run_one(model, tuned, short, run)
     figures = loop.run_metrics([full.inputs])[0]
-    expected = summarize(full.result, full.scenario)
+    expected = summarize(full.result, full.scenario, loop.criteria(full.inputs))
     assert set(figures) <= set(expected)
     for key, value in figures.items():
         assert _same(value, expected[key]), (key, value, expected[key])
     if run.params == {"b": 1e-4}:
         assert figures["status"] == "stopped" and 0 < figures["t_reached"] < short.duration
-        assert "non-finite" in figures["message"]
+        assert "non-finite state" in figures["message"] and not figures["finished"]
 
 
 def test_a_batch_with_threads_equals_runs_one_by_one(loop):

@@ -124,7 +124,7 @@ def test_weight_law_sign_from_the_proof_keeps_weights_bounded_and_the_printed_si
         runs[sign] = simulate_sampled(model, ctl, sc)
     good, bad = runs[1], runs[-1]
     late = good.t >= 5.0
-    assert good.status == "ok" and np.all(np.isfinite(good.gains))
+    assert good.status == "finished" and np.all(np.isfinite(good.gains))
     assert good.gains[2].max() < 50.0  # |W_hat|_F stays bounded
     assert np.abs(good.diag[0:2, late]).max() < 0.1  # and the tracking converges
     assert bad.gains[2, -1] > 10 * good.gains[2, -1]  # the printed sign lets W_hat run away

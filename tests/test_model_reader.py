@@ -275,4 +275,4 @@ def test_generate_with_a_negative_a_writes_a_model_that_loads_and_runs(tmp_path)
     model = Model.load(tmp_path / "gen")
     assert model.params["a"] == -0.2
     run = wmr_codegen.simulate("example1", model=tmp_path / "gen", duration=0.2)
-    assert run.summary["status"] == "ok"
+    assert run.summary["finished"]  # 0.2 s of transient: it runs, it does not track yet

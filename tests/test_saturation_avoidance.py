@@ -21,6 +21,7 @@ from wmr_codegen.errors import InputError
 from wmr_codegen.sim.results import summarize
 from wmr_codegen.sim.runner import simulate_sampled, simulate_sil
 from wmr_codegen.sim.scenario import load_scenario
+from wmr_codegen.sim.verdict import criteria_for
 
 TAU_MAX = 30.0
 PAPER_E = {"example1": [0.025, 0.013], "example2": [0.025, 0.013]}
@@ -53,7 +54,7 @@ def assert_motor_friendly(s: dict, example: str, stretch: bool = True) -> None:
 def _run(model, cfg, example: str):
     sc = load_scenario(example).replace(tau_max=TAU_MAX)
     res = simulate_sampled(model, build_controller(model, cfg), sc)
-    return res, summarize(res, sc)
+    return res, summarize(res, sc, criteria_for(sc, cfg))
 
 
 def test_the_smooth_configuration_is_the_default():
@@ -86,7 +87,7 @@ def test_without_slip_the_smooth_configuration_settles_instead_of_cycling(model,
     ended in a 1 Hz limit cycle at the torque authority (DECISIONS.md, S5)."""
     sc = _scaled_slip(load_scenario("example1").replace(tau_max=TAU_MAX), 0.0)
     res = simulate_sampled(model, build_controller(model, smooth), sc)
-    assert_motor_friendly(summarize(res, sc), "example1")
+    assert_motor_friendly(summarize(res, sc, criteria_for(sc, smooth)), "example1")
 
 
 @pytest.mark.slow
@@ -94,7 +95,7 @@ def test_without_slip_the_smooth_configuration_settles_instead_of_cycling(model,
 def test_the_smooth_configuration_meets_every_bound_under_weaker_slip(model, smooth, example, k):
     sc = _scaled_slip(load_scenario(example).replace(tau_max=TAU_MAX), k)
     res = simulate_sampled(model, build_controller(model, smooth), sc)
-    assert_motor_friendly(summarize(res, sc), example)
+    assert_motor_friendly(summarize(res, sc, criteria_for(sc, smooth)), example)
 
 
 def test_todays_tuned_configuration_is_caught_chattering(model):
@@ -120,7 +121,7 @@ def test_float32_c_in_the_loop_meets_every_bound_within_1_mm_of_double(model, sm
     sc = load_scenario(example).replace(tau_max=TAU_MAX)
     res = simulate_sil(model, ctl, sc, tmp_path / "c", "float")
     ref = simulate_sampled(model, ctl, sc)
-    s = summarize(res, sc)
+    s = summarize(res, sc, criteria_for(sc, smooth))
     assert s["controller_impl"] == "c-float"
     assert_motor_friendly(s, example)
     assert np.abs(res.x[:2] - ref.x[:2]).max() <= 1e-3

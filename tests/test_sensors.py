@@ -156,4 +156,5 @@ def test_the_ekf_firmware_does_not_diverge_when_the_fixes_get_better():
 
     suite = dataclasses.replace(load_suite("lab"), fix_position_sigma=1e-6)
     s = wmr_codegen.simulate("example1", sensors=suite, tau_max=30.0, seed=1, duration=6.0).summary
-    assert s["status"] == "ok" and s["estimator_rms_position_error"] < 5e-4
+    # 6 s is the transient (status wheel_speed_bound): what matters is that the estimate held
+    assert s["finished"] and s["status"] != "estimator_diverged" and s["estimator_rms_position_error"] < 5e-4

@@ -155,6 +155,6 @@ def test_a_loaded_robot_with_friction_and_a_slow_motor_still_runs_and_differs():
     m, ctl, sc, _ = _setup()
     heavy = run_one(m, ctl, sc, RunInputs(unmodeled={**CASES["all of them"], "motor_top_speed": 20.0}))
     plain = run_one(m, ctl, sc, RunInputs())
-    assert heavy.result.status == "ok"
+    assert heavy.result.status == "finished"
     assert not np.array_equal(heavy.result.x, plain.result.x)
     assert max(heavy.summary["steady_state_max_abs_e"]) < 0.05  # the smooth default copes with this one

@@ -60,7 +60,7 @@ def test_simulate_with_a_motor_in_the_plant_table_derives_v_max_and_runs_the_var
     f = _table(tmp_path, "motor_top_speed = 20.0\nmotor_lag = 0.004\n")
     one = run_single("example1", params=f, duration=0.5, tau_max=30.0)
     assert one.config.v_max == pytest.approx(18.0)
-    assert one.result.status == "ok"
+    assert one.result.status == "finished"
 
 
 def test_generate_records_the_optional_keys_and_a_model_directory_brings_them_back(tmp_path):

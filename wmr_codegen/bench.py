@@ -169,11 +169,12 @@ def saturation_figures(model) -> dict:
     from wmr_codegen.sim.results import summarize
     from wmr_codegen.sim.runner import simulate_sampled
     from wmr_codegen.sim.scenario import load_scenario
+    from wmr_codegen.sim.verdict import criteria_for
 
     sc = load_scenario("example1").replace(tau_max=30.0)
     out = {}
     for name, cfg in (("smooth", load_config()), ("tuned", load_config(data_path("controller_tuned.toml")))):
-        s = summarize(simulate_sampled(model, build_controller(model, cfg), sc), sc)
+        s = summarize(simulate_sampled(model, build_controller(model, cfg), sc), sc, criteria_for(sc, cfg))
         out[name] = {k: s[k] for k in SATURATION_KEYS}
     return out
 
@@ -337,7 +338,7 @@ def format_table(b: dict) -> str:
     ]
     rows.extend(compiled_rows(b))
     for name, r in b["continuous"].items():
-        state = "" if r["status"] == "ok" else f"  stopped at t = {r['t_reached']:.2f} s: {r['message']}"
+        state = "" if r["status"] == "finished" else f"  stopped at t = {r['t_reached']:.2f} s: {r['message']}"
         rows.append((f"continuous, {name}", f"{r['wall_s']:.2f} s{state}"))
     for name, m in b.get("saturation", {}).items():
         rows.append((f"{name}, 30 N m: tau variation", f"{max(m['tau_variation']):.3g} N m/sample, clipped {100 * m['clipped_fraction']:.1f} %, "

@@ -112,8 +112,10 @@ class PilTarget:
         os.write(self._to, self._request.pack(STEP, *map(float, meas), *map(float, ref), float(dt)))
         fields = self._reply.unpack(self._read(self._reply.size))
         status, ticks, stack = fields[:3]
-        if status != 0:
-            raise RuntimeError(f"wmr_{'estimator' if self.raw else 'controller'}_step returned {status} on the target")
+        if status != 0:  # the loop stops there (sim.loop.port), and its verdict says so
+            from wmr_codegen.sim.loop.port import StepRefused
+
+            raise StepRefused(status, f"the target's {'estimator or controller' if self.raw else 'controller'}")
         head = 4 if self.raw else 3
         vals = np.array(fields[head:], dtype=float)
         self.mem_before.append(self._mem)

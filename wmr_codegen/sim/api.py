@@ -1,6 +1,7 @@
 """`wmr_codegen.simulate`: the Python twin of `wmr-codegen simulate` (sampled mode) on the compiled loop.
 
-The same checks as the command line, each naming the keyword.
+The same checks as the command line, each naming the keyword; the feasibility of the run before
+it runs (sim.feasibility), and its verdict against the tracking bound (sim.verdict).
 """
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from wmr_codegen.controller.config import ControllerConfig
 from wmr_codegen.errors import InputError
 from wmr_codegen.model import Model
 from wmr_codegen.sensors.suite import SensorSuite
-from wmr_codegen.sim.compiled import Run, RunInputs, run_one
+from wmr_codegen.sim.compiled import Run, RunInputs, effective_scenario, resolved_inputs, run_one
 from wmr_codegen.sim.scenario import Scenario
 
 
@@ -43,6 +44,8 @@ def simulate(
     backend: str = "auto",
     sensors: str | Path | SensorSuite | None = None,
     estimator: str = "ekf",
+    tracking_bound: float | tuple[float, float] | None = None,
+    allow_infeasible: bool = False,
 ) -> Run:
     """The Python twin of `wmr-codegen simulate` (sampled mode): one closed loop, every sample.
 
@@ -56,6 +59,10 @@ def simulate(
     or a sensors TOML (their draws come from `seed` too); estimator: what the firmware makes
     of raw sensors, "ekf" (the derived EKF and a wheel-speed observer), "cv" (the generic
     constant-velocity EKF instead) or "hold" (the last fix and differenced encoders).
+    tracking_bound: m, one number or [e_1, e_2] (default: the scenario's); the summary's status
+    is "ok" only within it (sim.verdict). A run that no controller within the robot's limits can
+    track (sim.feasibility) is refused with an InputError, unless allow_infeasible: it then runs
+    and its status says "infeasible".
     Returns a Run: `.result` (every sample) and `.summary` (the figures of summary.json).
     """
     from wmr_codegen.controller.config import load_config
@@ -89,11 +96,26 @@ def simulate(
     from wmr_codegen.unmodeled import robot_config
 
     unmodeled = None if params is None else plant_unmodeled(params, "wmr_codegen.simulate(params=...)")
-    cfg = robot_config(cfg, m.unmodeled if unmodeled is None else unmodeled)  # v_max from motor_top_speed
+    robot = m.unmodeled if unmodeled is None else unmodeled
+    cfg = robot_config(cfg, robot)  # v_max from motor_top_speed
+    if tracking_bound is not None:
+        from wmr_codegen.sim.scenario import tracking_bound as bound_of
+
+        sc = sc.replace(tracking_bound=bound_of(list(tracking_bound) if isinstance(tracking_bound, (tuple, list)) else tracking_bound,
+                                                "wmr_codegen.simulate", "tracking_bound"))
     check_reachable(sc, m.params, cfg, rate)
     run = RunInputs(params=dict(plant) if plant else None, unmodeled=unmodeled, slip_scale=float(slip_scale), noise=tuple(float(v) for v in noise),
                     seed=int(seed), tau_max=tau_max, initial_pose=None if initial_pose is None else tuple(initial_pose),
                     tau_dist=None if tau_dist is None else tuple(tau_dist))
+    from wmr_codegen.sim import feasibility
+
+    config_file = None if isinstance(config, ControllerConfig) or config is None else str(config)
+    robot_file = (str(params) if isinstance(params, (str, Path)) else "params") if unmodeled else str(m.source)
+    sources = feasibility.limit_sources(robot, robot_file, config_file,
+                                        "tau_max" if tau_max is not None else None, sc)
+    verdict = feasibility.check_before_run(effective_scenario(sc, resolved_inputs(sc, run)), m, cfg, params=plant,
+                                           slip_scale=float(slip_scale), unmodeled=robot, allow=allow_infeasible,
+                                           sources=sources, option="allow_infeasible=True")
     from wmr_codegen.sensors.suite import load_suite
 
     suite = sensors if isinstance(sensors, SensorSuite) else load_suite(sensors)
@@ -101,4 +123,5 @@ def simulate(
         raise InputError("wmr_codegen.simulate", "noise", f"white noise applies to the ideal sensors only; {suite.name!r} models its own")
     if estimator not in ("ekf", "cv", "hold"):
         raise InputError("wmr_codegen.simulate", "estimator", f"must be 'ekf', 'cv' or 'hold' (got {estimator!r})")
-    return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator)
+    return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator,
+                   feasibility=verdict)

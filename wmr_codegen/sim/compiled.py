@@ -23,6 +23,7 @@ import functools
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -36,7 +37,11 @@ from wmr_codegen.sim.loop.library import LaneLibrary, cache_dir  # noqa: F401 (c
 from wmr_codegen.model import Model
 from wmr_codegen.cbuild import find_compiler
 from wmr_codegen.sim.series import SimResult, _sampled_result
-from wmr_codegen.sim.scenario import Scenario
+from wmr_codegen.sim.scenario import Scenario, peak_target_speed
+from wmr_codegen.sim.verdict import Criteria, criteria_for
+
+if TYPE_CHECKING:
+    from wmr_codegen.sim.feasibility import Feasibility
 
 BACKENDS = ("auto", "compiled", "sx")
 VMATHS = ("libmvec", "libm")
@@ -112,6 +117,7 @@ class ClosedLoop:
         self._definition: LoopDefinition | None = None
         self._executors: dict[int, object] = {}
         self._cc = None
+        self._target_speed: float | None = None  # the target's peak steady-state speed (the estimator's bound)
         if backend != "sx":
             self._cc = find_compiler()
             if self._cc is None:
@@ -227,20 +233,34 @@ class ClosedLoop:
         return _sampled_result(Y[:, :, 0].T, self.times, self.controller, wall, "sampled",
                                {"rate": self.rate, "substeps": self.substeps, "controller_impl": "casadi", "backend": self.backend})
 
-    def run_metrics(self, runs: list[RunInputs], threads: int = 1, lanes: int | None = None) -> list[dict]:
-        """The summary figures of each run, accumulated inside the loop (no time series).
+    def run_metrics(self, runs: list[RunInputs], threads: int = 1, lanes: int | None = None,
+                    criteria: list[Criteria] | None = None) -> list[dict]:
+        """The summary figures of each run, accumulated inside the loop (no time series), and its
+        verdict against its criteria (sim.verdict; default: `self.criteria(run)`).
 
         lanes: runs per vector (default: the machine's; 1 is the scalar build).
         """
         if not runs:
             return []
+        if criteria is not None and len(criteria) != len(runs):
+            raise ValueError(f"{len(criteria)} criteria for {len(runs)} runs")
         TH, (S, _) = self._run(runs, False, threads, self.lanes if lanes is None else lanes)
         off = self.layout.n_x + self.layout.n_mem + self.layout.n_sens
-        return [self.figures(S[off:off + self.layout.n_acc, j], TH[:, j]) for j in range(len(runs))]
+        judged = criteria or [self.criteria(r) for r in runs]
+        return [self.figures(S[off:off + self.layout.n_acc, j], TH[:, j], judged[j]) for j in range(len(runs))]
 
-    def figures(self, acc: np.ndarray, theta: np.ndarray) -> dict:
-        """The keys of results.summarize (and metrics.torque_metrics) from the accumulator."""
-        return accumulator.figures(acc, self.times, self.scenario.duration, float(theta[self.n_par + 3]), float(theta[self.n_par + 4]))
+    def figures(self, acc: np.ndarray, theta: np.ndarray, criteria: Criteria) -> dict:
+        """The keys of results.summarize (and metrics.torque_metrics) from the accumulator, judged."""
+        return accumulator.figures(acc, self.times, self.scenario.duration, float(theta[self.n_par + 3]),
+                                   float(theta[self.n_par + 4]), criteria)
+
+    def criteria(self, run: RunInputs, feasibility: Feasibility | None = None) -> Criteria:
+        """What a run of this loop is judged against: the scenario's tracking bound, the run's
+        torque limit, the controller's wheel-speed bound and the run's sensors (sim.verdict)."""
+        if self._target_speed is None:
+            self._target_speed = peak_target_speed(self.scenario, self.rate)
+        return criteria_for(effective_scenario(self.scenario, run), self.controller.config, self.suite_of(run),
+                            feasibility, self.rate, self._target_speed)
 
 
 @dataclass
@@ -269,7 +289,7 @@ def closed_loop(model: Model, controller: Controller, scenario: Scenario, rate: 
     import json
 
     key = (str(model.source), tuple(sorted(model.params.items())), json.dumps(controller.config.to_dict(), sort_keys=True),
-           _neutral(scenario), float(rate), backend, sensors, firmware, bool(unmodeled))
+           _neutral(scenario), scenario.tracking_bound, float(rate), backend, sensors, firmware, bool(unmodeled))
     if key not in _LOOPS:
         _LOOPS[key] = ClosedLoop(model, controller, _neutral(scenario), rate=rate, backend=backend, sensors=sensors, firmware=firmware,
                                  unmodeled=unmodeled)
@@ -295,8 +315,10 @@ def resolved_inputs(scenario: Scenario, run: RunInputs) -> RunInputs:
 
 
 def run_one(model: Model, controller: Controller, scenario: Scenario, run: RunInputs = RunInputs(),
-            rate: float = 1000.0, backend: str = "auto", sensors: SensorSuite = IDEAL, firmware: str = "ekf") -> Run:
-    """One closed loop with every sample, on the compiled (or SX) parametric loop."""
+            rate: float = 1000.0, backend: str = "auto", sensors: SensorSuite = IDEAL, firmware: str = "ekf",
+            feasibility: Feasibility | None = None) -> Run:
+    """One closed loop with every sample, on the compiled (or SX) parametric loop, judged by the
+    loop's criteria (ClosedLoop.criteria) and, when given, the feasibility assessed before it."""
     from wmr_codegen.sim.results import summarize
 
     unmodeled = bool(model.unmodeled) if run.unmodeled is None else bool(run.unmodeled)
@@ -307,4 +329,4 @@ def run_one(model: Model, controller: Controller, scenario: Scenario, run: RunIn
     res.meta.update({"slip_scale": run.slip_scale, "seed": run.seed, "noise_position": run.noise[0],
                      "noise_heading": run.noise[1], "noise_wheel_speed": run.noise[2], "c": model.params["c"],
                      "sensors": sensors.name, "estimator": loop.firmware if not sensors.ideal else "none"})
-    return Run(res, summarize(res, sc), sc, run, loop)
+    return Run(res, summarize(res, sc, loop.criteria(run, feasibility)), sc, run, loop)

@@ -39,6 +39,7 @@ import casadi as ca
 import numpy as np
 
 from wmr_codegen import unmodeled as um
+from wmr_codegen.errors import InputError
 from wmr_codegen.model import Model
 from wmr_codegen.sim.scenario import Scenario
 
@@ -146,7 +147,8 @@ def assess(sc: Scenario, model: Model, params: Sequence[Mapping[str, float]], sl
     n_runs = len(params)
     if n_runs == 0:
         return []
-    t = np.arange(0.0, sc.duration + FEASIBILITY_STEP / 2, FEASIBILITY_STEP)
+    step = min(FEASIBILITY_STEP, sc.duration / 4)  # a run shorter than 4 steps still gets a grid of them
+    t = np.arange(0.0, sc.duration + step / 2, step)
     ss = t >= sc.steady_state_from
     geometry = {k: params[0][k] for k in ("r", "b", "c")}
     phases = np.asarray(theta0, float)[:, None] + 2 * np.pi * np.arange(N_PHASES) / N_PHASES  # (runs, phases)
@@ -182,3 +184,69 @@ def assess(sc: Scenario, model: Model, params: Sequence[Mapping[str, float]], sl
         ok = speed <= SPEED_MARGIN * bound and share <= TORQUE_MARGIN
         out.append(Feasibility(bool(ok), speed, bound, share))
     return out
+
+
+_ONE: dict[tuple, Feasibility] = {}  # assess_one's verdicts within a process (the frontier asks the same one often)
+
+
+def assess_one(sc: Scenario, model: Model, params: Mapping[str, float], slip_scale: float, tau_max: float,
+               tau_dist: Sequence[float], unmodeled: Mapping[str, float] | None, v_max: float) -> Feasibility:
+    """The feasibility of one run (assess for a single run from its own initial heading), computed
+    once per process for the same inputs."""
+    key = (sc, str(model.source), tuple(sorted(model.params.items())), tuple(sorted(params.items())), float(slip_scale),
+           float(tau_max), tuple(map(float, tau_dist)), tuple(sorted((unmodeled or {}).items())), float(v_max))
+    if key not in _ONE:
+        if len(_ONE) > 4096:
+            _ONE.clear()
+        _ONE[key] = assess(sc, model, [dict(params)], [float(slip_scale)], [float(sc.initial_pose[2])], [float(tau_max)],
+                           [tuple(float(v) for v in tau_dist)], [dict(unmodeled or {})], v_max)[0]
+    return _ONE[key]
+
+
+def refusal(verdict: Feasibility, sc: Scenario, slip_scale: float, speed_source: str, torque_source: str,
+            option: str = "--allow-infeasible") -> InputError:
+    """The one-line error of an infeasible run: what cannot be followed (the scenario's target under
+    the slip), by how much, and where the limit it exceeds comes from (`speed_source`, `torque_source`:
+    the configuration's or the robot's key and file, the option or the scenario's key; short)."""
+    what = f"cannot be followed: perfect tracking under slip x{slip_scale:g} needs, at t >= {sc.steady_state_from:g} s, "
+    if verdict.wheel_speed > SPEED_MARGIN * verdict.speed_bound:
+        over = verdict.wheel_speed / (SPEED_MARGIN * verdict.speed_bound) - 1
+        what += (f"{verdict.wheel_speed:.3g} rad/s of a wheel, {100 * over:.3g} % above the wheel-speed bound "
+                 f"{verdict.speed_bound:.3g} rad/s ({speed_source})")
+    else:
+        over = verdict.torque_share / TORQUE_MARGIN - 1
+        what += (f"{verdict.torque_share:.3g} of the torque available, {100 * over:.3g} % above the {TORQUE_MARGIN:g} "
+                 f"a tracking loop may use ({torque_source})")
+    return InputError(sc.source or sc.name, "target", f"{what}; {option} runs it anyway")
+
+
+def limit_sources(unmodeled: Mapping[str, float] | None, robot_file: str | None, config_file: str | None,
+                  torque_option: str | None, sc: Scenario) -> tuple[str, str]:
+    """Where a run's wheel-speed bound and torque limit come from, for `refusal`: the robot's
+    motor_top_speed (0.9 of it) or the configuration's guard.v_max; the option that set tau_max
+    (`torque_option`, None: the scenario's plant.tau_max)."""
+    from pathlib import Path
+
+    if (unmodeled or {}).get("motor_top_speed"):
+        speed = f"{um.V_MAX_MARGIN:g} x motor_top_speed of {Path(robot_file or 'the robot').name}"
+    else:
+        speed = f"guard.v_max of {Path(config_file).name if config_file else 'controller_smooth.toml'}"
+    torque = torque_option or f"plant.tau_max of {Path(sc.source or sc.name).name}"
+    return speed, torque
+
+
+def check_before_run(sc: Scenario, model: Model, config, *, params: Mapping[str, float] | None = None,
+                     slip_scale: float = 1.0, unmodeled: Mapping[str, float] | None = None, allow: bool = False,
+                     sources: tuple[str, str] = ("guard.v_max", "tau_max"), option: str = "--allow-infeasible") -> Feasibility:
+    """Assess one run before it runs (sc: the scenario as the run sees it: its tau_max, tau_dist and
+    initial pose; config: the controller's configuration, its v_max derived from the robot's table;
+    params: the plant's table, default the model's) against the robot's limits (sim.verdict.robot_limits),
+    and refuse it when it is infeasible (`refusal`), unless `allow`: the verdict then goes with the run."""
+    from wmr_codegen.sim.verdict import robot_limits
+
+    lim = robot_limits(config, sc.tau_max)
+    verdict = assess_one(sc, model, {**model.params, **(params or {})}, slip_scale, lim.torque, sc.tau_dist, unmodeled,
+                         lim.wheel_speed)
+    if not verdict.feasible and not allow:
+        raise refusal(verdict, sc, slip_scale, *sources, option=option)
+    return verdict

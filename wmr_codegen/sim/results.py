@@ -11,10 +11,12 @@ from wmr_codegen.sim.envelope import plot_signal
 from wmr_codegen.sim.metrics import torque_metrics
 from wmr_codegen.sim.series import SimResult
 from wmr_codegen.sim.scenario import Scenario
+from wmr_codegen.sim.verdict import Criteria, capped_fraction, judge
 
 
-def summarize(res: SimResult, scenario: Scenario) -> dict:
-    """The figures of a run; the steady-state window is t >= scenario.steady_state_from."""
+def summarize(res: SimResult, scenario: Scenario, criteria: Criteria) -> dict:
+    """The figures of a run and its verdict against `criteria` (sim.verdict: status, message and
+    the bounds judged against); the steady-state window is t >= scenario.steady_state_from."""
     e, ss = res.diag[0:2], res.t >= scenario.steady_state_from
     zeta1 = res.diag[8]
     peak_idx = np.argmax(np.abs(res.tau_applied), axis=1) if res.t.size else [0, 0]
@@ -23,9 +25,10 @@ def summarize(res: SimResult, scenario: Scenario) -> dict:
         sat = float(np.mean(np.any(np.abs(res.tau) > scenario.tau_max, axis=0)))
     wall = res.wall_s
     reached = res.t_reached
-    return {
-        "status": res.status,
+    figures = {
         "message": res.message,
+        "finished": res.status == "finished",
+        "nonfinite": res.nonfinite,
         "mode": res.mode,
         "t_reached": reached,
         "duration": scenario.duration,
@@ -39,6 +42,7 @@ def summarize(res: SimResult, scenario: Scenario) -> dict:
         "zeta1_min": float(zeta1.min()) if res.t.size else None,
         "zeta1_crossed_zero": bool(np.any(zeta1 <= 0)) if res.t.size else None,
         "v_d_max_abs": float(np.abs(res.diag[4:6]).max()) if res.t.size else None,
+        "steady_state_vd_capped_fraction": capped_fraction(res.diag[4:6], ss, criteria.limits.wheel_speed),
         "final_Gamma_hat": float(res.gains[0, -1]) if res.t.size else None,
         "final_gamma_hat": float(res.gains[1, -1]) if res.t.size else None,
         "final_W_hat_fro": float(res.gains[2, -1]) if res.t.size else None,
@@ -49,6 +53,7 @@ def summarize(res: SimResult, scenario: Scenario) -> dict:
         **estimator_errors(res, ss),
         **{k: v for k, v in res.meta.items() if isinstance(v, (int, float, str))},
     }
+    return {"status": None, **figures, **judge(figures, criteria)}
 
 
 def estimate_minus_truth(meas: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -65,8 +70,9 @@ def estimator_errors(res: SimResult, ss: np.ndarray) -> dict:
         return {"estimator_rms_position_error": None, "estimator_rms_heading_error": None}
     d = estimate_minus_truth(res.meas[:, ss], res.x[:, ss])
     heading = d[2]
-    return {"estimator_rms_position_error": float(np.sqrt(np.mean(d[0] ** 2 + d[1] ** 2))),
-            "estimator_rms_heading_error": float(np.sqrt(np.mean(heading**2)))}
+    with np.errstate(over="ignore"):  # a diverged estimate's square is inf, as the loop's accumulator has it
+        return {"estimator_rms_position_error": float(np.sqrt(np.mean(d[0] ** 2 + d[1] ** 2))),
+                "estimator_rms_heading_error": float(np.sqrt(np.mean(heading**2)))}
 
 
 def timeseries_csv(res: SimResult, every: int = 1) -> str:
@@ -150,10 +156,12 @@ def plot_estimate(res: SimResult, scenario: Scenario, out_dir: Path, title: str)
     return "estimate.png"
 
 
-def write_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str, plots: bool = True, every: int = 1) -> dict:
-    """Write summary.json, timeseries.csv (every `every`-th sample; 1 = all) and the figures into out_dir."""
+def write_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str, criteria: Criteria, plots: bool = True,
+              every: int = 1) -> dict:
+    """Write summary.json (the figures and the verdict against `criteria`), timeseries.csv (every
+    `every`-th sample; 1 = all) and the figures into out_dir."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    summary = summarize(res, scenario)
+    summary = summarize(res, scenario, criteria)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out_dir / "timeseries.csv").write_text(timeseries_csv(res, every=every))
     if plots:

@@ -120,12 +120,20 @@ def simulate_sil(
     t0 = time.perf_counter()
     sens0 = (stage.sensor_initial_state(suite, rate, scenario.initial_pose) if cut == "raw" else
              stage.initial_state(suite, rate, scenario.initial_pose, loop.firmware))
-    Y = stages.run(loop.theta(run), np.asarray(scenario.initial_state(), float), sens0, loop.n, loop.dt, lib, draws,
-                   progress=progress)
+    Y, refused = stages.run(loop.theta(run), np.asarray(scenario.initial_state(), float), sens0, loop.n, loop.dt, lib, draws,
+                            progress=progress)
     wall = time.perf_counter() - t0
-    return _sampled_result(Y, loop.times[: Y.shape[1]], controller, wall, f"sil-{precision}",
-                           {"rate": rate, "substeps": substeps, "controller_impl": "c" if precision == "double" else "c-float",
-                            **({"cut": cut} if cut != "meas" else {})})
+    res = _sampled_result(Y, loop.times[: Y.shape[1]], controller, wall, f"sil-{precision}",
+                          {"rate": rate, "substeps": substeps, "controller_impl": "c" if precision == "double" else "c-float",
+                           **({"cut": cut} if cut != "meas" else {})})
+    if refused is not None and res.status == "finished":
+        # The controller refused sample k: the run stops there. With the meas cut its input is the
+        # estimate (the reference and dt are finite), so WMR_ERR_INPUT means a non-finite estimate.
+        k = refused.samples
+        res.status, res.t_reached = "stopped", float(loop.times[max(k - 1, 0)])
+        res.message = f"{refused.reason} at t = {loop.times[min(k, loop.n - 1)]:.4f} s"
+        res.nonfinite = "estimate" if cut == "meas" and refused.status == 1 and not suite.ideal else "controller output"
+    return res
 
 
 def integrator_options(name: str, chunk: float, max_steps: int) -> dict:
@@ -178,7 +186,7 @@ def simulate_continuous(
     n_chunks = int(np.ceil(scenario.duration / chunk - 1e-9))
     z0 = np.r_[scenario.initial_state(), controller.adapt0]
     cols, times = [np.array(outputs(z0, 0.0)).ravel()], [0.0]
-    status, msg = "ok", ""
+    status, msg = "finished", ""
     t0 = time.perf_counter()
     for i in range(n_chunks):
         start = i * chunk
@@ -212,6 +220,6 @@ def simulate_continuous(
     wall = time.perf_counter() - t0
     Y = np.array(cols).T
     res = _sampled_result(Y, np.array(times), controller, wall, f"continuous-{integrator}", {"integrator": integrator, "output_dt": output_dt, "controller_impl": "casadi"})
-    if status != "ok":
+    if status != "finished":
         res.status, res.message, res.t_reached = status, msg, float(times[-1])
     return res

@@ -23,6 +23,10 @@ _SIGNAL_KEYS = ("offset", "rate", "cos", "sin", "omega")
 # torque; 1e6 in SI units is far beyond any robot, and keeps omega**2 and the
 # products of the harmonic forms finite in double (docs/DECISIONS.md, "Input limits").
 MAX_MAGNITUDE = 1e6
+# m, [e_1, e_2]: the steady-state max|e| a run must stay within to be `ok` when its scenario
+# states no `tracking_bound` of its own: the paper's Example 1 figure (docs/DECISIONS.md,
+# "A run that does not track says so").
+DEFAULT_TRACKING_BOUND = (0.025, 0.013)
 
 
 @dataclass(frozen=True)
@@ -58,6 +62,8 @@ class Scenario:
     tau_max: float = 0.0
     tau_dist: tuple[float, float] = (0.0, 0.0)
     source: str = field(default="", compare=False)
+    # m, [e_1, e_2]: within it the run tracks (wmr_codegen.sim.verdict); not part of the loop's code
+    tracking_bound: tuple[float, float] = field(default=DEFAULT_TRACKING_BOUND, compare=False)
 
     def replace(self, **changes) -> "Scenario":
         return dataclasses.replace(self, **changes)
@@ -91,6 +97,15 @@ def _pair(value, n: int, file: str, key: str) -> tuple[float, ...]:
     return tuple(number(v, file, key, bound=MAX_MAGNITUDE) for v in value)
 
 
+def tracking_bound(value, file: str, key: str) -> tuple[float, float]:
+    """A tracking bound: one number (m, both components) or [e_1, e_2], each positive."""
+    pair = value if isinstance(value, list) else [value, value]
+    if len(pair) != 2:
+        raise InputError(file, key, f"is a bound in m or [e_1, e_2] (got {value!r})")
+    e1, e2 = (number(v, file, key, positive=True, bound=MAX_MAGNITUDE) for v in pair)
+    return (e1, e2)
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
     """A built-in scenario by name (example1, example2) or a TOML file."""
     text = str(name_or_path)
@@ -98,7 +113,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     f = str(path)
     t = read_toml(path)
     check_keys(
-        t, ("duration", "steady_state_from", "initial_pose", "initial_wheel_speeds", "target", "slip", "plant"),
+        t, ("duration", "steady_state_from", "initial_pose", "initial_wheel_speeds", "target", "slip", "plant", "tracking_bound"),
         f, required=("duration", "initial_pose", "target", "slip"),
     )
     # The sample count (duration x rate) is checked against its limit by the command
@@ -124,6 +139,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         tau_max=number(plant.get("tau_max", 0.0), f, "plant.tau_max", nonnegative=True, bound=MAX_MAGNITUDE),
         tau_dist=_pair(plant.get("tau_dist", [0.0, 0.0]), 2, f, "plant.tau_dist"),
         source=f,
+        tracking_bound=tracking_bound(t["tracking_bound"], f, "tracking_bound") if "tracking_bound" in t else DEFAULT_TRACKING_BOUND,
     )
 
 

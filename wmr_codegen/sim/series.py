@@ -21,10 +21,15 @@ class SimResult:
     mode: str
     wall_s: float
     t_reached: float
-    status: str = "ok"  # ok | stopped
+    # Whether the run reached its end: finished | stopped. Not whether it tracks: that is the
+    # verdict of its summary (sim.verdict), whose status alone may say ok.
+    status: str = "finished"
     message: str = ""
     meta: dict = field(default_factory=dict)
     meas: np.ndarray | None = None  # 5 x n: what the controller saw (the sensors' and estimator's output)
+    # What went non-finite first where the run stopped: "state", "estimate" (the state finite) or
+    # "controller output" (both finite: its torque, diagnostics or memory); "" when it did not.
+    nonfinite: str = ""
 
 
 def _gains(mem_or_adapt: np.ndarray, n_sigma: int) -> np.ndarray:
@@ -40,11 +45,14 @@ def _sampled_result(Y: np.ndarray, times, controller: Controller, wall: float, m
     gains = _gains(Y[9 + N_DIAG : 9 + N_DIAG + n_w], controller.config.n_sigma)
     meas = Y[9 + N_DIAG + n_w : 14 + N_DIAG + n_w] if Y.shape[0] >= 14 + N_DIAG + n_w else None
     finite = np.all(np.isfinite(Y), axis=0)
-    status, msg, reached = "ok", "", float(times[-1])
+    status, msg, reached, what = "finished", "", float(times[-1]), ""
     if not finite.all():
         k = int(np.argmin(finite))
-        status, msg, reached = "stopped", f"non-finite state at t = {times[k]:.4f} s", float(times[max(k - 1, 0)])
+        # What went non-finite first, as the in-loop figures name it (loop.accumulator.NONFINITE).
+        x_ok, meas_ok = bool(np.all(np.isfinite(x[:, k]))), meas is None or bool(np.all(np.isfinite(meas[:, k])))
+        what = "state" if not x_ok else "estimate" if not meas_ok else "controller output"
+        status, msg, reached = "stopped", f"non-finite {what} at t = {times[k]:.4f} s", float(times[max(k - 1, 0)])
         keep = slice(0, k)
         x, tau, applied, diag, gains, times = x[:, keep], tau[:, keep], applied[:, keep], diag[:, keep], gains[:, keep], times[keep]
         meas = None if meas is None else meas[:, keep]
-    return SimResult(times, x, tau, applied, diag, gains, mode, wall, reached, status, msg, meta, meas)
+    return SimResult(times, x, tau, applied, diag, gains, mode, wall, reached, status, msg, meta, meas, what)

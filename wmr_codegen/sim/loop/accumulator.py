@@ -5,7 +5,9 @@ series. The definitions are those of `sim.metrics.torque_metrics` and
 `sim.results.summarize` (running maxima, sums and counts over the
 steady-state window t >= steady_state_from); `figures` turns the final
 accumulator back into their keys. `tests/test_compiled.py` shows them equal
-to `summarize` of the full series to 1e-9.
+to `summarize` of the full series to 1e-9. It also counts the steady-state samples whose v_d the
+wheel-speed bound held, and records what went non-finite first where a run stopped, so that
+`figures` can give the run's verdict (sim.verdict) as `summarize` does.
 """
 from __future__ import annotations
 
@@ -22,7 +24,17 @@ _LAYOUT = [
     ("ss_peak", 2, 0.0), ("ss_clipped", 1, 0.0), ("tv_sum", 2, 0.0), ("g0", 2, 0.0), ("n_clipped", 1, 0.0),
     ("clip_sc", 2, 0.0), ("ss_sc", 2, 0.0), ("prev_tau", 2, 0.0), ("prev_clipped", 1, 0.0),
     ("ss_est2", 2, 0.0),  # steady-state sums of the squared estimate errors: position, heading
+    ("ss_vd_capped", 1, 0.0),  # steady-state samples whose v_d the wheel-speed bound held
+    ("nonfinite", 1, 0.0),  # what the sample that stopped the run had non-finite first: NONFINITE's index
 ]
+# What went non-finite first at the sample that stopped a run (the state, else the estimate, else
+# what the controller put out: its torque, diagnostics or memory); series._sampled_result says the same.
+NONFINITE = ("", "state", "estimate", "controller output")
+# v_d was capped at a sample when its largest wheel speed is v_max to this relative tolerance: the
+# controller's scaling v_d / excess (controller.core) puts it at v_max to a few ULP in double, to a
+# few float32 ULP (6e-8) in the float C; an uncapped v_d this close is a sliver. Here, with the
+# loop's code (its cache key), and used by sim.verdict for the full series.
+CAP_TOLERANCE = 1e-6
 ACC: dict[str, slice] = {}
 _i = 0
 for _name, _len, _ in _LAYOUT:
@@ -45,9 +57,13 @@ def _where(cond: ca.SX, a: ca.SX, b: ca.SX) -> ca.SX:
 
 
 def update(A: ca.SX, t: ca.SX, y_finite: ca.SX, tau: ca.SX, applied: ca.SX, e: ca.SX, vd: ca.SX,
-           zeta1: ca.SX, gains: ca.SX, tau_max: ca.SX, ss_from: ca.SX, est2: ca.SX) -> ca.SX:
+           zeta1: ca.SX, gains: ca.SX, tau_max: ca.SX, ss_from: ca.SX, est2: ca.SX, v_max: float = 0.0,
+           culprit: ca.SX | None = None) -> ca.SX:
     """The accumulator after one more sample (gains = [Gamma_hat, gamma_hat, |W_hat|_F];
-    est2 = the squared distance of the measured position and the squared wrapped heading error)."""
+    est2 = the squared distance of the measured position and the squared wrapped heading error;
+    v_max: the controller's wheel-speed bound (compiled in, 0 = none), against which v_d counts as
+    capped (CAP_TOLERANCE); culprit: the index into NONFINITE of what is not finite at
+    this sample, so that a stopped run says what stopped it)."""
     g = lambda name: A[ACC[name]]  # noqa: E731
     alive = ca.logic_and(g("alive") > 0.5, y_finite)
     ss = t >= ss_from
@@ -81,23 +97,34 @@ def update(A: ca.SX, t: ca.SX, y_finite: ca.SX, tau: ca.SX, applied: ca.SX, e: c
         "prev_tau": applied,
         "prev_clipped": clipped,
         "ss_est2": g("ss_est2") + ca.if_else(ss, est2, ca.SX.zeros(2)),
+        "ss_vd_capped": g("ss_vd_capped") + (ca.logic_and(ss, ca.mmax(ca.fabs(vd)) >= v_max * (1 - CAP_TOLERANCE)) if v_max > 0 else 0),
+        "nonfinite": g("nonfinite"),
     }
     A_new = ca.vertcat(*(new[name] for name, _, _ in _LAYOUT))
     # A sample that is not finite (or comes after one) leaves the figures as they were:
-    # they are those of the run up to where it stopped, as simulate would report it.
-    return ca.if_else(alive, A_new, ca.vertcat(0, A[1:]))
+    # they are those of the run up to where it stopped, as simulate would report it, and
+    # the sample that stops it records what went non-finite first.
+    i = ACC["nonfinite"].start
+    first = ca.if_else(g("alive") > 0.5, ca.SX(0) if culprit is None else culprit, A[i])
+    dead = ca.vertcat(0, A[1:i], first, A[i + 1:])
+    return ca.if_else(alive, A_new, dead)
 
 
-def figures(acc: np.ndarray, times: np.ndarray, duration: float, tau_max: float, ss_from: float) -> dict:
-    """The keys of results.summarize (and metrics.torque_metrics) from the final accumulator."""
+def figures(acc: np.ndarray, times: np.ndarray, duration: float, tau_max: float, ss_from: float, criteria) -> dict:
+    """The keys of results.summarize (and metrics.torque_metrics) from the final accumulator,
+    judged against `criteria` (sim.verdict.Criteria: status and message)."""
+    from wmr_codegen.sim.verdict import judge
+
     a = {name: acc[s] for name, s in ACC.items()}
     t, n = times, times.size
     n_ok, n_ss = int(round(a["n_ok"][0])), int(round(a["n_ss"][0]))
     limited = tau_max > 0
     stopped = n_ok < n
+    what = (NONFINITE[int(round(a["nonfinite"][0]))] or "state") if stopped else ""
     out: dict = {
-        "status": "stopped" if stopped else "ok",
-        "message": f"non-finite state at t = {t[n_ok]:.4f} s" if stopped else "",
+        "message": f"non-finite {what} at t = {t[n_ok]:.4f} s" if stopped else "",
+        "finished": not stopped,
+        "nonfinite": what,
         "t_reached": float(t[max(n_ok - 1, 0)]) if stopped else float(t[-1]),
         "duration": duration,
         "steady_state_from": ss_from,
@@ -114,6 +141,8 @@ def figures(acc: np.ndarray, times: np.ndarray, duration: float, tau_max: float,
     out["zeta1_min"] = float(a["zeta1_min"][0]) if has else None
     out["zeta1_crossed_zero"] = bool(a["n_zeta1_le0"][0] > 0) if has else None
     out["v_d_max_abs"] = float(a["vd_max"][0]) if has else None
+    v_max = criteria.limits.wheel_speed
+    out["steady_state_vd_capped_fraction"] = float(a["ss_vd_capped"][0] / n_ss) if v_max > 0 and ss_has else None
     g = a["last_gains"]
     out["final_Gamma_hat"], out["final_gamma_hat"], out["final_W_hat_fro"] = (float(g[0]), float(g[1]), float(g[2])) if has else (None,) * 3
     tm = dict.fromkeys(("steady_state_peak_abs_tau", "steady_state_saturated_fraction", "tau_variation", "gain_drift",
@@ -138,4 +167,4 @@ def figures(acc: np.ndarray, times: np.ndarray, duration: float, tau_max: float,
                 g0, g1 = float(g0), float(g1)
                 tm[key] = (g1 - g0) / abs(g0) if g0 != 0 else (0.0 if g1 == g0 else float("inf"))
     out.update(tm)
-    return out
+    return {**out, **judge(out, criteria)}

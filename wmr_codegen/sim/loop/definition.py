@@ -215,9 +215,12 @@ class LoopDefinition:
         gains = ca.vertcat(mem[0], mem[1], ca.sqrt(ca.sumsqr(W)))
         d_meas = meas[:3] - x[:3]
         heading_err = d_meas[2] - 2 * np.pi * ca.floor((d_meas[2] + np.pi) / (2 * np.pi))  # wrapped to [-pi, pi)
+        x_ok, meas_ok = accumulator.all_finite(x), accumulator.all_finite(meas)
+        culprit = ca.if_else(x_ok, ca.if_else(meas_ok, 3, 2), 1)  # accumulator.NONFINITE: state, estimate, controller output
         acc_next = accumulator.update(acc, k * self.dt, accumulator.all_finite(y), tau, applied, diag[0:2], diag[4:6],
                                       diag[8], gains, th[n_par + 3], th[n_par + 4],
-                                      ca.vertcat(d_meas[0] ** 2 + d_meas[1] ** 2, heading_err**2))
+                                      ca.vertcat(d_meas[0] ** 2 + d_meas[1] ** 2, heading_err**2),
+                                      ctl.config.v_max, culprit)
         s_next = ca.vertcat(x_next, mem_next, self.advance(sens_mid, x, x_next), acc_next, *([act_next] if n_act else []))
         # What depends on theta alone (the plant's parameter arithmetic) is computed once per
         # run, not once per sample; shared subexpressions once per sample.

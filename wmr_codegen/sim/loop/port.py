@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import ctypes
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -24,6 +25,27 @@ from wmr_codegen.sim.loop.definition import LoopDefinition
 _DP = ctypes.POINTER(ctypes.c_double)
 PORT = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, _DP, _DP, ctypes.c_double, _DP, _DP, _DP, _DP)
 CALLBACK_FAILED = 99  # the status a host callback returns when it raised
+# What the controller's nonzero status means (generated/c/wmr_controller.h, WMR_ERR_*).
+REFUSALS = {1: "WMR_ERR_INPUT: a non-finite measurement, reference or dt", 2: "WMR_ERR_OUTPUT: its torque or memory would not be finite",
+            3: "WMR_ERR_KERNEL: the kernel failed"}
+
+
+class StepRefused(RuntimeError):
+    """The controller behind the port refused a step with a WMR_ERR_* status: the run stops there
+    (a Stepper raises it; the C controller's status is turned into it)."""
+
+    def __init__(self, status: int, where: str = "the controller") -> None:
+        self.status = int(status)
+        super().__init__(f"{where} refused the step ({REFUSALS.get(self.status, f'status {self.status}')})")
+
+
+@dataclass
+class Refusal:
+    """A run the controller stopped: how many samples were recorded before it, and why."""
+
+    samples: int
+    status: int
+    reason: str
 
 
 class Stepper(Protocol):
@@ -69,18 +91,20 @@ class PortLibrary:
         self._run.argtypes = [ctypes.c_long, ctypes.c_double, *[ctypes.c_void_p] * 7]
 
     def run(self, theta: np.ndarray, x0: np.ndarray, sens0: np.ndarray, n: int, dt: float, controller,
-            noise: np.ndarray | None = None, progress: Callable[[float], None] | None = None) -> np.ndarray:
-        """y (n_y, n') of one run; n' < n if the state stopped being finite.
+            noise: np.ndarray | None = None, progress: Callable[[float], None] | None = None) -> tuple[np.ndarray, Refusal | None]:
+        """(y (n_y, n'), refusal) of one run; n' < n if the state stopped being finite, or if the
+        controller refused a step (refusal then says which sample and why; else None).
 
         controller: an object with port() -> (function address, user pointer) (the
-        C controller, cbuild.CController), or a Stepper called back from C.
+        C controller, cbuild.CController), or a Stepper called back from C, which may raise
+        StepRefused.
         noise: the sensor draws (n, n_noise), scaled by theta's standard deviations.
         """
         th = np.ascontiguousarray(theta, dtype=float)
         x = np.ascontiguousarray(x0, dtype=float)
         s0 = np.ascontiguousarray(np.r_[sens0, 0.0], dtype=float)  # never empty
         nz = None if noise is None else np.ascontiguousarray(noise, dtype=float)
-        y = np.empty((n, self.n_y))
+        y = np.full((n, self.n_y), np.nan)  # a row is written once its controller step succeeded
         errors: list[BaseException] = []
         if hasattr(controller, "port"):
             fn, user, keep = *controller.port(), None
@@ -89,11 +113,14 @@ class PortLibrary:
             fn, user = ctypes.cast(keep, ctypes.c_void_p), None
         got = self._run(n, dt, th.ctypes.data, x.ctypes.data, s0.ctypes.data, None if nz is None else nz.ctypes.data, fn, user,
                         y.ctypes.data)
-        if errors:
+        refused = [e for e in errors if isinstance(e, StepRefused)]
+        if errors and not refused:
             raise errors[0]
         if got < 0:
-            raise RuntimeError(f"wmr_controller_step returned {-got}")
-        return y[:got].T
+            k = int(np.argmax(np.isnan(y[:, 0]))) if np.isnan(y[:, 0]).any() else n  # x_M is finite in every row written
+            reason = str(refused[0]) if refused else str(StepRefused(-got, "the C controller"))
+            return y[:k].T, Refusal(k, refused[0].status if refused else int(-got), reason)
+        return y[:got].T, None
 
 
 def _callback(stepper: Stepper, n_mem: int, n_in: int, n: int, progress, errors: list) -> Callable:
@@ -117,6 +144,9 @@ def _callback(stepper: Stepper, n_mem: int, n_in: int, n: int, progress, errors:
                 progress(count[0] / n)
             count[0] += 1
             return 0
+        except StepRefused as exc:  # the run stops here, with what it recorded
+            errors.append(exc)
+            return exc.status
         except BaseException as exc:  # noqa: BLE001 (re-raised after the C driver returns)
             errors.append(exc)
             return CALLBACK_FAILED
