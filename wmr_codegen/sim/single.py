@@ -20,17 +20,20 @@ if TYPE_CHECKING:  # the heavy modules are imported when a run starts, not with 
     from wmr_codegen.controller.config import ControllerConfig
     from wmr_codegen.sim.runner import SimResult
     from wmr_codegen.sim.scenario import Scenario
+    from wmr_codegen.sim.verdict import Criteria
 
 DEFAULT_RATE = 1000.0
 
 
 @dataclass
 class Single:
-    """The run's samples, the scenario as the run saw it, and the configuration it ran."""
+    """The run's samples, the scenario as the run saw it, the configuration it ran, and what
+    it is judged against (its tracking bound, the robot's limits, the feasibility before it)."""
 
     result: SimResult
     scenario: Scenario
     config: ControllerConfig
+    criteria: Criteria
 
 
 def run_single(
@@ -55,11 +58,16 @@ def run_single(
     sensors: str | Path | None = None,
     estimator: str = "ekf",
     progress: Callable[[float], None] | None = None,
+    tracking_bound: tuple[float, float] | None = None,
+    allow_infeasible: bool = False,
 ) -> Single:
-    """Load, size-check and run one closed loop. None is "not given": the scenario's value,
+    """Load, size-check, assess and run one closed loop. None is "not given": the scenario's value,
     the configuration's law, DEFAULT_RATE, the packaged model. params to tau_dist are inputs of
     the compiled parametric loop (mode sampled, controller_impl casadi); the caller refuses them
-    elsewhere. The continuous mode and the C implementations report through `progress`."""
+    elsewhere. The continuous mode and the C implementations report through `progress`.
+    A run that no controller within the robot's limits can track (sim.feasibility) is refused,
+    naming what cannot be followed and by how much, unless allow_infeasible; tracking_bound (m)
+    replaces the scenario's."""
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import N_DIAG, build_controller
     from wmr_codegen.model import Model
@@ -73,6 +81,8 @@ def run_single(
         sc = sc.replace(duration=duration, steady_state_from=min(sc.steady_state_from, duration / 2))
     if tau_max is not None:
         sc = sc.replace(tau_max=tau_max)
+    if tracking_bound is not None:
+        sc = sc.replace(tracking_bound=tuple(tracking_bound))
     cfg = load_config(config)
     if law:
         cfg = cfg.replace(law=law)
@@ -91,7 +101,19 @@ def run_single(
         raise InputError(str(params or m.source), next(iter(robot)), "unmodeled dynamics need --mode sampled with "
                          "--controller-impl casadi (the parametric loop's unmodeled variant)")
     cfg = robot_config(cfg, robot)  # v_max from the robot's motor_top_speed, when it has one
-    check_reachable(sc, m.params, cfg, rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT)
+    out_rate = rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT
+    check_reachable(sc, m.params, cfg, out_rate)
+    # Feasibility under the slip, the top speed and the torque limit, before anything runs.
+    from wmr_codegen.sim import feasibility
+    from wmr_codegen.sim.plant import plant_params
+
+    plant = plant_params(params, m) if params else None
+    as_run = sc.replace(**({"initial_pose": initial_pose} if initial_pose is not None else {}),
+                        **({"tau_dist": tau_dist} if tau_dist is not None else {}))
+    sources = feasibility.limit_sources(robot, str(params or m.source), None if config is None else str(config),
+                                        "--tau-max" if tau_max is not None else None, sc)
+    verdict = feasibility.check_before_run(as_run, m, cfg, params=plant, slip_scale=1.0 if slip_scale is None else slip_scale,
+                                           unmodeled=robot, allow=allow_infeasible, sources=sources)
     controller = build_controller(m, cfg)
     # The C runs keep a CasADi run beside the C one, to compare them; the sampled
     # runs go through CasADi's mapaccum, whose memory grows with the step's work vector.
@@ -108,9 +130,8 @@ def run_single(
         res = simulate_continuous(m, controller, sc, integrator=integrator or "cvodes", output_dt=limits.CONTINUOUS_OUTPUT_DT, progress=progress)
     elif controller_impl == "casadi":
         from wmr_codegen.sim.compiled import RunInputs, run_one
-        from wmr_codegen.sim.plant import plant_params
 
-        run = RunInputs(params=plant_params(params, m) if params else None,
+        run = RunInputs(params=plant,
                         slip_scale=1.0 if slip_scale is None else slip_scale, noise=noise or (0.0, 0.0, 0.0),
                         seed=seed or 0, initial_pose=initial_pose, tau_dist=tau_dist, unmodeled=unmodeled)
         one = run_one(m, controller, sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator)
@@ -123,4 +144,6 @@ def run_single(
     res.meta["c"] = m.params["c"]
     res.meta["sensors"] = suite.name
     res.meta["estimator"] = "none" if suite.ideal else estimator
-    return Single(res, sc, cfg)
+    from wmr_codegen.sim.verdict import criteria_for
+
+    return Single(res, sc, cfg, criteria_for(sc, cfg, suite, verdict, out_rate))
