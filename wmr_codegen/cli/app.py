@@ -12,6 +12,16 @@ from wmr_codegen.cli.common import EXIT_BAD_INPUT, Parser
 from wmr_codegen.errors import InputError
 from wmr_codegen.interrupt import Terminated
 
+# The exit statuses of every command (simulate and pil list their own in detail).
+EXIT_STATUS_HELP = (
+    "exit status:\n"
+    "  0    done; simulate and pil: the run tracks (status ok)\n"
+    "  1    simulate, pil: the run failed (status stopped); generate --check: the directory is stale;\n"
+    "       any command: the machinery failed (no compiler, out of memory)\n"
+    "  2    bad input, one line on stderr (a run no controller within the robot's limits can track included)\n"
+    "  3    simulate, pil: the run ran and did not track, one line on stderr (summary.json's status says why)\n"
+    "  130, 143  interrupted (SIGINT), terminated (SIGTERM)"
+)
 # Each command module has add_parser(sub) and run(args) -> exit code. The order is the
 # order of `wmr-codegen --help`.
 COMMANDS = {
@@ -34,6 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
             "Derive, verify and generate code for a differential-drive robot with wheel slip "
             "and its robust adaptive tracking controller."
         ),
+        epilog=EXIT_STATUS_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"wmr-codegen {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import sys
 
@@ -9,6 +10,48 @@ from wmr_codegen.errors import InputError
 
 EXIT_BAD_INPUT = 2
 EXIT_STALE = 1
+# The exit status of a command that runs closed loops (simulate, pil): 0 when the run tracks
+# (status ok), EXIT_RUN_FAILED when it did not reach its end (status stopped) or the machinery
+# failed, EXIT_BAD_INPUT for bad input (an infeasible run included), EXIT_NOT_TRACKING when it
+# ran and did not track (any other status: sim.verdict). 128 + N after signal N.
+EXIT_OK = 0
+EXIT_RUN_FAILED = 1
+EXIT_NOT_TRACKING = 3
+EXIT_CODES_HELP = (
+    "exit status:\n"
+    "  0    the run tracks: status ok, the steady-state max|e| within the tracking bound\n"
+    "  1    the run failed: status stopped (non-finite state, failing integrator), or the machinery did\n"
+    "  2    bad input, one line on stderr; a run no controller within the robot's limits can track is\n"
+    "       refused so (infeasible: the target, by how much), unless --allow-infeasible\n"
+    "  3    the run ran and did not track, one line on stderr: status estimator_diverged, infeasible,\n"
+    "       wheel_speed_bound, torque_limit, above_bound or no_steady_state (summary.json says by how much)\n"
+    "  130, 143  interrupted (SIGINT), terminated (SIGTERM); earlier output is kept"
+)
+
+
+def exit_status(status: str) -> int:
+    """The exit status of a run whose verdict (sim.verdict) is `status`."""
+    return EXIT_OK if status == "ok" else EXIT_RUN_FAILED if status == "stopped" else EXIT_NOT_TRACKING
+
+
+def verdict_line(where: str, status: str, message: str) -> str:
+    """The one line on stderr of a run that is not ok: its status and what happened."""
+    what = "stopped" if status == "stopped" else f"did not track ({status})"
+    return f"wmr-codegen: {where} {what}: {message}"
+
+
+def tracking_bound_option(text: str | None) -> tuple[float, float] | None:
+    """--tracking-bound E or E1,E2 (m, each positive and finite), or None when not given."""
+    if text is None:
+        return None
+    parts = text.split(",")
+    try:
+        vals = tuple(float(v) for v in parts)
+    except ValueError:
+        vals = ()
+    if len(vals) not in (1, 2) or not all(math.isfinite(v) and 0 < v <= 1e6 for v in vals):
+        raise InputError("command line", "--tracking-bound", f"must be a bound in m or E1,E2, each positive and at most 1e6 (got {text!r})")
+    return (vals[0], vals[-1])
 
 
 class Parser(argparse.ArgumentParser):
