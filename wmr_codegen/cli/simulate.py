@@ -5,15 +5,16 @@ import argparse
 import sys
 from pathlib import Path
 
-from wmr_codegen.cli.common import floats
+from wmr_codegen.cli.common import EXIT_CODES_HELP, exit_status, floats, tracking_bound_option, verdict_line
 from wmr_codegen.errors import InputError
 from wmr_codegen.sim.single import DEFAULT_RATE
 
 # What `simulate` prints of summary.json: the error, and the torque judged as a motor would.
 SUMMARY_KEYS_SHOWN = (
-    "status", "message", "controller_impl", "steady_state_max_abs_e", "steady_state_peak_abs_tau",
-    "steady_state_saturated_fraction", "tau_variation", "gain_drift", "clipped_fraction",
-    "clipped_sign_changes_per_s", "peak_tau_commanded", "zeta1_min", "wall_s",
+    "status", "message", "controller_impl", "steady_state_max_abs_e", "tracking_bound", "steady_state_peak_abs_tau",
+    "steady_state_saturated_fraction", "steady_state_vd_capped_fraction", "tau_variation", "gain_drift", "clipped_fraction",
+    "clipped_sign_changes_per_s", "peak_tau_commanded", "zeta1_min", "estimator_rms_position_error", "estimator_bound",
+    "feasible", "wall_s",
 )
 
 
@@ -26,7 +27,11 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "the controller step at --rate with a zero-order hold (the loop's definition, compiled once and "
             "cached); --controller-impl c or c-float runs the compiled C export in the loop instead; "
             "--sensors gives the firmware encoders, a gyro and pose fixes instead of the exact state; "
-            "the continuous mode uses a CasADi integrator and stops, with a reason, if it stalls."
+            "the continuous mode uses a CasADi integrator and stops, with a reason, if it stalls. "
+            "The status in summary.json is ok only when the steady-state max|e| is within the tracking bound "
+            "(--tracking-bound, default the scenario's); otherwise it says what happened, and one line on stderr "
+            "says it too. A run that no controller within the robot's wheel-speed bound and torque limit can track "
+            "under the slip is refused before it runs, unless --allow-infeasible."
         ),
         epilog=(
             "examples:\n"
@@ -34,7 +39,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "  wmr-codegen simulate --scenario example2 --controller linear --tau-max 30 --out runs/ex2-lin\n"
             "  wmr-codegen simulate --scenario example1 --controller-impl c-float --out runs/sil\n"
             "  wmr-codegen simulate --sensors lab --tau-max 30 --out runs/lab   # encoders, gyro, motion capture, the EKF\n"
-            "  wmr-codegen simulate --mode continuous --integrator cvodes --out runs/cont"
+            "  wmr-codegen simulate --mode continuous --integrator cvodes --out runs/cont\n"
+            "  wmr-codegen simulate --tracking-bound 0.25 --sensors field --tau-max 30 --out runs/field   # a looser bound\n\n"
+            + EXIT_CODES_HELP
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -55,6 +62,12 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="what the firmware makes of raw sensors: ekf (default: the derived slip-aware EKF on the pose, "
                         "an observer on the wheel speeds), cv (a generic constant-velocity EKF instead, as "
                         "robot_localization models a robot) or hold (the last fix, differenced encoders: the baseline)")
+    p.add_argument("--tracking-bound", metavar="E|E1,E2",
+                   help="m: the steady-state max|e| (each component) within which the run is ok (default: the scenario's "
+                        "tracking_bound, [0.025, 0.013] for both examples)")
+    p.add_argument("--allow-infeasible", action="store_true",
+                   help="run a scenario that no controller within the robot's limits can track (refused otherwise); "
+                        "its status then says infeasible")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     p.add_argument("--every", type=int, default=1, metavar="N",
                    help="write every Nth sample to timeseries.csv (default 1: every sample; summary.json and the figures always use every sample)")
@@ -84,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
     rate = limits.finite_option(args.rate, "--rate", positive=True)
     duration = limits.finite_option(args.duration, "--duration", positive=True)
     tau_max = limits.finite_option(args.tau_max, "--tau-max", nonnegative=True)
+    bound = tracking_bound_option(args.tracking_bound)
     check_output_dir(args.out, "simulate")
     if args.every < 1:
         raise InputError("command line", "--every", f"must be a whole number of at least 1 (got {args.every})")
@@ -118,13 +132,16 @@ def run(args: argparse.Namespace) -> int:
     one = run_single(args.scenario, law=args.controller, config=args.config, mode=args.mode, integrator=args.integrator,
                      controller_impl=args.controller_impl, rate=rate, duration=duration, tau_max=tau_max, model=args.model,
                      params=args.params, slip_scale=args.slip_scale, noise=noise, seed=args.seed, initial_pose=pose,
-                     tau_dist=dist, backend=args.backend, sensors=args.sensors, estimator=args.estimator, progress=progress)
+                     tau_dist=dist, backend=args.backend, sensors=args.sensors, estimator=args.estimator, progress=progress,
+                     tracking_bound=bound, allow_infeasible=args.allow_infeasible)
     print("", file=sys.stderr)
     res, scenario, config = one.result, one.scenario, one.config
+    verdict: dict = {}
     title = f"{scenario.name}, {config.law}, {res.mode}"
 
     def fill(tmp_dir: Path) -> None:
-        summary = write_run(res, scenario, tmp_dir, title, plots=not args.no_plots, every=args.every)
+        summary = write_run(res, scenario, tmp_dir, title, one.criteria, plots=not args.no_plots, every=args.every)
+        verdict.update(status=summary["status"], message=summary["message"])
         inputs = {"scenario": scenario.source or scenario.name, "config": str(args.config or "packaged controller_smooth.toml"),
                   "controller": config.law, "mode": args.mode, "controller_impl": res.meta.get("controller_impl", "casadi"),
                   "params": None if args.params is None else str(args.params), "model": None if args.model is None else str(args.model),
@@ -133,4 +150,6 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({k: summary[k] for k in SUMMARY_KEYS_SHOWN}, indent=2))
 
     write_directory_atomically(args.out, fill, kind="simulate")
-    return 0 if res.status == "ok" else 1
+    if verdict["status"] != "ok":
+        print(verdict_line(scenario.name, verdict["status"], verdict["message"]), file=sys.stderr)
+    return exit_status(verdict["status"])
