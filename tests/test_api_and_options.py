@@ -8,6 +8,7 @@ import pytest
 
 import wmr_codegen
 from wmr_codegen.cli import main
+from wmr_codegen.cli.common import EXIT_NOT_TRACKING
 from wmr_codegen.errors import InputError
 
 
@@ -46,7 +47,8 @@ def test_simulate_refuses_an_option_its_mode_would_ignore(tmp_path, capsys, argv
 
 def test_a_simulate_run_records_what_it_ran(tmp_path, capsys):
     out = tmp_path / "o"
-    assert main(["simulate", "--duration", "0.2", "--no-plots", "--controller", "linear", "--out", str(out)]) == 0
+    # 0.2 s of transient does not track: exit 3, the output written all the same
+    assert main(["simulate", "--duration", "0.2", "--no-plots", "--controller", "linear", "--out", str(out)]) == EXIT_NOT_TRACKING
     inputs = json.loads((out / "manifest.json").read_text())["inputs"]
     assert inputs["controller"] == "linear" and inputs["mode"] == "sampled"
     assert "controller_smooth.toml" in inputs["config"] and inputs["scenario"].endswith("example1.toml")

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from _badinput import TABLE1, cli, one_error_line, params_file, tree
+from wmr_codegen.cli.common import EXIT_NOT_TRACKING
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE1 = (REPO / "wmr_codegen/data/scenarios/example1.toml").read_text()
@@ -53,10 +54,10 @@ def test_generate_refuses_to_replace_a_directory_holding_a_file_its_manifest_doe
 def test_simulate_lists_its_files_and_keeps_a_file_the_user_added(tmp_path):
     out = tmp_path / "run"
     args = ("simulate", "--duration", "0.01", "--no-plots", "--out", str(out))
-    assert cli(*args)[0] == 0
+    assert cli(*args)[0] == EXIT_NOT_TRACKING  # 10 ms do not track; the output is written all the same
     listed = json.loads((out / "manifest.json").read_text())["files"]
     assert sorted(listed) == sorted(p.name for p in out.iterdir() if p.name != "manifest.json")
-    assert cli(*args)[0] == 0  # only its own files: replaced
+    assert cli(*args)[0] == EXIT_NOT_TRACKING  # only its own files: replaced
     (out / "sub").mkdir()
     (out / "sub" / "notes.txt").write_text("mine\n")
     before = tree(out)
@@ -106,12 +107,18 @@ def test_a_target_beyond_the_wheel_speed_bound_is_refused_with_the_speeds(tmp_pa
 
 
 def test_a_target_within_the_bound_or_a_controller_without_one_runs(tmp_path):
-    ok = fast_scenario(tmp_path, rate=2.6)  # 3.68 m/s, under 3.75
-    assert cli("simulate", "--scenario", str(ok), "--duration", "0.01", "--no-plots", "--out", str(tmp_path / "a"))[0] in (0, 1)
+    ok = fast_scenario(tmp_path, rate=2.6)  # 3.68 m/s, under 3.75: the target's speed alone passes ...
+    code, _, err = cli("simulate", "--scenario", str(ok), "--duration", "0.01", "--no-plots", "--out", str(tmp_path / "a"))
+    line = one_error_line(err)
+    # ... but not the feasibility under the slips (31), which names the wheel speed it needs and the bound
+    assert code == 2 and "key 'target'" in line and "rad/s of a wheel" in line and "guard.v_max" in line, line
+    code, _, err = cli("simulate", "--scenario", str(ok), "--duration", "0.01", "--no-plots", "--allow-infeasible",
+                       "--out", str(tmp_path / "a"))
+    assert code == EXIT_NOT_TRACKING and "did not track (infeasible)" in err, err
     paper = str(REPO / "wmr_codegen/data/controller_paper.toml")  # v_max = 0: no bound to compare with
     code, _, err = cli("simulate", "--scenario", str(fast_scenario(tmp_path)), "--config", paper, "--duration", "0.01",
                        "--no-plots", "--out", str(tmp_path / "b"))
-    assert code in (0, 1) and "error" not in err, err
+    assert code == EXIT_NOT_TRACKING and "error" not in err, err
 
 
 def test_top_speed_is_the_largest_speed_of_the_tracked_point_over_the_wheel_box():

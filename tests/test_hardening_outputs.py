@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from _badinput import cli, one_error_line, tree
+from wmr_codegen.cli.common import EXIT_NOT_TRACKING
 
 
 # 8. --out paths -----------------------------------------------------------------------------------
@@ -100,7 +101,7 @@ def test_9_symlink_to_a_directory_is_followed_and_never_renamed(tmp_path, monkey
     os.symlink("real", "lnk")
     for run in range(2):  # the second replaces the first output, through the link
         code, _, err = cli("simulate", "--duration", "0.01", "--no-plots", "--out", "lnk")
-        assert code == 0, err
+        assert code == EXIT_NOT_TRACKING, err  # 10 ms do not track; written all the same
         assert os.path.islink("lnk") and os.readlink("lnk") == "real"
         assert (tmp_path / "real" / "summary.json").is_file()
         assert sorted(os.listdir(tmp_path)) == ["lnk", "real"], os.listdir(tmp_path)
@@ -126,7 +127,7 @@ def _sil_leftovers(d: Path) -> list[str]:
 
 def test_10_sil_scratch_directory_is_removed(tmp_path, private_tmpdir):
     code, _, err = cli("simulate", "--controller-impl", "c", "--duration", "0.005", "--no-plots", "--out", str(tmp_path / "run"))
-    assert code == 0, err
+    assert code == EXIT_NOT_TRACKING, err  # 5 ms do not track; the run itself went through
     assert _sil_leftovers(private_tmpdir) == []
 
 
@@ -173,7 +174,7 @@ def test_11_same_kind_is_replaced(tmp_path):
     out = tmp_path / "out"
     _fake_output(out, "simulate")
     code, _, err = cli("simulate", "--duration", "0.01", "--no-plots", "--out", str(out))
-    assert code == 0, err
+    assert code == EXIT_NOT_TRACKING, err
     assert not (out / "precious.csv").exists() and json.loads((out / "manifest.json").read_text())["kind"] == "simulate"
 
 

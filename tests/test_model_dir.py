@@ -31,7 +31,8 @@ def robot(derived, tmp_path_factory):
 def test_simulate_model_dir_runs_that_robot(robot, tmp_path, capsys):
     d, params = robot
     assert wmr_codegen.Model.load(d).params == params
-    assert main(["simulate", "--model", str(d), "--duration", "1", "--tau-max", "30", "--no-plots", "--out", str(tmp_path / "mine")]) == 0
+    # 1 s of transient does not track (exit 3); the figures are what this test compares
+    assert main(["simulate", "--model", str(d), "--duration", "1", "--tau-max", "30", "--no-plots", "--out", str(tmp_path / "mine")]) == 3
     mine = json.loads((tmp_path / "mine" / "summary.json").read_text())
     twin = wmr_codegen.simulate("example1", model=d, duration=1.0, tau_max=30.0).summary
     packaged = wmr_codegen.simulate("example1", duration=1.0, tau_max=30.0).summary
