@@ -145,8 +145,11 @@ def test_one_sweep_row_rerun_alone_through_simulate_gives_the_same_numbers(spec_
     assert write_params_file(row, wmr_codegen.Model.load().params, params)
     args = shlex.split(rerun_command(row, spec, str(params)))
     args[args.index("--out") + 1] = str(tmp_path / "rerun")
-    assert main(args[1:] + ["--no-plots"]) == 0
+    from wmr_codegen.cli.common import exit_status
+
+    assert main(args[1:] + ["--no-plots"]) == exit_status(row["status"])
     summary = json.loads((tmp_path / "rerun" / "summary.json").read_text())
+    assert summary["status"] == row["status"] and summary["message"] == row["message"]  # the same verdict
     for key in ("steady_state_max_abs_e", "rms_e", "steady_state_peak_abs_tau", "tau_variation"):
         a, b = _pair(row, key)
         np.testing.assert_allclose(summary[key], [a, b], rtol=1e-9, atol=1e-12)

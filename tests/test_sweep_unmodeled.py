@@ -79,12 +79,15 @@ def test_a_row_reruns_alone_through_simulate_with_its_unmodeled_plant(swept, tmp
     assert cmd[cmd.index("--scenario") + 1] == "example2"
     dest = tmp_path / "rerun"
     cmd[cmd.index("--out") + 1] = str(dest)
-    assert main(cmd[1:] + ["--no-plots"]) == 0
+    from wmr_codegen.cli.common import exit_status
+
+    assert main(cmd[1:] + ["--no-plots"]) == exit_status(row["status"])  # the row's verdict, and its exit status
     import json
 
     summary = json.loads((dest / "summary.json").read_text())
     np.testing.assert_allclose(summary["steady_state_max_abs_e"], [row["steady_state_max_abs_e_1"], row["steady_state_max_abs_e_2"]],
                                rtol=1e-9)
+    assert summary["status"] == row["status"] and summary["message"] == row["message"]
 
 
 @pytest.mark.parametrize("edit,key,reason", [

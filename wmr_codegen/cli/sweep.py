@@ -66,9 +66,10 @@ def run(args: argparse.Namespace) -> int:
         if stopped and os.path.isfile(args.out / MANIFEST):
             exc.add_note(f"the chunks saved in {args.out} are kept; finish with --resume")
         raise
-    rates = df.groupby("controller", sort=False)["success"].mean()
+    groups = df.groupby("controller", sort=False)
+    rates, tracks = groups["success"].mean(), groups["status"].apply(lambda s: (s == "ok").mean())
     print(f"wrote {args.out / 'results.parquet'} and {args.out / 'report.md'}: {len(df)} runs, "
           f"{df.attrs['computed_chunks']} chunks computed in {df.attrs['wall_s']:.1f} s")
     for name, rate in rates.items():
-        print(f"  {name:<24s} success {100 * rate:5.1f} %")
+        print(f"  {name:<24s} success {100 * rate:5.1f} %, status ok (tracks) {100 * tracks[name]:5.1f} %")
     return 0

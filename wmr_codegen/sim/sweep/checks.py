@@ -159,9 +159,14 @@ def check_saved_chunks(chunks: Path, saved: list) -> None:
     for task in saved:
         path = chunks / task.name
         try:
-            rows = pq.read_metadata(path).num_rows
+            meta = pq.read_metadata(path)
+            rows = meta.num_rows
             if rows != task.size:
                 raise ValueError(f"{rows} rows instead of {task.size}")
+            names = meta.schema.names
         except (OSError, ValueError) as exc:
             raise InputError(str(path), None, f"is not a chunk this sweep wrote ({str(exc)[:120]}); delete it and pass "
                              "--resume to compute it again") from None
+        if "finished" not in names:  # a row's status then meant "finished", not "tracks" (sim.verdict)
+            raise InputError(str(path), None, "was written by an older wmr-codegen, whose status said ok for a run that did "
+                             "not track; run the sweep again into another --out")

@@ -7,10 +7,25 @@ from wmr_codegen.errors import InputError
 from wmr_codegen.sim.sweep.spec import Spec, load_spec
 
 
+def status_bound(spec: dict) -> tuple[float, float]:
+    """The tracking bound of a row's status (Spec.status_bound, from the spec's JSON)."""
+    if spec.get("tracking_bound") is not None:
+        return tuple(float(v) for v in spec["tracking_bound"])
+    s = spec["success"]
+    return (float(s["max_abs_e"]), float(s.get("max_abs_e_2", s["max_abs_e"])))
+
+
+def finished(df):
+    """Rows whose run reached its end (every sample finite): the `finished` column."""
+    return df["finished"].astype(bool)
+
+
 def success(df, spec: Spec):
-    """The stated criterion: finite, steady-state max|e| and peak |tau| (and saturation, tau variation) under their bounds."""
+    """The stated criterion: the run reached its end, and its steady-state max|e| and peak |tau| (and
+    saturation, tau variation) are under the spec's own bounds. Not the status: that is the tracking
+    verdict against the spec's tracking bound (sim.verdict), and says why a row does not track."""
     s = spec.success
-    ok = (df["status"] == "ok") & df["steady_state_max_abs_e_1"].notna()
+    ok = finished(df) & df["steady_state_max_abs_e_1"].notna()
     ok &= df["steady_state_max_abs_e_1"] <= s["max_abs_e"]
     ok &= df["steady_state_max_abs_e_2"] <= s.get("max_abs_e_2", s["max_abs_e"])
     ok &= np.maximum(df["steady_state_peak_abs_tau_R"], df["steady_state_peak_abs_tau_L"]) <= s["max_abs_tau"]
@@ -24,7 +39,7 @@ def success(df, spec: Spec):
 
 # Verdicts by run, within a process: every controller of a spec runs the same design points, and
 # the verdict does not depend on the controller but through v_max (part of the key).
-_VERDICTS: dict[tuple, dict] = {}
+_VERDICTS: dict[tuple, object] = {}  # -> sim.feasibility.Feasibility
 _MAX_VERDICTS = 1 << 16
 
 
@@ -33,15 +48,20 @@ def _verdict_key(sc, model, plant: dict, run, unmodeled, v_max: float) -> tuple:
             float(run.tau_max), tuple(map(float, run.tau_dist)), tuple(sorted((unmodeled or {}).items())), float(v_max))
 
 
-def feasibility_columns(model, ctl, sc, runs) -> list[dict]:
+def feasibility_columns(model, ctl, sc, runs, with_verdicts: bool = False):
     """`feasible` (sim.feasibility: can any controller bounded like this one track this run?), the wheel
-    speed and the share of the torque available that perfect tracking needs, one dict per run."""
+    speed and the share of the torque available that perfect tracking needs, one dict per run; with
+    with_verdicts, (those dicts, the Feasibility of each run)."""
     from wmr_codegen.sim import feasibility
 
-    out: list[dict] = [{}] * len(runs)
+    out: list = [None] * len(runs)
     plants = [{**model.params, **(r.params or {})} for r in runs]
     unmod = [model.unmodeled if r.unmodeled is None else r.unmodeled for r in runs]
-    keys = [_verdict_key(sc, model, p, r, u, ctl.config.v_max) for p, r, u in zip(plants, runs, unmod)]
+    from wmr_codegen.sim.verdict import robot_limits
+
+    limits = [robot_limits(ctl.config, r.tau_max) for r in runs]  # the robot's ratings, as simulate takes them
+    v_max = limits[0].wheel_speed if runs else 0.0
+    keys = [_verdict_key(sc, model, p, r, u, v_max) for p, r, u in zip(plants, runs, unmod)]
     groups: dict[tuple, list[int]] = {}
     for j, p in enumerate(plants):  # the geometry (r, b, c) is shared by the runs of one assessment
         if keys[j] in _VERDICTS:
@@ -52,12 +72,13 @@ def feasibility_columns(model, ctl, sc, runs) -> list[dict]:
         _VERDICTS.clear()
     for idx in groups.values():
         verdicts = feasibility.assess(sc, model, [plants[j] for j in idx], [runs[j].slip_scale for j in idx],
-                                      [runs[j].initial_pose[2] for j in idx], [runs[j].tau_max for j in idx],
-                                      [runs[j].tau_dist for j in idx], [unmod[j] for j in idx], ctl.config.v_max)
+                                      [runs[j].initial_pose[2] for j in idx], [limits[j].torque for j in idx],
+                                      [runs[j].tau_dist for j in idx], [unmod[j] for j in idx], v_max)
         for j, v in zip(idx, verdicts):
-            out[j] = _VERDICTS[keys[j]] = {"feasible": v.feasible, "feasible_wheel_speed": v.wheel_speed,
-                                           "feasible_torque_share": v.torque_share}
-    return out
+            out[j] = _VERDICTS[keys[j]] = v
+    columns = [{"feasible": v.feasible, "feasible_wheel_speed": v.wheel_speed, "feasible_torque_share": v.torque_share}
+               for v in out]
+    return (columns, out) if with_verdicts else columns
 
 
 def resolve_spec(spec, runs: int | None = None) -> Spec:

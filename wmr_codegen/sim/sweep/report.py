@@ -17,7 +17,8 @@ def _label(col: str) -> str:
 
 
 def _err(df):
-    return np.maximum(df["steady_state_max_abs_e_1"], df["steady_state_max_abs_e_2"]).where(df["status"] == "ok", np.inf)
+    """The larger steady-state max|e| of each row; inf for a run that did not reach its end."""
+    return np.maximum(df["steady_state_max_abs_e_1"], df["steady_state_max_abs_e_2"]).where(df["finished"].astype(bool), np.inf)
 
 
 def _bins(x: np.ndarray, n: int = N_BINS) -> np.ndarray:
@@ -154,6 +155,9 @@ def rerun_command(row, spec: Spec, params_file: str | None, sensors_file: str | 
         args += ["--noise=" + ",".join(repr(v) for v in noise), "--seed", str(int(row["seed"]))]
     if spec.sensors not in (None, "ideal"):
         args += ["--sensors", sensors_file or spec.sensors, "--seed", str(int(row["seed"]))]
+    args += ["--tracking-bound", ",".join(repr(float(v)) for v in spec.status_bound())]  # the status's bound
+    if "feasible" in row and not bool(row["feasible"]):
+        args += ["--allow-infeasible"]  # simulate refuses it otherwise; its status then says infeasible, as the row's
     args += ["--out", f"rerun/run-{int(row['run_id'])}"]
     return shlex.join(args)
 
@@ -186,6 +190,28 @@ def write_sensors_file(row, spec: Spec, path: Path) -> bool:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(suite.to_toml(f"sensors of sweep run {int(row['run_id'])}: {Path(spec.sensors).stem} with the row's values"))
     return True
+
+
+def status_lines(df, spec: Spec) -> list[str]:
+    """The share of each status (sim.verdict) per controller (and scenario): ok only within the tracking bound."""
+    from wmr_codegen.sim.verdict import STATUSES
+
+    keys = ["controller", "scenario"] if "scenario" in df else ["controller"]
+    seen = [st for st in STATUSES if (df["status"] == st).any()]
+    bound = spec.status_bound()
+    source = "the spec's tracking_bound" if spec.tracking_bound is not None else "the [success] max_abs_e"
+    lines = ["", "## Status", "",
+             f"A row's status is `ok` only when its steady-state max\\|e\\| is within the tracking bound [{bound[0]:g}, {bound[1]:g}] m "
+             f"({source}); "
+             "otherwise it says what happened, as `simulate` does (wmr_codegen/sim/verdict.py): the wheel-speed bound "
+             "held v_d, the torque was at the limit, the estimator diverged, the run was infeasible, or it stopped.", "",
+             "| " + " | ".join(keys) + " | " + " | ".join(seen) + " |", "| " + " | ".join("---" for _ in keys) + " | "
+             + " | ".join("---:" for _ in seen) + " |"]
+    for name, g in df.groupby(keys, sort=False):
+        name = name if isinstance(name, tuple) else (name,)
+        lines.append("| " + " | ".join(str(n if not isinstance(n, str) or "/" not in n else Path(n).stem) for n in name) + " | "
+                     + " | ".join(f"{100 * (g['status'] == st).mean():.1f} %" for st in seen) + " |")
+    return lines
 
 
 def feasibility_lines(df) -> list[str]:
@@ -231,7 +257,7 @@ def write_report(df, spec: Spec, out: Path, model_params: dict, wall_s: float, c
     figs.append(("Error distribution per controller", "error_cdf.png"))
 
     s = spec.success
-    crit = [f"status ok (every sample finite)", (f"steady-state max|e| of both components <= {s['max_abs_e']:g} m" if "max_abs_e_2" not in s else
+    crit = ["the run reached its end (every sample finite)", (f"steady-state max|e| of both components <= {s['max_abs_e']:g} m" if "max_abs_e_2" not in s else
                                                    f"steady-state max|e| <= [{s['max_abs_e']:g}, {s['max_abs_e_2']:g}] m"),
             f"steady-state peak |tau| (applied) <= {s['max_abs_tau']:g} N m"]
     if "max_saturated_fraction" in s:
@@ -245,17 +271,18 @@ def write_report(df, spec: Spec, out: Path, model_params: dict, wall_s: float, c
              f"Design: scrambled Sobol (scipy.stats.qmc), seed {spec.seed}. This call computed {computed_chunks} chunks in {wall_s:.1f} s.",
              "", "## Success", "", "A run succeeds when: " + "; ".join(crit) + ". The share of steady-state samples at "
              "the actuator limit and the torque variation per sample (metrics.py) tell a controller that works from one "
-             "that chatters at the limit.", "",
-             "| controller | runs | success | diverged | median steady-state max\\|e\\| (m) | 95th percentile (m) | "
+             "that chatters at the limit. A row's `status` is the tracking verdict of `simulate` (section Status below).", "",
+             "| controller | runs | success | stopped | median steady-state max\\|e\\| (m) | 95th percentile (m) | "
              "median steady-state share at the limit | median torque variation (N m/sample) |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for name, g in df.groupby("controller", sort=False):
         e = _err(g)
         fin = e[np.isfinite(e)]
-        lines.append(f"| {name} | {len(g)} | {100 * g['success'].mean():.1f} % | {int((g['status'] != 'ok').sum())} | "
+        lines.append(f"| {name} | {len(g)} | {100 * g['success'].mean():.1f} % | {int((~g['finished'].astype(bool)).sum())} | "
                      f"{(np.median(fin) if len(fin) else float('nan')):.4g} | {(np.percentile(fin, 95) if len(fin) else float('nan')):.4g} | "
                      f"{g['steady_state_saturated_fraction'].astype(float).median():.3g} | "
                      f"{np.maximum(g['tau_variation_R'], g['tau_variation_L']).median():.3g} |")
+    lines += status_lines(df, spec)
     lines += feasibility_lines(df)
     lines += ["", "## What varied", "", "| input | distribution |", "| --- | --- |"]
     for k, d in spec.factors.items():
@@ -273,7 +300,8 @@ def write_report(df, spec: Spec, out: Path, model_params: dict, wall_s: float, c
         sfile = out / "worst" / f"run-{int(row['run_id'])}-sensors.toml"
         sensors_file = str(sfile.resolve()) if write_sensors_file(row, spec, sfile) else None
         e = row["_e"]
-        what = f"{row['status']} at t = {row['t_reached']:.3f} s" if row["status"] != "ok" else f"max|e| = {e:.4g} m"
+        what = f"stopped at t = {row['t_reached']:.3f} s" if not bool(row["finished"]) else f"max|e| = {e:.4g} m"
+        what += f", status {row['status']}"
         lines += [f"- run {int(row['run_id'])}, {row['controller']}: {what}",
                   f"  `{rerun_command(row, spec, str(pfile.resolve()) if has else None, sensors_file)}`"]
     path = out / "report.md"

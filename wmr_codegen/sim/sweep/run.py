@@ -25,7 +25,7 @@ from wmr_codegen.fsutil import check_output_dir, missing_parents, write_file_ato
 from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
 from wmr_codegen.sim.sweep.checks import check_saved_chunks
-from wmr_codegen.sim.sweep.judge import feasibility_columns, resolve_spec, success  # noqa: F401 (this module's API)
+from wmr_codegen.sim.sweep.judge import feasibility_columns, resolve_spec, status_bound, success  # noqa: F401 (this module's API)
 from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, row_sensors
 
 CHUNKS = "chunks"
@@ -39,7 +39,7 @@ CONNECT_TIMEOUT_S = 5.0
 # of a call (about 3 runs' worth) is 1 %. The packaged specs' chunks take one call.
 SAFE_POINT_RUN_SAMPLES = 10_000_000
 # List-valued summary figures become two columns: e per component, torques per wheel.
-_PAIR_SUFFIX = {"steady_state_max_abs_e": ("1", "2"), "rms_e": ("1", "2")}
+_PAIR_SUFFIX = {"steady_state_max_abs_e": ("1", "2"), "rms_e": ("1", "2"), "tracking_bound": ("1", "2")}
 
 
 @dataclass(frozen=True)
@@ -84,7 +84,8 @@ def _setup(spec: dict, controller: int, scenario: int = 0):
     from wmr_codegen.sim.compiled import closed_loop
     from wmr_codegen.sim.scenario import load_scenario
 
-    key = (json.dumps({k: spec.get(k) for k in ("scenario", "model", "duration", "rate", "sensors", "factors")}, sort_keys=True),
+    key = (json.dumps({k: spec.get(k) for k in ("scenario", "model", "duration", "rate", "sensors", "factors", "success",
+                                                "tracking_bound")}, sort_keys=True),
            json.dumps(spec["controllers"][controller], sort_keys=True), scenario_of(spec, scenario))
     if key not in _SETUP:
         model = Model.load(spec["model"])
@@ -96,7 +97,7 @@ def _setup(spec: dict, controller: int, scenario: int = 0):
         nominal = {**model.unmodeled, **({"motor_top_speed": swept["motor_top_speed"]} if "motor_top_speed" in swept else {})}
         cfg = um.robot_config(cfg, nominal)
         ctl = build_controller(model, cfg)
-        sc = load_scenario(scenario_of(spec, scenario))
+        sc = load_scenario(scenario_of(spec, scenario)).replace(tracking_bound=status_bound(spec))
         if spec.get("duration"):
             sc = sc.replace(duration=spec["duration"], steady_state_from=min(sc.steady_state_from, spec["duration"] / 2))
         from wmr_codegen.sensors.suite import load_suite
@@ -153,15 +154,18 @@ def run_chunk(task: ChunkTask, threads: int = 1):
     runs = [run_inputs(model, sc, r, loop.sensors) for r in rows]
     # A long chunk runs in several calls, each a safe point for a signal; a lane's result does not
     # depend on its neighbours, so the figures are the same.
+    # Each row is judged as simulate judges a run (sim.verdict): the spec's tracking bound, the
+    # robot's limits, its sensors, and the feasibility assessed before it.
+    feasible, verdicts = feasibility_columns(model, ctl, sc, runs, with_verdicts=True)
+    criteria = [loop.criteria(r, v) for r, v in zip(runs, verdicts)]
     vectors = max(1, SAFE_POINT_RUN_SAMPLES // max(1, loop.n * loop.lanes))
     step = vectors * loop.lanes * max(1, threads)
     figures: list[dict] = []
     for i in range(0, n, step):
-        figures += loop.run_metrics(runs[i:i + step], threads=threads)
+        figures += loop.run_metrics(runs[i:i + step], threads=threads, criteria=criteria[i:i + step])
         check_signals()
     n_sc = max(1, len(task.spec.get("scenarios", ())))
     points = math.ceil(task.spec["runs"] / (len(task.spec["controllers"]) * n_sc))
-    feasible = feasibility_columns(model, ctl, sc, runs)
     records = []
     for i, (row, run, fig) in enumerate(zip(rows, runs, figures)):
         point = task.start + i

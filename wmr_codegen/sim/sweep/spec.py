@@ -8,6 +8,8 @@
     duration = 40.0                # optional: overrides the scenario's
     rate = 1000.0                  # controller rate, Hz
     chunk = 50                     # runs per chunk (a chunk file, a Dask task)
+    tracking_bound = [0.025, 0.013]  # optional: m, within it a row's status is ok (sim.verdict); default the
+                                   # [success] max_abs_e (a number, or [e_1, e_2] for each component)
 
     [[controller]]                 # one or more
     name = "proposed"              # a label for the report
@@ -29,7 +31,7 @@
     [vary.sensors.fixes]           # position_sigma, heading_sigma (> 0 only, with heading fixes), rate, dropout.
                                    # Columns sensors_<table>_<key>; fixes.latency is compiled in, not varied
 
-    [success]                      # a run succeeds when it is finite and ...
+    [success]                      # a run succeeds when it reached its end (every sample finite) and ...
     max_abs_e = 0.05               # m: steady-state max|e| of both components at most this ([e_1, e_2]: each its own)
     max_abs_tau = 30.0             # N m: steady-state peak |tau| (applied) at most this
     max_saturated_fraction = 0.5   # optional: steady-state share of clipped samples at most this (0 allowed)
@@ -113,6 +115,7 @@ class Spec:
     extra: dict = field(default_factory=dict, compare=False)
     sensors: str | None = None  # packaged suite name or absolute path; None is ideal
     scenarios: tuple[str, ...] = ()  # when the spec names several: every point runs in each
+    tracking_bound: tuple[float, float] | None = None  # m; None: the [success] max_abs_e
 
     @property
     def points(self) -> int:
@@ -130,7 +133,14 @@ class Spec:
             # Only when given, so that the digest of a spec without sensors (and its --resume) stays as it was.
             **({"sensors": self.sensors} if self.sensors is not None else {}),
             **({"scenarios": list(self.scenarios)} if len(self.scenarios) > 1 else {}),
+            **({"tracking_bound": list(self.tracking_bound)} if self.tracking_bound is not None else {}),
         }
+
+    def status_bound(self) -> tuple[float, float]:
+        """The tracking bound a row's status is judged against: `tracking_bound`, else [success] max_abs_e."""
+        if self.tracking_bound is not None:
+            return self.tracking_bound
+        return (self.success["max_abs_e"], self.success.get("max_abs_e_2", self.success["max_abs_e"]))
 
     def digest(self) -> str:
         return hashlib.sha256(json.dumps(self.to_json(), sort_keys=True).encode()).hexdigest()
@@ -268,7 +278,8 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     f = str(path)
     t = read_toml(path)
     base = path.resolve().parent
-    check_keys(t, ("scenario", "runs", "seed", "model", "duration", "rate", "chunk", "sensors", "controller", "vary", "success"), f,
+    check_keys(t, ("scenario", "runs", "seed", "model", "duration", "rate", "chunk", "sensors", "controller", "vary", "success",
+                   "tracking_bound"), f,
                required=("scenario", "runs", "controller"))
     runs = check_runs(t["runs"], f, "runs")
     seed = seed_option(t.get("seed", 0), f, "seed")
@@ -342,8 +353,11 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
                for k, v in success.items()}
     duration = number(t["duration"], f, "duration", positive=True) if "duration" in t else None
     rate = number(t.get("rate", 1000.0), f, "rate", positive=True)
+    from wmr_codegen.sim.scenario import tracking_bound
+
+    bound = tracking_bound(t["tracking_bound"], f, "tracking_bound") if "tracking_bound" in t else None
     spec = Spec(path.stem, f, scenario, runs, seed, tuple(controllers), factors, success, model, duration, rate, chunk,
-                sensors=sensors, scenarios=scenarios if len(scenarios) > 1 else ())
+                sensors=sensors, scenarios=scenarios if len(scenarios) > 1 else (), tracking_bound=bound)
     check_spec(spec, duration is not None, param_keys)
     return spec
 
