@@ -41,7 +41,8 @@ def pil_example2(tmp_path_factory):
 @needs_tools
 def test_pil_closed_loop_equals_host_float_sil_to_1e_4_in_torque(pil_example2):
     s, out = pil_example2
-    assert s["status"] == "ok" and s["steps"] == 2000 and s["target_exit_status"] == 0
+    # 2 s: the loop ran to its end (it does not track yet: its status says why)
+    assert s["finished"] and s["status"] != "ok" and s["steps"] == 2000 and s["target_exit_status"] == 0
     # Normwise: max_k |tau_pil - tau_host|_inf / max(1 N m, |tau_host|_inf), closed loop.
     assert s["max_rel_diff_vs_host_float"] <= 1e-4, s["max_rel_diff_vs_host_float"]
     # Step by step on the same inputs and memory only libm differs (newlib against glibc).
@@ -121,3 +122,22 @@ def test_a_dead_target_is_reported_not_waited_for(tmp_path):
     bogus.write_bytes(b"\x7fELF not really")
     with pytest.raises(TargetError, match="QEMU exited"):
         PilTarget(bogus, tmp_path / "run", 47, 9, timeout_s=20)
+
+
+@needs_tools
+def test_pil_summary_carries_the_target_loop_s_verdict_as_simulate_gives_it(pil_example2):
+    """The status is the target loop's tracking verdict (sim.verdict), the one the host float SIL
+    gives the same run: 2 s of Example 2 do not track yet, and the summary says why."""
+    from wmr_codegen.sim.results import summarize
+    from wmr_codegen.sim.sil import simulate_c
+    from wmr_codegen.sim.verdict import STATUSES, criteria_for
+
+    s, out = pil_example2
+    model, cfg = Model.load(), load_config()
+    scenario = load_scenario("example2").replace(duration=2.0, steady_state_from=1.0)
+    host = simulate_c(model, build_controller(model, cfg), scenario, "c-float", compare=False)
+    host.meta["c"] = model.params["c"]
+    expected = summarize(host, scenario, criteria_for(scenario, cfg))
+    assert s["status"] in STATUSES and s["status"] == expected["status"] != "ok"
+    assert s["tracking_bound"] == [0.025, 0.013] and s["steady_state_max_abs_e"][0] > 0.025
+    assert f"Status: **{s['status']}**: {s['message']}" in (out / "report.md").read_text()

@@ -70,11 +70,11 @@ def test_sil_with_the_c_estimator_follows_the_loop_with_the_firmware_inline(mode
     export_firmware(model, lab, 1000.0, "ekf", tmp_path)
     raw = simulate_sil(model, controller, sc, c_dir, "double", sensors=lab, seed=2, cut="raw")
     inline = simulate_sil(model, controller, sc, c_dir, "double", sensors=lab, seed=2)
-    assert raw.status == "ok" and raw.t.size == 1000 and raw.meta["cut"] == "raw"
+    assert raw.status == "finished" and raw.t.size == 1000 and raw.meta["cut"] == "raw"
     assert np.abs(raw.x[:2] - inline.x[:2]).max() < 1e-6
     assert np.abs(raw.meas[:3] - inline.meas[:3]).max() < 1e-6
     flt = simulate_sil(model, controller, sc, c_dir, "float", sensors=lab, seed=2, cut="raw")
-    assert flt.status == "ok" and np.abs(flt.x[:2] - raw.x[:2]).max() < 1e-4
+    assert flt.status == "finished" and np.abs(flt.x[:2] - raw.x[:2]).max() < 1e-4
 
 
 @pytest.mark.skipif(bool(missing_tools()), reason="the cross toolchain or QEMU is missing")
@@ -84,7 +84,8 @@ def test_pil_with_the_estimator_meets_the_target_goals_and_says_so(pil_lab):
     section 14's measurements (4958 / 1621 instructions, 512 B, 16677 B) catch a regression
     long before it reaches a goal."""
     s, out = pil_lab
-    assert s["status"] == "ok" and s["steps"] == 10_000 and s["target_exit_status"] == 0
+    # 10 s of Example 1, whose steady state starts at 20 s: the loop ran to its end, with nothing to judge
+    assert s["finished"] and s["status"] == "no_steady_state" and s["steps"] == 10_000 and s["target_exit_status"] == 0
     assert (s["sensors"], s["estimator"], s["cut"]) == ("lab", "ekf", "raw")
     assert 0 < s["estimator_instructions_per_step_mean"] < s["instructions_per_step_mean"] <= 8000
     assert 4700 <= s["instructions_per_step_mean"] <= 5200, s["instructions_per_step_mean"]
@@ -119,3 +120,23 @@ def test_pil_estimator_equals_the_host_float_build_on_the_same_frames(pil_lab):
     assert s["max_abs_meas_heading_diff_vs_host_float_same_frames"] <= 1e-6
     # The controller on the target's inputs and memory: 1-ULP libm differences through the laws.
     assert s["max_abs_diff_vs_host_float_same_inputs"] <= 1e-4
+
+
+@pytest.mark.skipif(bool(missing_tools()), reason="the cross toolchain or QEMU is missing")
+def test_pil_on_the_lab_suite_at_20_ms_latency_does_not_end_ok(tmp_path):
+    """The 20 ms fix latency that sent the EKF thousands of metres off: on the target too, the run is
+    not ok (exit 3, one line on stderr), and the summary says whether the estimate is to blame."""
+    import json
+    from pathlib import Path
+
+    from _badinput import cli
+
+    suite = tmp_path / "lab20ms.toml"
+    lab = Path(__file__).resolve().parents[1] / "wmr_codegen/data/sensors/lab.toml"
+    suite.write_text(lab.read_text().replace("latency = 0.007 ", "latency = 0.02  "))
+    code, _, err = cli("pil", "--sensors", str(suite), "--duration", "2", "--out", str(tmp_path / "run"))
+    s = json.loads((tmp_path / "run" / "pil" / "summary.json").read_text())
+    assert code == 3 and s["status"] != "ok", s["message"]
+    assert err.strip().splitlines()[-1] == f"wmr-codegen: pil example1 did not track ({s['status']}): {s['message']}"
+    if not s["estimator_rms_position_error"] <= s["estimator_bound"]:  # today's EKF
+        assert s["status"] == "estimator_diverged"

@@ -40,6 +40,14 @@ GOALS_RAW = {"instructions_per_step_mean": 8000, "controller_text_bytes": 24576,
              "max_abs_position_diff_vs_host_float": 1e-3}
 
 
+# What the summary carries of the target loop's own summary (sim.results.summarize): its verdict and
+# the figures that it rests on.
+VERDICT_KEYS = ("status", "message", "finished", "t_reached", "tracking_bound", "steady_state_max_abs_e",
+                "steady_state_peak_abs_tau", "steady_state_saturated_fraction", "steady_state_vd_capped_fraction",
+                "tau_variation", "wheel_speed_bound", "torque_limit", "estimator_rms_position_error", "estimator_bound",
+                "feasible", "feasible_wheel_speed", "feasible_torque_share")
+
+
 def rel_diff(a: np.ndarray, b: np.ndarray) -> float:
     """Normwise relative difference of torque vectors (2 x n): max over samples of
     |a_k - b_k|_inf / max(1 N m, |b_k|_inf). Relative for large torques, absolute below 1 N m."""
@@ -146,15 +154,19 @@ def measure_on_target(model: Model, controller: Controller, scenario: Scenario) 
 
 
 def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: Path, rate: float = 1000.0,
-            progress: Callable[[str], None] | None = None, opt: str = "-O2", sensors=None, seed: int = 0) -> dict:
+            progress: Callable[[str], None] | None = None, opt: str = "-O2", sensors=None, seed: int = 0,
+            feasibility=None) -> dict:
     """Run the PIL closed loop and its two references; write summary.json, report.md, timeseries.csv.
 
     sensors: a sensors.suite.SensorSuite (default ideal); the references run on the same draws (seed).
+    The summary's status is the target loop's verdict (sim.verdict) against the scenario's tracking
+    bound, with feasibility (sim.feasibility.Feasibility) the assessment before the run, if any.
     """
     from wmr_codegen.sim.loop.definition import IDEAL
     from wmr_codegen.sim.compiled import RunInputs, run_one
-    from wmr_codegen.sim.results import timeseries_csv
+    from wmr_codegen.sim.results import summarize, timeseries_csv
     from wmr_codegen.sim.runner import simulate_sil
+    from wmr_codegen.sim.verdict import criteria_for
 
     suite = IDEAL if sensors is None else sensors
     raw = not suite.ideal
@@ -178,6 +190,8 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
     n = min(pil.t.size, host.t.size, dbl.t.size)
     instr = target.instructions()[: pil.t.size]
     qemu = subprocess.run(["qemu-system-arm", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
+    pil.meta["c"] = model.params["c"]
+    judged = summarize(pil, scenario, criteria_for(scenario, controller.config, suite, feasibility, rate))
     summary = {
         "scenario": scenario.name,
         "law": controller.config.law,
@@ -187,7 +201,8 @@ def run_pil(model: Model, controller: Controller, scenario: Scenario, out_dir: P
         "duration_s": scenario.duration,
         "rate_hz": rate,
         "steps": int(pil.t.size),
-        "status": pil.status,
+        # The target loop's verdict: ok only within the tracking bound (sim.verdict), and its figures.
+        **{k: judged[k] for k in VERDICT_KEYS if k in judged},
         "target": "QEMU mps2-an386, Cortex-M4F (fpv4-sp-d16), -icount shift=0",
         "target_opt": opt,
         "qemu": qemu,
@@ -263,6 +278,8 @@ def report_markdown(s: dict) -> str:
 
 {s['steps']} samples at {s['rate_hz']:g} Hz ({s['duration_s']:g} s). The plant runs on the host; the float32
 {what} run on {s['target']} ({s['qemu']}), one binary frame each way per sample.
+
+Status: **{s['status']}**: {s['message']}.
 
 Relative differences are normwise: max over samples of |tau_a - tau_b|_inf / max(1 N m, |tau_b|_inf).
 
