@@ -8,6 +8,7 @@ import pytest
 
 from wmr_codegen import Model
 from wmr_codegen.cli import main
+from wmr_codegen.cli.common import EXIT_NOT_TRACKING
 from wmr_codegen.controller.config import data_path, load_config, paper_config_path
 from wmr_codegen.controller.core import build_controller
 from wmr_codegen.sim.runner import simulate_continuous, simulate_sampled, simulate_sil
@@ -27,7 +28,7 @@ def controller(model):
 def test_sampled_mode_converges_to_the_continuous_mode_as_dt_shrinks(model, controller):
     sc = load_scenario("example2").replace(duration=2.0)
     cont = simulate_continuous(model, controller, sc, integrator="cvodes")
-    assert cont.status == "ok"
+    assert cont.status == "finished"
     errs = []
     for rate in (250.0, 1000.0, 4000.0):
         s = simulate_sampled(model, controller, sc, rate=rate)
@@ -61,7 +62,7 @@ def test_software_in_the_loop_c_double_equals_casadi_and_float_stays_close(model
     c_double = simulate_sil(model, controller, sc, repo / "generated" / "c", "double")
     assert np.abs(c_double.x - ref.x).max() <= 1e-9
     c_float = simulate_sil(model, controller, sc, repo / "generated" / "c", "float")
-    assert c_float.status == "ok"
+    assert c_float.status == "finished"
     # Stated bound for float32 in the loop: 1 mm (the smooth default; measured 0.33 mm over 40 s).
     assert np.abs(c_float.x[:2] - ref.x[:2]).max() <= 1e-3
 
@@ -69,8 +70,11 @@ def test_software_in_the_loop_c_double_equals_casadi_and_float_stays_close(model
 def test_simulate_cli_writes_summary_timeseries_and_figures(tmp_path, capsys):
     out = tmp_path / "run"
     code = main(["simulate", "--scenario", "example1", "--duration", "2", "--tau-max", "30", "--out", str(out)])
-    assert code == 0
     summary = json.loads((out / "summary.json").read_text())
+    # 2 s is the transient: the robot is still catching up at the wheel-speed bound, so the run
+    # ran and did not track (exit 3), and its one line on stderr says why.
+    assert code == EXIT_NOT_TRACKING and summary["status"] == "wheel_speed_bound" and summary["tracking_bound"] == [0.025, 0.013]
+    assert capsys.readouterr().err.strip().splitlines()[-1].startswith("wmr-codegen: example1 did not track (wheel_speed_bound)")
     for key in ("steady_state_max_abs_e", "rms_e", "peak_tau", "max_abs_tau", "saturated_fraction", "zeta1_min",
                 "zeta1_crossed_zero", "final_Gamma_hat", "final_gamma_hat", "final_W_hat_fro", "wall_s", "realtime_factor",
                 "steady_state_peak_abs_tau", "steady_state_saturated_fraction", "tau_variation", "gain_drift",
@@ -105,6 +109,17 @@ def test_reproduce_writes_runs_and_a_report(tmp_path, capsys):
     assert "Paper vs measured" in report and "[0.025, 0.013]" in report
     assert "## Chattering and saturation" in report and "chattering-zoom.png" in report
     assert "| **no** |" not in report  # the smooth configuration meets every bound, in both examples
+    # Each run judged as simulate judges one: the printed configuration does not track Example 1 to the
+    # paper's figure, and the report and stderr say so; reproduce ran what it was asked, so it exits 0.
+    status = {r["dir"]: json.loads((out / r["dir"] / "summary.json").read_text())["status"] for r in runs}
+    assert status["example1-proposed-as-printed"] != "ok"
+    assert status["example1-proposed-smooth"] == status["example2-proposed-smooth"] == "ok"
+    assert status["example1-proposed-smooth-lab"] == status["example2-proposed-smooth-lab"] == "ok"
+    assert "## Does each run track?" in report and "The paper's printed configuration does not track Example 1" in report
+    assert f"| example1-proposed-as-printed | **{status['example1-proposed-as-printed']}** |" in report
+    missed = [d for d, st in status.items() if st != "ok"]
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith(f"wmr-codegen: reproduce: {len(missed)} of {len(runs)} runs do not track: ") and all(d in err for d in missed)
     for line in report.splitlines():
         if line.startswith("![") :
             assert (out / line.split("(")[1].rstrip(")")).is_file()

@@ -23,6 +23,8 @@ from wmr_codegen.model import Model
 from wmr_codegen.sim.envelope import plot_signal
 from wmr_codegen.sim.kinematic_floor import perfect_velocity_tracking
 from wmr_codegen.sim.reproduce_sensors import SUITES, fmt, report_section
+from wmr_codegen.sim.reproduce_verdicts import criteria as _criteria
+from wmr_codegen.sim.reproduce_verdicts import verdict_section
 from wmr_codegen.sim.results import target_path, write_run
 from wmr_codegen.sim.runner import SimResult, simulate_sampled
 from wmr_codegen.sim.scenario import Scenario, load_scenario
@@ -187,8 +189,11 @@ def _simulate(model: Model, r: Run) -> SimResult:
     return res
 
 
-def reproduce(out: Path, say=lambda msg: print(msg, file=sys.stderr)) -> dict:
-    """Run every case into `out` (which must be a fresh or temporary directory)."""
+def reproduce(out: Path, say=lambda msg: print(msg, file=sys.stderr), tracking_bound: tuple[float, float] | None = None) -> dict:
+    """Run every case into `out` (which must be a fresh or temporary directory), each judged as
+    `simulate` judges a run (sim.verdict) against its scenario's tracking bound, or tracking_bound (m).
+
+    Returns the number of runs, the wall time and the runs that do not track ({dir: status})."""
     from wmr_codegen.cbuild import CompileError, compiler
 
     try:
@@ -199,13 +204,17 @@ def reproduce(out: Path, say=lambda msg: print(msg, file=sys.stderr)) -> dict:
         say("no C compiler: the smooth configuration runs in CasADi instead of float32 C")
     model = Model.load()
     runs = plan(have_cc)
+    if tracking_bound is not None:
+        for r in runs:
+            r.scenario = r.scenario.replace(tracking_bound=tuple(tracking_bound))
     t_start = time.perf_counter()
     for i, r in enumerate(runs, 1):
         t0 = time.perf_counter()
         r.result = _simulate(model, r)
         r.result.meta["c"] = model.params["c"]
-        r.summary = write_run(r.result, r.scenario, out / r.dir, f"{r.example}, {LABEL[r.controller]}, {r.variant}", every=CSV_EVERY)
-        say(f"[{i}/{len(runs)}] {r.dir:<40s} {r.impl:<8s} {time.perf_counter() - t0:5.1f} s  {r.result.status}")
+        r.summary = write_run(r.result, r.scenario, out / r.dir, f"{r.example}, {LABEL[r.controller]}, {r.variant}",
+                              _criteria(model, r), every=CSV_EVERY)
+        say(f"[{i}/{len(runs)}] {r.dir:<40s} {r.impl:<8s} {time.perf_counter() - t0:5.1f} s  {r.summary['status']}")
     say("kinematic slip floor (v = v_d)")
     floors = {}
     for ex in ("example1", "example2"):
@@ -239,7 +248,8 @@ def reproduce(out: Path, say=lambda msg: print(msg, file=sys.stderr)) -> dict:
                     label=lambda r: r.variant),
         ]
     (out / "report.md").write_text(report_markdown(runs, floors, figures, chatter, time.perf_counter() - t_start))
-    return {"runs": len(runs), "wall_s": time.perf_counter() - t_start}
+    return {"runs": len(runs), "wall_s": time.perf_counter() - t_start,
+            "not_tracking": {r.dir: r.summary["status"] for r in runs if r.summary["status"] != "ok"}}
 
 
 def bound_check(summary: dict) -> list[tuple[str, str, str, bool]]:
@@ -347,6 +357,9 @@ def report_markdown(runs: list[Run], floors: dict, figures: dict, chatter: dict,
         "  with the printed Lambda, psi and Gamma_hat(0). The smooth configuration gets below it with the",
         "  integral slip estimate (S5), which the perfect-tracking floor of the printed law does not have.",
         "",
+    ]
+    L += verdict_section(runs)
+    L += [
         "## All runs",
         "",
         "| run | impl | status | ss max abs e (m) | ss peak abs tau (N m) | tau variation | clipped | peak commanded | zeta_1 min | final Gamma_hat, gamma_hat, W_F |",

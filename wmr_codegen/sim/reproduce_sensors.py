@@ -26,7 +26,7 @@ _fmt = fmt
 
 def meets(suite: str, s: dict) -> bool:
     e, peak, tv = BOUNDS[suite]
-    return (s["status"] == "ok" and all(a <= b for a, b in zip(s["steady_state_max_abs_e"], e))
+    return (s["finished"] and all(a <= b for a, b in zip(s["steady_state_max_abs_e"], e))
             and max(s["steady_state_peak_abs_tau"]) <= peak and max(s["tau_variation"]) <= tv
             and (s["steady_state_saturated_fraction"] or 0.0) == 0.0)
 
