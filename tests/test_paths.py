@@ -257,9 +257,11 @@ def test_bad_waypoints_in_the_toml_name_the_key(tmp_path, body, key, reason):
 
 
 def test_a_waypoint_path_without_a_torque_limit_is_refused(tmp_path):
+    """The path is timed by the acceleration the limit allows: the scenario's, the run's, or else the
+    robot's rated torque_limit; with none of them (here --tau-max 0) there is nothing to time it by."""
     f = tmp_path / "s.toml"
     f.write_text(f"duration = 2.0\n[target]\nwaypoints = [[0, 0], [1, 0]]\nspeed = 0.5\n{SLIPS}")
-    code, _, err = cli("simulate", "--scenario", str(f), "--out", str(tmp_path / "out"))
+    code, _, err = cli("simulate", "--scenario", str(f), "--tau-max", "0", "--out", str(tmp_path / "out"))
     line = one_error_line(err)
     assert code == 2 and "key 'plant.tau_max'" in line and "--tau-max" in line, line
 

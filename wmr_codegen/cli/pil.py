@@ -5,7 +5,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from wmr_codegen.cli.common import name_arg, path_arg
+from wmr_codegen.cli.common import (EXIT_CODES_HELP, EXIT_RUN_FAILED, exit_status, name_arg, path_arg, tracking_bound_option,
+                                    verdict_line)
 from wmr_codegen.errors import InputError
 
 
@@ -21,7 +22,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "packages qemu-system-arm, gcc-arm-none-eabi and libnewlib-arm-none-eabi."
         ),
         epilog=("examples:\n  wmr-codegen pil --scenario example1 --duration 2 --out runs/pil\n"
-                "  wmr-codegen pil --model build/my_robot --sensors lab --duration 2 --out runs/pil-mine"),
+                "  wmr-codegen pil --model build/my_robot --sensors lab --duration 2 --out runs/pil-mine\n\n" + EXIT_CODES_HELP),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--scenario", default="example1", type=name_arg, metavar="NAME|FILE", help="example1, example2, a packaged path (figure_eight, rounded_square, aisle_uturn) or a scenario TOML (default: example1)")
@@ -39,6 +40,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--tau-max", type=float, metavar="NM", help="actuator limit in the plant, per wheel (0 = none; default: "
                    "the scenario's, else the robot's rated torque_limit)")
     p.add_argument("--slip-scale", type=float, metavar="K", help="factor on every slip signal of (31) (default 1)")
+    p.add_argument("--tracking-bound", metavar="E|E1,E2",
+                   help="m: the steady-state max|e| within which the target's loop is ok (default: the scenario's)")
+    p.add_argument("--allow-infeasible", action="store_true",
+                   help="run a scenario that no controller within the robot's limits can track (refused otherwise)")
     p.add_argument("--out", type=path_arg, required=True, metavar="DIR")
     return p
 
@@ -63,18 +68,22 @@ def run(args: argparse.Namespace) -> int:
     require_tools()
     if args.seed < 0:
         raise InputError("command line", "--seed", f"must not be negative (got {args.seed})")
+    bound = tracking_bound_option(args.tracking_bound)
     scenario = load_scenario(args.scenario)
     if args.duration is None and scenario.duration > 3600:  # the file's own duration, as --duration is checked
         raise InputError(scenario.source, "duration", f"must be at most 3600 s for pil (got {scenario.duration:g})")
     suite = load_suite(args.sensors)
     if args.duration:
         scenario = scenario.replace(duration=args.duration, steady_state_from=min(scenario.steady_state_from, args.duration / 2))
+    if bound is not None:
+        scenario = scenario.replace(tracking_bound=bound)
     from wmr_codegen.controller.robot import for_robot
-    from wmr_codegen.sim import limits
-    from wmr_codegen.sim.scenario import time_scenario
+    from wmr_codegen.sim import feasibility, limits
+    from wmr_codegen.sim.scenario import check_reachable, time_scenario
 
     tau_max = limits.finite_option(args.tau_max, "--tau-max", nonnegative=True)
     slip_scale = limits.finite_option(args.slip_scale, "--slip-scale", nonnegative=True)
+    slip_scale = 1.0 if slip_scale is None else slip_scale
     model = Model.load(args.model)
     if model.unmodeled:  # the PIL loop is the plain one, as SIL's
         raise InputError(str(model.source), next(iter(model.unmodeled)), "unmodeled dynamics need 'simulate' with "
@@ -82,14 +91,18 @@ def run(args: argparse.Namespace) -> int:
     scenario = scenario.replace(tau_max=tau_max if tau_max is not None else scenario.tau_max or model.ratings.plant_torque_limit)
     config = for_robot(load_config(args.config), model)
     scenario = time_scenario(scenario, model, config)  # a path, timed for the robot
+    check_reachable(scenario, model.params, config, 1000.0)
+    sources = feasibility.limit_sources(model.unmodeled, str(model.source), None if args.config is None else str(args.config),
+                                        "--tau-max" if tau_max is not None else None, scenario)
+    verdict = feasibility.check_before_run(scenario, model, config, slip_scale=slip_scale, unmodeled=model.unmodeled,
+                                           allow=args.allow_infeasible, sources=sources)
     controller = build_controller(model, config)
     try:
         s = run_pil(model, controller, scenario, args.out, progress=lambda msg: print(f"pil: {msg} ...", file=sys.stderr),
-                    opt=f"-{args.opt}", sensors=suite, seed=args.seed,
-                    slip_scale=1.0 if slip_scale is None else slip_scale)
-    except RuntimeError as exc:  # the target refused a step, QEMU died, or a build failed
+                    opt=f"-{args.opt}", sensors=suite, seed=args.seed, slip_scale=slip_scale, feasibility=verdict)
+    except RuntimeError as exc:  # QEMU died, or a build failed (a step the target refused ends the run: its status)
         print(f"wmr-codegen: pil stopped: {str(exc).splitlines()[0][:300]}", file=sys.stderr)
-        return 1
+        return EXIT_RUN_FAILED
     print(f"target vs host float: max rel torque diff {s['max_rel_diff_vs_host_float']:.3g} "
           f"(abs {s['max_abs_diff_vs_host_float']:.3g} N m); vs CasADi double: abs {s['max_abs_diff_vs_casadi']:.3g} N m")
     print(f"instructions per step: mean {s['instructions_per_step_mean']:.0f}, max {s['instructions_per_step_max']:.0f}; "
@@ -99,4 +112,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"estimator firmware on the target: {s['estimator_instructions_per_step_mean']:.0f} instructions per step (mean); "
               f"trajectory {s['max_abs_position_diff_vs_host_float'] * 1e3:.3g} mm from the host float loop")
     print(f"wrote {args.out / 'pil' / 'summary.json'} and {args.out / 'report.md'}")
-    return 0 if s["status"] == "ok" else 1
+    if s["status"] != "ok":
+        print(verdict_line(f"pil {scenario.name}", s["status"], s["message"]), file=sys.stderr)
+    return exit_status(s["status"])

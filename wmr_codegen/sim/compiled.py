@@ -23,22 +23,25 @@ import functools
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from wmr_codegen import unmodeled as um
-from wmr_codegen.controller.config import ControllerConfig
 from wmr_codegen.controller.core import Controller
 from wmr_codegen.sim.loop import accumulator, executors
 from wmr_codegen.sim.loop.definition import IDEAL, NOISE_ROWS, LoopDefinition, initial_state
 from wmr_codegen.sensors import stage as sensor_stage
 from wmr_codegen.sensors.suite import SensorSuite
 from wmr_codegen.sim.loop.library import LaneLibrary, cache_dir, default_vmath, native_lanes  # noqa: F401 (part of this API)
-from wmr_codegen.errors import InputError
 from wmr_codegen.model import Model
 from wmr_codegen.cbuild import find_compiler
 from wmr_codegen.sim.series import SimResult, _sampled_result
-from wmr_codegen.sim.scenario import Scenario
+from wmr_codegen.sim.scenario import Scenario, peak_target_speed
+from wmr_codegen.sim.verdict import Criteria, criteria_for
+
+if TYPE_CHECKING:
+    from wmr_codegen.sim.feasibility import Feasibility
 
 BACKENDS = ("auto", "compiled", "sx")
 VMATHS = ("libmvec", "libm")
@@ -97,6 +100,7 @@ class ClosedLoop:
         self._definition: LoopDefinition | None = None
         self._executors: dict[int, object] = {}
         self._cc = None
+        self._target_speed: float | None = None  # the target's peak steady-state speed (the estimator's bound)
         if backend != "sx":
             self._cc = find_compiler()
             if self._cc is None:
@@ -217,20 +221,34 @@ class ClosedLoop:
         return _sampled_result(Y[:, :, 0].T, self.times, self.controller, wall, "sampled",
                                {"rate": self.rate, "substeps": self.substeps, "controller_impl": "casadi", "backend": self.backend})
 
-    def run_metrics(self, runs: list[RunInputs], threads: int = 1, lanes: int | None = None) -> list[dict]:
-        """The summary figures of each run, accumulated inside the loop (no time series).
+    def run_metrics(self, runs: list[RunInputs], threads: int = 1, lanes: int | None = None,
+                    criteria: list[Criteria] | None = None) -> list[dict]:
+        """The summary figures of each run, accumulated inside the loop (no time series), and its
+        verdict against its criteria (sim.verdict; default: `self.criteria(run)`).
 
         lanes: runs per vector (default: the machine's; 1 is the scalar build).
         """
         if not runs:
             return []
+        if criteria is not None and len(criteria) != len(runs):
+            raise ValueError(f"{len(criteria)} criteria for {len(runs)} runs")
         TH, (S, _) = self._run(runs, False, threads, self.lanes if lanes is None else lanes)
         off = self.layout.n_x + self.layout.n_mem + self.layout.n_sens
-        return [self.figures(S[off:off + self.layout.n_acc, j], TH[:, j]) for j in range(len(runs))]
+        judged = criteria or [self.criteria(r) for r in runs]
+        return [self.figures(S[off:off + self.layout.n_acc, j], TH[:, j], judged[j]) for j in range(len(runs))]
 
-    def figures(self, acc: np.ndarray, theta: np.ndarray) -> dict:
-        """The keys of results.summarize (and metrics.torque_metrics) from the accumulator."""
-        return accumulator.figures(acc, self.times, self.scenario.duration, float(theta[self.n_par + 3]), float(theta[self.n_par + 4]))
+    def figures(self, acc: np.ndarray, theta: np.ndarray, criteria: Criteria) -> dict:
+        """The keys of results.summarize (and metrics.torque_metrics) from the accumulator, judged."""
+        return accumulator.figures(acc, self.times, self.scenario.duration, float(theta[self.n_par + 3]),
+                                   float(theta[self.n_par + 4]), criteria)
+
+    def criteria(self, run: RunInputs, feasibility: Feasibility | None = None) -> Criteria:
+        """What a run of this loop is judged against: the scenario's tracking bound, the run's
+        torque limit, the controller's wheel-speed bound and the run's sensors (sim.verdict)."""
+        if self._target_speed is None:
+            self._target_speed = peak_target_speed(self.scenario, self.rate)
+        return criteria_for(effective_scenario(self.scenario, run), self.controller.config, self.suite_of(run),
+                            feasibility, self.rate, self._target_speed)
 
 
 @dataclass
@@ -259,7 +277,7 @@ def closed_loop(model: Model, controller: Controller, scenario: Scenario, rate: 
     import json
 
     key = (str(model.source), tuple(sorted(model.params.items())), json.dumps(controller.config.to_dict(), sort_keys=True),
-           _neutral(scenario), float(rate), backend, sensors, firmware, bool(unmodeled))
+           _neutral(scenario), scenario.tracking_bound, float(rate), backend, sensors, firmware, bool(unmodeled))
     if key not in _LOOPS:
         _LOOPS[key] = ClosedLoop(model, controller, _neutral(scenario), rate=rate, backend=backend, sensors=sensors, firmware=firmware,
                                  unmodeled=unmodeled)
@@ -285,8 +303,10 @@ def resolved_inputs(scenario: Scenario, run: RunInputs) -> RunInputs:
 
 
 def run_one(model: Model, controller: Controller, scenario: Scenario, run: RunInputs = RunInputs(),
-            rate: float = 1000.0, backend: str = "auto", sensors: SensorSuite = IDEAL, firmware: str = "ekf") -> Run:
-    """One closed loop with every sample, on the compiled (or SX) parametric loop."""
+            rate: float = 1000.0, backend: str = "auto", sensors: SensorSuite = IDEAL, firmware: str = "ekf",
+            feasibility: Feasibility | None = None) -> Run:
+    """One closed loop with every sample, on the compiled (or SX) parametric loop, judged by the
+    loop's criteria (ClosedLoop.criteria) and, when given, the feasibility assessed before it."""
     from wmr_codegen.sim.results import summarize
 
     unmodeled = bool(model.unmodeled) if run.unmodeled is None else bool(run.unmodeled)
@@ -297,94 +317,4 @@ def run_one(model: Model, controller: Controller, scenario: Scenario, run: RunIn
     res.meta.update({"slip_scale": run.slip_scale, "seed": run.seed, "noise_position": run.noise[0],
                      "noise_heading": run.noise[1], "noise_wheel_speed": run.noise[2], "c": model.params["c"],
                      "sensors": sensors.name, "estimator": loop.firmware if not sensors.ideal else "none"})
-    return Run(res, summarize(res, sc), sc, run, loop)
-
-
-def _api_number(value, key: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-    """A keyword of the Python API: a finite real, positive or non-negative if asked."""
-    from wmr_codegen.tomlio import number
-
-    if isinstance(value, np.generic):  # numpy scalars are welcome
-        value = value.item()
-    return number(value, "wmr_codegen.simulate", key, positive=positive, nonnegative=nonnegative)
-
-
-def simulate(
-    scenario: str | Path | Scenario = "example1",
-    *,
-    controller: str | None = None,
-    config: str | Path | ControllerConfig | None = None,
-    model: str | Path | Model | None = None,
-    params: dict[str, float] | str | Path | None = None,
-    slip_scale: float = 1.0,
-    noise: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    seed: int = 0,
-    tau_max: float | None = None,
-    tau_dist: tuple[float, float] | None = None,
-    initial_pose: tuple[float, float, float] | None = None,
-    duration: float | None = None,
-    rate: float = 1000.0,
-    backend: str = "auto",
-    sensors: str | Path | SensorSuite | None = None,
-    estimator: str | None = None,
-) -> Run:
-    """The Python twin of `wmr-codegen simulate` (sampled mode): one closed loop, every sample.
-
-    scenario: example1, example2, a scenario TOML or a Scenario. config: a controller TOML or a
-    ControllerConfig (None: the default); controller overrides its law. model: a directory `generate`
-    wrote (the plant and the controller then both come from it). params: the plant's parameter table
-    (a dict of Table 1 keys, or a TOML file); the controller keeps the model's. slip_scale multiplies the slips of (31); noise is the
-    standard deviation of the measurement noise on position (m), heading (rad)
-    and wheel speeds (rad/s), drawn from `seed`; sensors: ideal (default), lab, field
-    or a sensors TOML (their draws come from `seed` too); estimator: what the firmware makes of raw
-    sensors, "ekf" (default: the derived EKF and a wheel-speed observer), "cv" (the generic
-    constant-velocity EKF) or "hold" (the last fix, differenced encoders); none on ideal ones.
-    Returns a Run: `.result` (every sample) and `.summary` (the figures of summary.json).
-    """
-    from wmr_codegen.controller.config import load_config
-    from wmr_codegen.controller.core import build_controller
-    from wmr_codegen.sim import limits
-    from wmr_codegen.sim.plant import plant_params
-    from wmr_codegen.sim.scenario import check_reachable, load_scenario, time_scenario
-
-    # The same checks as the command line, naming the keyword.
-    _api_number(slip_scale, "slip_scale", nonnegative=True)
-    _api_number(rate, "rate", positive=True)
-    for name, value in (("tau_max", tau_max), ("duration", duration)):
-        if value is not None:
-            _api_number(value, name, positive=name == "duration", nonnegative=True)
-    for v in noise:
-        _api_number(v, "noise", nonnegative=True)
-    for name, vec in (("tau_dist", tau_dist), ("initial_pose", initial_pose)):
-        for v in vec or ():
-            _api_number(v, name)
-    seed = limits.seed_option(seed, "wmr_codegen.simulate", "seed")
-    m = model if isinstance(model, Model) else Model.load(model)
-    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    if duration is not None:
-        sc = sc.replace(duration=float(duration), steady_state_from=min(sc.steady_state_from, float(duration) / 2))
-    cfg = config if isinstance(config, ControllerConfig) else load_config(config)
-    if controller:
-        cfg = cfg.replace(law=controller)
-    # The checks generate makes, M of (5) included, naming the keyword (or the file).
-    plant = None if params is None else plant_params(params, m, "wmr_codegen.simulate(params=...)")
-    from wmr_codegen.controller.robot import for_robot
-    from wmr_codegen.sim.plant import plant_unmodeled
-    from wmr_codegen.unmodeled import run_top_speed_source
-    unmodeled = None if params is None else plant_unmodeled(params, "wmr_codegen.simulate(params=...)")
-    cfg = for_robot(cfg, m, unmodeled=unmodeled)  # normalized keys in the robot's units (its ratings, its M)
-    if tau_max is None and not sc.tau_max:  # the robot's rated torque limit, when the scenario sets none
-        sc = sc.replace(tau_max=m.ratings.plant_torque_limit)
-    sc = time_scenario(sc if tau_max is None else sc.replace(tau_max=float(tau_max)), m, cfg)  # a path, timed for this robot
-    check_reachable(sc, m.params, cfg, rate, run_top_speed_source(
-        unmodeled, "wmr_codegen.simulate(params=...)" if isinstance(params, dict) else str(params), m))
-    run = RunInputs(params=dict(plant) if plant else None, unmodeled=unmodeled, slip_scale=float(slip_scale),
-                    noise=tuple(float(v) for v in noise), seed=int(seed), tau_max=tau_max, tau_dist=None if tau_dist is None else
-                    tuple(tau_dist), initial_pose=None if initial_pose is None else tuple(initial_pose))
-    from wmr_codegen.sensors.suite import estimator_for, load_suite
-
-    suite = sensors if isinstance(sensors, SensorSuite) else load_suite(sensors)
-    if any(noise) and not suite.ideal:
-        raise InputError("wmr_codegen.simulate", "noise", f"white noise applies to the ideal sensors only; {suite.name!r} models its own")
-    estimator = estimator_for(suite, estimator, "wmr_codegen.simulate", "estimator")
-    return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator)
+    return Run(res, summarize(res, sc, loop.criteria(run, feasibility)), sc, run, loop)

@@ -20,17 +20,20 @@ if TYPE_CHECKING:  # the heavy modules are imported when a run starts, not with 
     from wmr_codegen.controller.config import ControllerConfig
     from wmr_codegen.sim.runner import SimResult
     from wmr_codegen.sim.scenario import Scenario
+    from wmr_codegen.sim.verdict import Criteria
 
 DEFAULT_RATE = 1000.0
 
 
 @dataclass
 class Single:
-    """The run's samples, the scenario as the run saw it, and the configuration it ran."""
+    """The run's samples, the scenario as the run saw it, the configuration it ran, and what
+    it is judged against (its tracking bound, the robot's limits, the feasibility before it)."""
 
     result: SimResult
     scenario: Scenario
     config: ControllerConfig
+    criteria: Criteria
 
 
 def run_single(
@@ -55,13 +58,18 @@ def run_single(
     sensors: str | Path | None = None,
     estimator: str | None = None,
     progress: Callable[[float], None] | None = None,
+    tracking_bound: tuple[float, float] | None = None,
+    allow_infeasible: bool = False,
 ) -> Single:
-    """Load, size-check and run one closed loop. None is "not given": the scenario's value,
+    """Load, size-check, assess and run one closed loop. None is "not given": the scenario's value,
     the configuration's law, DEFAULT_RATE, the packaged model, the robot's rated torque limit, the
     "ekf" estimator (given with the ideal sensors, which have none, it is refused). slip_scale
     applies in the sampled mode (CasADi or C); params, noise, initial_pose and tau_dist are inputs
     of the compiled parametric loop (mode sampled, controller_impl casadi); the caller refuses them
-    elsewhere. The continuous mode and the C implementations report through `progress`."""
+    elsewhere. The continuous mode and the C implementations report through `progress`.
+    A run that no controller within the robot's limits can track (sim.feasibility) is refused,
+    naming what cannot be followed and by how much, unless allow_infeasible; tracking_bound (m)
+    replaces the scenario's."""
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import N_DIAG, build_controller
     from wmr_codegen.model import Model
@@ -74,6 +82,8 @@ def run_single(
     estimator = estimator_for(suite, estimator, "command line", "--estimator")
     if duration is not None:
         sc = sc.replace(duration=duration, steady_state_from=min(sc.steady_state_from, duration / 2))
+    if tracking_bound is not None:
+        sc = sc.replace(tracking_bound=tuple(tracking_bound))
     cfg = load_config(config)
     if law:
         cfg = cfg.replace(law=law)
@@ -98,8 +108,19 @@ def run_single(
                          "--controller-impl casadi (the parametric loop's unmodeled variant)" + hint)
     cfg = for_robot(cfg, m, unmodeled=unmodeled)  # normalized keys in the robot's units (its ratings, its M)
     sc = time_scenario(sc, m, cfg)  # a path timed for this robot, its duration and tau_max
-    check_reachable(sc, m.params, cfg, rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT,
-                    run_top_speed_source(unmodeled, str(params), m))
+    out_rate = rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT
+    check_reachable(sc, m.params, cfg, out_rate, run_top_speed_source(unmodeled, str(params), m))
+    # Feasibility under the slip, the top speed and the torque limit, before anything runs.
+    from wmr_codegen.sim import feasibility
+    from wmr_codegen.sim.plant import plant_params
+
+    plant = plant_params(params, m) if params else None
+    as_run = sc.replace(**({"initial_pose": initial_pose} if initial_pose is not None else {}),
+                        **({"tau_dist": tau_dist} if tau_dist is not None else {}))
+    sources = feasibility.limit_sources(robot, str(params or m.source), None if config is None else str(config),
+                                        "--tau-max" if tau_max is not None else None, sc)
+    verdict = feasibility.check_before_run(as_run, m, cfg, params=plant, slip_scale=1.0 if slip_scale is None else slip_scale,
+                                           unmodeled=robot, allow=allow_infeasible, sources=sources)
     controller = build_controller(m, cfg)
     # The C runs keep a CasADi run beside the C one, to compare them; the sampled
     # runs go through CasADi's mapaccum, whose memory grows with the step's work vector.
@@ -116,9 +137,8 @@ def run_single(
         res = simulate_continuous(m, controller, sc, integrator=integrator or "cvodes", output_dt=limits.CONTINUOUS_OUTPUT_DT, progress=progress)
     elif controller_impl == "casadi":
         from wmr_codegen.sim.compiled import RunInputs, run_one
-        from wmr_codegen.sim.plant import plant_params
 
-        run = RunInputs(params=plant_params(params, m) if params else None,
+        run = RunInputs(params=plant,
                         slip_scale=1.0 if slip_scale is None else slip_scale, noise=noise or (0.0, 0.0, 0.0),
                         seed=seed or 0, initial_pose=initial_pose, tau_dist=tau_dist, unmodeled=unmodeled)
         one = run_one(m, controller, sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator)
@@ -132,5 +152,6 @@ def run_single(
     res.meta["c"] = m.params["c"]
     res.meta["sensors"] = suite.name
     res.meta["estimator"] = "none" if suite.ideal else estimator
-    return Single(res, sc, cfg)
+    from wmr_codegen.sim.verdict import criteria_for
 
+    return Single(res, sc, cfg, criteria_for(sc, cfg, suite, verdict, out_rate))
