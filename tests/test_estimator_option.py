@@ -39,12 +39,12 @@ def test_without_the_option_ideal_runs_no_estimator_and_raw_runs_the_ekf(tmp_pat
     for sensors, expected in (("ideal", "none"), ("lab", "ekf")):
         out = tmp_path / sensors
         code, _, err = cli("simulate", "--duration", "0.05", "--no-plots", "--sensors", sensors, "--out", str(out))
-        assert code == 0, err
+        assert code in (0, 3), err  # 3: it ran and (in 0.05 s) did not track; what is asked here is which estimator ran
         assert json.loads((out / "manifest.json").read_text())["inputs"]["estimator"] == expected
 
 
 def test_the_option_still_chooses_the_estimator_on_raw_sensors(tmp_path):
     out = tmp_path / "hold"
     code, _, err = cli("simulate", "--duration", "0.05", "--no-plots", "--sensors", "lab", "--estimator", "hold", "--out", str(out))
-    assert code == 0, err
+    assert code in (0, 3), err  # ran (3: without tracking in 0.05 s)
     assert json.loads((out / "manifest.json").read_text())["inputs"]["estimator"] == "hold"

@@ -280,4 +280,4 @@ def test_the_continuous_mode_follows_a_path_through_casadis_bspline():
     assert np.abs(ref - sc.reference_stream(200.0, 201).T).max() < 1e-12
     assert np.abs(acc - sc.target.values(ts, 2)).max() < 1e-12
     res = simulate_continuous(model, build_controller(model, load_config()), sc)
-    assert res.status == "ok" and res.t[-1] == pytest.approx(1.0) and np.abs(res.diag[:2]).max() < 0.05
+    assert res.status == "finished" and res.t[-1] == pytest.approx(1.0) and np.abs(res.diag[:2]).max() < 0.05

@@ -127,7 +127,8 @@ def test_simulate_defaults_the_actuator_limit_to_the_rated_torque_limit(tmp_path
 
     paper = paper_config_path()  # absolute gains, whose transient asks for far more than 2 N m
     model = rated(Model.load(), top_speed=20.0, torque_limit=2.0)
-    clipped = wmr_codegen.simulate("example1", config=paper, model=model, duration=0.2)
+    # 2 N m cannot track Example 1 (refused as infeasible without the option): here only the clip is asked.
+    clipped = wmr_codegen.simulate("example1", config=paper, model=model, duration=0.2, allow_infeasible=True)
     assert np.max(np.abs(clipped.result.tau_applied)) == pytest.approx(2.0)
     free = wmr_codegen.simulate("example1", config=paper, model=model, duration=0.2, tau_max=0.0)
     assert np.max(np.abs(free.result.tau_applied)) > 2.0
