@@ -3,12 +3,16 @@
 1. The slip-aware EKF, built on the slip kinematics (1)-(3) that `derive.kinematics`
    solves from (4), the same solution the plant uses.
 
-   State xi = [x_M, y_M, theta, b, s, eta']:
+   State xi = [x_M, y_M, theta, b, s, eta', a]:
      b    the yaw-rate offset of the gyro, omega_g = omega + b + noise, omega of (2);
      s    the mean longitudinal slip velocity (gamma_R' + gamma_L')/2 of (1), m/s;
-     eta' the lateral slip velocity of (3), m/s.
-   b, s and eta' are random walks. Input u = [dphi_R, dphi_L, omega_g]: the encoder
-   angle increments over the sample (rad) and the gyro rate (rad/s).
+     eta' the lateral slip velocity of (3), m/s;
+     a    the rate of s, m/s^2.
+   b and eta' are random walks, s an integrated random walk (s' = a, a a random walk): the
+   slips of (31) change by up to 1 m/s^2, which a random walk on s can only follow with a lag
+   or a noise that the estimate then carries (DECISIONS, "The slip's rate"). Input
+   u = [dphi_R, dphi_L, omega_g]: the encoder angle increments over the sample (rad) and the
+   gyro rate (rad/s).
 
    About b. The yaw rate (2) is r(phi_R' - phi_L')/(2b) + delta/b with the differential
    slip delta = (gamma_R' - gamma_L')/2. The heading is predicted by the gyro, which
@@ -22,7 +26,9 @@
 
    Prediction over one sample: theta+ = theta + (omega_g - b) dt; the translation is
    dt times the platform velocity of (3), with v = [dphi_R, dphi_L]/dt in (1) and the
-   slips, along the midpoint heading theta + (omega_g - b) dt / 2.
+   slips at mid-sample (s + a dt / 2), along the midpoint heading theta + (omega_g - b) dt / 2;
+   s+ = s + a dt. The process noise of (s, a) is the integrated random walk's, exactly
+   discretised: q_a^2 [[dt^3/3, dt^2/2], [dt^2/2, dt]], plus q_s^2 dt on s.
 
 2. The generic constant-velocity EKF, state [x, y, theta, v, omega], no wheels and
    no slip: "the way robot_localization models a robot", the comparison of item 4.
@@ -46,14 +52,14 @@ dt = sp.Symbol("dt", positive=True)
 x_M, y_M = sp.symbols("x_M y_M", real=True)
 
 # Slip-aware state and inputs. eta' is the slip of (1)-(4) itself (S.s_eta).
-b_omega, s_lon = sp.symbols("b_omega s_lon", real=True)
-XI = sp.Matrix([x_M, y_M, S.th, b_omega, s_lon, S.s_eta])
+b_omega, s_lon, a_lon = sp.symbols("b_omega s_lon a_lon", real=True)
+XI = sp.Matrix([x_M, y_M, S.th, b_omega, s_lon, S.s_eta, a_lon])
 dphi_R, dphi_L, omega_g = sp.symbols("dphi_R dphi_L omega_g", real=True)
 U = sp.Matrix([dphi_R, dphi_L, omega_g])
 # Noise inputs: encoder increment sigma (rad), gyro white-noise density (rad/s/sqrt(Hz)),
-# random-walk densities of b (rad/s/sqrt(s)), s and eta' (m/s/sqrt(s)).
-sigma_enc, N_g, q_b, q_s, q_eta = sp.symbols("sigma_enc N_g q_b q_s q_eta", positive=True)
-Q_PARAMS = sp.Matrix([sigma_enc, N_g, q_b, q_s, q_eta])
+# random-walk densities of b (rad/s/sqrt(s)), s and eta' (m/s/sqrt(s)) and a (m/s^2/sqrt(s)).
+sigma_enc, N_g, q_b, q_s, q_eta, q_a = sp.symbols("sigma_enc N_g q_b q_s q_eta q_a", positive=True)
+Q_PARAMS = sp.Matrix([sigma_enc, N_g, q_b, q_s, q_eta, q_a])
 
 # Generic constant-velocity state and its process-noise intensities per second
 # (robot_localization's process_noise_covariance, multiplied by dt in its predict).
@@ -134,7 +140,8 @@ def slip_ekf(kin: SlipKinematics) -> DiscreteEKF:
 
     theta_rate = omega_g - b_omega  # the gyro reads (2) plus its offset b
     theta_mid = S.th + theta_rate * dt / 2
-    platform = (kin.S[:3, :] * v + kin.Sigma[:3, :] * slip).subs(S.th, theta_mid)  # (3) with (1)-(2)
+    slip_mid = slip.subs(s_lon, s_lon + a_lon * dt / 2)  # the mean slip at mid-sample
+    platform = (kin.S[:3, :] * v + kin.Sigma[:3, :] * slip_mid).subs(S.th, theta_mid)  # (3) with (1)-(2)
     translation = (platform[:2, :] * dt).applyfunc(sp.expand)
     if translation.has(delta):
         raise AssertionError("the translation of (3) should not depend on the differential slip")
@@ -144,16 +151,22 @@ def slip_ekf(kin: SlipKinematics) -> DiscreteEKF:
             y_M + translation[1],
             S.th + theta_rate * dt,
             b_omega,
-            s_lon,
+            s_lon + a_lon * dt,
             S.s_eta,
+            a_lon,
         ]
     )
     F = f.jacobian(XI)
     G = f.jacobian(U)
     # Input noise: encoder quantisation per increment, the gyro's white noise averaged
-    # over dt (density^2 / dt); random walks on b, s, eta' (density^2 dt).
+    # over dt (density^2 / dt); random walks on b, s, eta' (density^2 dt); the integrated
+    # random walk of (s, a), its white noise on a' of density q_a discretised exactly.
     Q_u = sp.diag(sigma_enc**2, sigma_enc**2, N_g**2 / dt)
-    Q = G * Q_u * G.T + sp.diag(0, 0, 0, q_b**2 * dt, q_s**2 * dt, q_eta**2 * dt)
+    Q_rw = sp.diag(0, 0, 0, q_b**2 * dt, q_s**2 * dt, q_eta**2 * dt, 0)
+    Q_rw[4, 4] += q_a**2 * dt**3 / 3
+    Q_rw[4, 6] = Q_rw[6, 4] = q_a**2 * dt**2 / 2
+    Q_rw[6, 6] = q_a**2 * dt
+    Q = G * Q_u * G.T + Q_rw
     # The offset between the gyro (it reads (2) plus b) and the encoders' yaw rate (2)
     # without slip: b + delta/b, what the docstring says the two sensors cannot split.
     yaw_rate = sp.expand((kin.S[2, :] * v + kin.Sigma[2, :] * slip)[0])

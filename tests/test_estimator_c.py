@@ -207,8 +207,8 @@ def test_null_pointers_and_bad_init_are_refused(packaged, params, precision):
     assert lib.wmr_estimator_init(est._state, None, p) == WMR_ERR_INPUT
     assert lib.wmr_estimator_init(est._state, pose, None) == WMR_ERR_INPUT
     # Each parameter non-finite or negative; the output gain outside (0, 1]; no observer bandwidth.
-    bad_values = [(0, np.nan), (1, -1e-3), (2, np.inf), (3, -np.inf), (4, -1e-9), (5, np.nan), (6, -1.0),
-                  (7, 0.0), (7, 1.5), (7, np.inf), (8, 0.0), (8, -80.0)]
+    bad_values = [(0, np.nan), (1, -1e-3), (2, np.inf), (3, -np.inf), (4, -1e-9), (5, np.nan), (6, -1.0), (7, -0.5),
+                  (8, 0.0), (8, 1.5), (8, np.inf), (9, 0.0), (9, -80.0)]
     for i, bad in bad_values:
         q = list(params)
         q[i] = bad

@@ -52,20 +52,22 @@ def test_the_numpy_reference_in_double_equals_the_emitted_functions(fns, model, 
 @pytest.mark.parametrize("heading, n, tol", [(2e-3, 10000, (1e-3, 2e-3, 3e-3)), (None, 30000, (2e-3, 5e-3, 2e-2))])
 def test_constant_slips_are_found(fns, model, heading, n, tol):
     """Constant slips [gamma_R', gamma_L', eta'] = [0.2, -0.1, 0.15] m/s: s = 0.05 m/s, eta' = 0.15 m/s,
-    b = the gyro bias (0.5 deg/s); random walks set small (1e-3 m/s/sqrt(s)), as the slips are constant.
+    b = the gyro bias (0.5 deg/s), the slip's rate a = 0; random walks set small (1e-3), as the slips
+    are constant.
     With position fixes only, eta' and a heading error both make the path drift sideways and
     separate only as the path turns: 30 s instead of 10."""
     truth = simulate_truth(model, DT, n, constant_slips((0.2, -0.1, 0.15)))
     rec = sensors(truth, np.random.default_rng(1), sigma_heading=heading)
-    run = Estimator.slip_aware(fns, q_s=1e-3, q_eta=1e-3).run(rec.angles, rec.gyro, rec.fixes, DT, rec.R_fix)
+    run = Estimator.slip_aware(fns, q_s=1e-3, q_eta=1e-3, q_a=1e-3).run(rec.angles, rec.gyro, rec.fixes, DT, rec.R_fix)
     want = np.array([rec.gyro_bias, 0.05, 0.15])
-    err = run.xi[-1, 3:] - want
-    sd = np.sqrt(run.P[-1].diagonal()[3:])
+    err = run.xi[-1, 3:6] - want
+    sd = np.sqrt(run.P[-1].diagonal()[3:6])
+    assert abs(run.xi[-1, 6]) <= 4 * math.sqrt(run.P[-1, 6, 6]) and abs(run.xi[-1, 6]) < 1e-2, run.xi[-1, 6]
     print(f"\nconstant slips, heading fix {heading}: final error b, s, eta' = {err}, filter sd {sd}")
     assert np.all(np.abs(err) <= tol), err
     assert np.all(np.abs(err) <= 4 * sd), (err, sd)
-    start = run.xi[0, 3:]
-    assert np.all(np.abs(run.xi[-1, 3:] - want) < 0.1 * np.abs(start - want) + 1e-12)
+    start = run.xi[0, 3:6]
+    assert np.all(np.abs(run.xi[-1, 3:6] - want) < 0.1 * np.abs(start - want) + 1e-12)
 
 
 def _random_walk(rng, q, x0, n):
@@ -74,11 +76,12 @@ def _random_walk(rng, q, x0, n):
 
 def test_nees_is_within_the_chi_square_band_over_monte_carlo_runs(fns, model):
     """50 runs of 2 s, truth drawn from the filter's own model: initial state from N(xi0, P0),
-    random-walk b, s, eta' (and the differential slip) at the filter's densities, white
+    random-walk b, eta', the slip's rate a, s its integral plus a random walk (and the differential
+    slip) at the filter's densities, white
     Gaussian encoder increments and gyro, lab fixes. ANEES at each sample against the 95 %
     band of chi^2(M n) / M."""
     est = Estimator.slip_aware(fns)
-    sig_enc, N_g, q_b, q_s, q_eta = est.q_params
+    sig_enc, N_g, q_b, q_s, q_eta, q_a = est.q_params
     M, n, every = 50, 2000, 5
     rng = np.random.default_rng(5)
     eps = np.empty((M, n + 1))
@@ -86,7 +89,8 @@ def test_nees_is_within_the_chi_square_band_over_monte_carlo_runs(fns, model):
     speeds = wheel_speeds(np.arange(n) * DT)
     for m in range(M):
         x0 = rng.multivariate_normal(est.xi0, est.P0)
-        b, s, eta = (_random_walk(rng, q, x, n) for q, x in ((q_b, x0[3]), (q_s, x0[4]), (q_eta, x0[5])))
+        b, eta, a = (_random_walk(rng, q, x, n) for q, x in ((q_b, x0[3]), (q_eta, x0[5]), (q_a, x0[6])))
+        s = _random_walk(rng, q_s, x0[4], n) + np.r_[0.0, np.cumsum(a[:-1]) * DT]
         delta = _random_walk(rng, q_s, 0.0, n)
         truth = simulate_truth(model, DT, n, np.column_stack([s + delta, s - delta, eta]), speeds, tuple(x0[:3]))
         increments = speeds * DT + sig_enc * rng.standard_normal((n, 2))
@@ -96,14 +100,15 @@ def test_nees_is_within_the_chi_square_band_over_monte_carlo_runs(fns, model):
         k = np.arange(0, n + 1, every)
         fixes[k] = truth.pose[k] + rng.standard_normal((k.size, 3)) * np.sqrt(R.diagonal())
         run = est.run(angles, gyro, fixes, DT, R)
-        true_xi = np.column_stack([truth.pose, np.r_[b, b[-1]], np.r_[s, s[-1]], np.r_[eta, eta[-1]]])
+        true_xi = np.column_stack([truth.pose, np.r_[b, b[-1]], np.r_[s, s[-1] + a[-1] * DT], np.r_[eta, eta[-1]],
+                                   np.r_[a, a[-1]]])
         e = run.xi - true_xi
         e[:, 2] = wrap(e[:, 2])
         eps[m] = np.einsum("ki,kij,kj->k", e, np.linalg.inv(run.P), e)
     anees = eps.mean(axis=0)
-    lo, hi = chi2.ppf([0.025, 0.975], M * 6) / M
+    lo, hi = chi2.ppf([0.025, 0.975], M * 7) / M
     inside = float(np.mean((anees >= lo) & (anees <= hi)))
-    print(f"\nNEES: mean ANEES {anees.mean():.3f} (6 expected), {inside:.1%} of samples in [{lo:.2f}, {hi:.2f}]")
+    print(f"\nNEES: mean ANEES {anees.mean():.3f} (7 expected), {inside:.1%} of samples in [{lo:.2f}, {hi:.2f}]")
     # Successive samples' NEES are strongly correlated (the errors are), so the share of samples
     # in the band varies from seed to seed: 90 %, 93 %, 85 %, 94 % for seeds 5-8 (time means
     # 5.64, 6.19, 6.38, 6.01). The time mean must be in the band; the share above 80 %.

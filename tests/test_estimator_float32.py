@@ -96,7 +96,7 @@ def test_the_plain_form_is_not_symmetric_the_joseph_form_is(fns, model):
         run = est.run(rec.angles, rec.gyro, rec.fixes, DT, rec.R_fix, backend="numpy", dtype=np.float32, form=form)
         asym[form] = _spectrum(run.P)[0].max()
     print(f"\nlargest |P - P^T| / max|P|: Joseph {asym['joseph']:.3g}, plain {asym['plain']:.3g}")
-    assert asym["joseph"] == 0 and asym["plain"] > 1e-8
+    assert asym["joseph"] == 0 and asym["plain"] > 1e-9  # measured 4.7e-9 (7 states; 1.3e-7 with 6)
 
 
 def test_the_emitted_functions_compiled_as_float32_c_keep_p_symmetric_positive_definite(fns, model, tmp_path):
@@ -115,7 +115,7 @@ def test_the_emitted_functions_compiled_as_float32_c_keep_p_symmetric_positive_d
     est = Estimator.slip_aware(fns)
     xi, P = est.xi0.astype(np.float32), est.P0.astype(np.float32)
     u = np.column_stack([np.diff(rec.angles, axis=0), rec.gyro])
-    lam_min, xs = np.inf, np.empty((truth.n + 1, 6))
+    lam_min, xs = np.inf, np.empty((truth.n + 1, est.xi0.size))
     R = rec.R_fix.astype(np.float32)
     for i in range(truth.n + 1):
         if i:

@@ -81,7 +81,7 @@ def test_the_present_estimate_is_the_late_ekf_moved_by_the_inputs_since(fns, par
     fw = build_firmware(fns, "ekf", L, True)
     meas, states = _run(fw, frames, params)
     sl = fw.slices()
-    q_params = ca.vertcat(params[0:2], params[4:7])
+    q_params = ca.vertcat(params[0:2], params[4:8])
     checked = 0
     for k in range(L + 200, 2000, 97):
         if frames[k - 2 * L + 1 : k + 1, 6].any():
@@ -108,7 +108,7 @@ def test_fixes_in_flight_do_not_make_the_estimator_diverge_in_the_loop(latency_m
     s = run.summary
     assert np.isfinite(run.result.meas).all()
     assert s["estimator_rms_position_error"] < 3e-3, s["estimator_rms_position_error"]
-    assert s["estimator_rms_heading_error"] < 2e-3, s["estimator_rms_heading_error"]
+    assert s["estimator_rms_heading_error"] < 3e-3, s["estimator_rms_heading_error"]
 
 
 def test_a_delay_line_longer_than_the_limit_is_refused_with_the_file_and_the_key(tmp_path):

@@ -29,7 +29,8 @@ def slip_ekf():
 
 
 def _state(rng):
-    return np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-4, 4), rng.normal(0, 0.01), rng.normal(0, 1), rng.normal(0, 1)])
+    return np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-4, 4), rng.normal(0, 0.01), rng.normal(0, 1), rng.normal(0, 1),
+                     rng.normal(0, 1)])
 
 
 def _inputs(rng, dt):
@@ -58,7 +59,7 @@ def test_emitted_model_equals_the_derivation(fns, slip_ekf):
     lam = {k: sp.lambdify(args, getattr(slip_ekf, k).subs(num), "numpy") for k in ("f", "F", "G", "Q")}
     for _ in range(50):
         dt = RNG.uniform(1e-4, 5e-2)
-        xi, u, q = _state(RNG), _inputs(RNG, dt), RNG.uniform(1e-4, 1, 5)
+        xi, u, q = _state(RNG), _inputs(RNG, dt), RNG.uniform(1e-4, 1, 6)
         got = fns["ekf_model"](xi, u, q, dt)
         for name, out in zip(("f", "F", "G", "Q"), got):
             want = np.array(lam[name](*xi, *u, *q, dt), dtype=float).reshape(np.asarray(out).shape)
@@ -77,26 +78,30 @@ def _central(fun, x, h):
 def test_jacobians_equal_central_finite_differences(fns):
     for _ in range(20):
         dt = RNG.uniform(1e-3, 2e-2)
-        xi, u, q = _state(RNG), _inputs(RNG, dt), RNG.uniform(1e-4, 1, 5)
+        xi, u, q = _state(RNG), _inputs(RNG, dt), RNG.uniform(1e-4, 1, 6)
         _, F, G, _ = fns["ekf_model"](xi, u, q, dt)  # h = 1e-4 below: truncation and rounding < 1e-10
         f_xi = lambda x: np.asarray(fns["ekf_model"](x, u, q, dt)[0]).ravel()  # noqa: E731
         f_u = lambda v: np.asarray(fns["ekf_model"](xi, v, q, dt)[0]).ravel()  # noqa: E731
-        np.testing.assert_allclose(np.asarray(F), _central(f_xi, xi, np.full(6, 1e-4)), rtol=1e-6, atol=1e-10)
+        np.testing.assert_allclose(np.asarray(F), _central(f_xi, xi, np.full(7, 1e-4)), rtol=1e-6, atol=1e-10)
         np.testing.assert_allclose(np.asarray(G), _central(f_u, u, np.full(3, 1e-4)), rtol=1e-6, atol=1e-10)
         cv_xi = np.array([*xi[:3], RNG.normal(), RNG.normal()])
-        _, Fc, _ = fns["cv_model"](cv_xi, q, dt)
-        g = lambda x: np.asarray(fns["cv_model"](x, q, dt)[0]).ravel()  # noqa: E731
+        _, Fc, _ = fns["cv_model"](cv_xi, q[:5], dt)
+        g = lambda x: np.asarray(fns["cv_model"](x, q[:5], dt)[0]).ravel()  # noqa: E731
         np.testing.assert_allclose(np.asarray(Fc), _central(g, cv_xi, np.full(5, 1e-4)), rtol=1e-6, atol=1e-10)
 
 
 def test_process_noise_is_the_input_noise_through_G_plus_the_random_walks(fns):
     dt = 1e-3
-    xi, u, q = _state(RNG), _inputs(RNG, dt), np.array([4.4e-4, 2.4e-4, 1e-4, 0.1, 0.2])
+    xi, u, q = _state(RNG), _inputs(RNG, dt), np.array([4.4e-4, 2.4e-4, 1e-4, 0.1, 0.2, 0.5])
     _, F, G, Q = (np.asarray(a) for a in fns["ekf_model"](xi, u, q, dt))
     Qu = np.diag([q[0] ** 2, q[0] ** 2, q[1] ** 2 / dt])
-    want = G @ Qu @ G.T + np.diag([0, 0, 0, q[2] ** 2 * dt, q[3] ** 2 * dt, q[4] ** 2 * dt])
+    want = G @ Qu @ G.T + np.diag([0, 0, 0, q[2] ** 2 * dt, q[3] ** 2 * dt, q[4] ** 2 * dt, 0])
+    # The integrated random walk of (s, a): white noise of density q_a on a', exactly discretised.
+    want[4, 4] += q[5] ** 2 * dt**3 / 3
+    want[4, 6] = want[6, 4] = q[5] ** 2 * dt**2 / 2
+    want[6, 6] = q[5] ** 2 * dt
     np.testing.assert_allclose(Q, want, rtol=1e-12, atol=1e-25)
-    P = _spd(RNG, 6)
+    P = _spd(RNG, 7)
     xn, Pn = (np.asarray(a) for a in fns["ekf_predict"](xi, P, u, q, dt))
     np.testing.assert_allclose(xn.ravel(), np.asarray(fns["ekf_model"](xi, u, q, dt)[0]).ravel(), rtol=0, atol=0)
     np.testing.assert_allclose(Pn, mirror_upper(F @ P @ F.T + Q), rtol=1e-12, atol=1e-18)
@@ -112,8 +117,8 @@ def test_zero_slip_prediction_with_exact_increments_equals_the_no_slip_kinematic
         v = RNG.uniform(-15, 15, 2)
         omega = float(model.xdot([0, 0, 0, *v], [0, 0], [0, 0, 0], [0, 0, 0])[2])  # (2), the exact gyro
         pose = np.array([RNG.uniform(-20, 20), RNG.uniform(-20, 20), RNG.uniform(-4, 4)])
-        xi = np.array([*pose, 0.0, 0.0, 0.0])
-        got = np.asarray(fns["ekf_model"](xi, [*(v * dt), omega], np.ones(5), dt)[0]).ravel()
+        xi = np.array([*pose, 0.0, 0.0, 0.0, 0.0])
+        got = np.asarray(fns["ekf_model"](xi, [*(v * dt), omega], np.ones(6), dt)[0]).ravel()
         mid = model.xdot([*pose[:2], pose[2] + omega * dt / 2, *v], [0, 0], [0, 0, 0], [0, 0, 0])
         want = np.array([pose[0] + dt * mid[0], pose[1] + dt * mid[1], pose[2] + dt * omega])
         err = np.abs(got[:3] - want) / np.maximum(np.abs(want), 1.0)
@@ -131,10 +136,10 @@ def test_zero_slip_prediction_converges_to_the_exact_arc_at_second_order(fns):
     errors = []
     for dt in (2e-3, 1e-3):
         n = round(1.0 / dt)
-        xi = np.zeros(6)
+        xi = np.zeros(7)
         f = fns["ekf_model"]
         for _ in range(n):
-            xi = np.asarray(f(xi, [*(v * dt), omega], np.ones(5), dt)[0]).ravel()
+            xi = np.asarray(f(xi, [*(v * dt), omega], np.ones(6), dt)[0]).ravel()
         exact = np.array([speed / omega * math.sin(omega), speed / omega * (1 - math.cos(omega))])
         errors.append(float(np.hypot(*(xi[:2] - exact))))
     assert errors[1] < 1e-7, errors  # 1 s at 1 kHz: tens of nanometres
@@ -142,7 +147,7 @@ def test_zero_slip_prediction_converges_to_the_exact_arc_at_second_order(fns):
 
 
 def test_updates_are_the_kalman_formulas_with_joseph_form_and_wrapped_heading(fns):
-    for name, n in (("ekf", 6), ("cv", 5)):
+    for name, n in (("ekf", 7), ("cv", 5)):
         for m in (2, 3):
             xi, P = RNG.normal(size=n), _spd(RNG, n)
             R = _spd(RNG, m) * 1e-2
@@ -166,7 +171,7 @@ def test_updates_are_the_kalman_formulas_with_joseph_form_and_wrapped_heading(fn
 
 @pytest.mark.parametrize("d, want", [(math.pi, math.pi), (-math.pi, math.pi), (3 * math.pi, math.pi), (0.1 - 4 * math.pi, 0.1), (-0.1, -0.1)])
 def test_heading_innovation_is_wrapped_to_minus_pi_exclusive_pi_inclusive(fns, d, want):
-    xi, P = np.zeros(6), np.eye(6)
+    xi, P = np.zeros(7), np.eye(7)
     nu = np.asarray(fns["ekf_update_pose"](xi, P, [0.0, 0.0, d], np.eye(3))[2]).ravel()
     assert nu[2] == pytest.approx(want, abs=1e-12)
     assert -math.pi < nu[2] <= math.pi

@@ -29,7 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
     p.add_argument("--opt", choices=("O2", "Os"), default="O2",
                    help="target optimisation: O2 (default: fewer instructions, less stack) or Os (less text)")
-    p.add_argument("--sensors", default=None, type=name_arg, metavar="ideal|lab|field|FILE",
+    p.add_argument("--sensors", default=None, type=name_arg, metavar="ideal|lab|field|field-dual|FILE",
                    help="what the firmware measures (default ideal; see 'wmr-codegen simulate --help': in a sensors TOML "
                         "every key of a raw suite is required); with raw sensors the target runs the estimator firmware "
                         "(slip-aware EKF) before the controller")

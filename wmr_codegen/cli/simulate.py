@@ -48,10 +48,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
     p.add_argument("--tau-max", type=float, metavar="NM", help="actuator limit in the plant, per wheel (0 = none; default: "
                    "the scenario's, else the robot's rated torque_limit)")
-    p.add_argument("--sensors", default=None, type=name_arg, metavar="ideal|lab|field|FILE",
+    p.add_argument("--sensors", default=None, type=name_arg, metavar="ideal|lab|field|field-dual|FILE",
                    help="what the firmware measures (default ideal: the exact state). lab: motion capture at 200 Hz, "
                         "4096-count encoders, a MEMS gyro; field: 20 Hz lidar/RTK fixes without heading, 1024-count "
-                        "encoders; or a sensors TOML (copy wmr_codegen/data/sensors/lab.toml: every key of a raw suite "
+                        "encoders; field-dual: the same with a dual-antenna heading (7 mrad); or a sensors TOML (copy wmr_codegen/data/sensors/lab.toml: every key of a raw suite "
                         "is required, 0 written out where there is none, e.g. heading_sigma = 0 for fixes without a "
                         "heading, latency = 0, bias = 0)")
     p.add_argument("--estimator", choices=("ekf", "cv", "hold"), default=None,

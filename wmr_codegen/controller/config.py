@@ -67,6 +67,7 @@ class ControllerConfig:
     q_bias: float = ESTIMATOR_SETTINGS["q_bias"]
     q_slip: float = ESTIMATOR_SETTINGS["q_slip"]
     q_lateral: float = ESTIMATOR_SETTINGS["q_lateral"]
+    q_slip_rate: float = ESTIMATOR_SETTINGS["q_slip_rate"]
     output_gain: float = ESTIMATOR_SETTINGS["output_gain"]
     wheel_bandwidth: float = ESTIMATOR_SETTINGS["wheel_bandwidth"]
     # Normalized keys (controller/scales.py): (key, value) pairs in the robot's own units, resolved
@@ -284,7 +285,8 @@ def validate(cfg: ControllerConfig, file: str) -> ControllerConfig:
         ("dynamic.damping", cfg.damping, False), ("dynamic.damping_max", cfg.damping_max, False),
         ("dynamic.layer_gain_max", cfg.layer_gain_max, False),
         ("estimator.q_bias", cfg.q_bias, False), ("estimator.q_slip", cfg.q_slip, False),
-        ("estimator.q_lateral", cfg.q_lateral, False), ("estimator.wheel_bandwidth", cfg.wheel_bandwidth, True),
+        ("estimator.q_lateral", cfg.q_lateral, False), ("estimator.q_slip_rate", cfg.q_slip_rate, False),
+        ("estimator.wheel_bandwidth", cfg.wheel_bandwidth, True),
     ):
         if val < 0 or (strict and val == 0):
             raise InputError(file, key, f"must be {'positive' if strict else 'non-negative'} (got {val!r})")
@@ -375,6 +377,7 @@ def _check_sizes_and_magnitudes(cfg: ControllerConfig, file: str) -> None:
         ("dynamic.layer_gain_max", cfg.layer_gain_max),
         *((("kinematic.Lambda", x) for x in cfg.Lambda)), *((("dynamic.K", x) for x in cfg.K)),
         ("estimator.q_bias", cfg.q_bias), ("estimator.q_slip", cfg.q_slip), ("estimator.q_lateral", cfg.q_lateral),
+        ("estimator.q_slip_rate", cfg.q_slip_rate),
         ("estimator.wheel_bandwidth", cfg.wheel_bandwidth),
     ):
         if not abs(val) <= MAX_GAIN:

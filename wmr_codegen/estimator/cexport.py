@@ -20,7 +20,7 @@ import casadi as ca
 
 from wmr_codegen.cexport import _c_banner, _c_literal_array, _silence_unused, arithmetic_operation_count, render_template, to_single_precision
 from wmr_codegen.cfiles import ESTIMATOR_SOURCES
-from wmr_codegen.estimator.firmware import FRAME, N_XI, Firmware, build_firmware
+from wmr_codegen.estimator.firmware import FRAME, N_XI, PARAMS, Firmware, build_firmware
 
 KERNELS = {"double": ("wmr_est_predict_d", "wmr_est_correct_d", "wmr_est_output_d"),
            "float": ("wmr_est_predict_f", "wmr_est_correct_f", "wmr_est_output_f")}
@@ -110,7 +110,7 @@ def header_source(fw: Firmware, lines: list[str], settings: Mapping[str, float] 
     ]
     return render_template(
         "wmr_estimator.h.in", banner=_c_banner(body), n_state=fw.n_state, n_xi=fw.n_xi, latency=fw.latency,
-        n_upd=fw.n_xi + fw.n_xi**2, n_frame=len(FRAME), state_doc=doc,
+        n_upd=fw.n_xi + fw.n_xi**2, n_frame=len(FRAME), n_params=len(PARAMS), state_doc=doc,
         n_core=fw.n_core, tail=sl["tail"].start if fw.latency else fw.n_core,
         inputs=sl["inputs"].start if fw.latency else fw.n_core, outputs=sl["outputs"].start if fw.latency else fw.n_core,
         heading=int(fw.heading_fix), kind=fw.kind, **{k: _c_real(v) for k, v in _settings(settings).items()},

@@ -1,6 +1,6 @@
 """`Estimator`: one of the two EKFs of derive/estimator.py with its defaults, and a reference run.
 
-kind "slip": the slip-aware EKF, xi = [x_M, y_M, theta, b, s, eta'] (the slip
+kind "slip": the slip-aware EKF, xi = [x_M, y_M, theta, b, s, eta', a] (the slip
 kinematics (1)-(3), the gyro offset b, the mean longitudinal slip s and the lateral
 slip eta'); the encoders and the gyro are its input u = [dphi_R, dphi_L, omega_g].
 kind "cv": the generic constant-velocity EKF, xi = [x_M, y_M, theta, v, omega]; the
@@ -23,7 +23,7 @@ from typing import Literal
 import numpy as np
 
 from wmr_codegen.estimator.functions import Buffered, EstimatorFunctions, load_functions
-from wmr_codegen.estimator.settings import Q_BIAS, Q_SLIP  # the random walks' defaults
+from wmr_codegen.estimator.settings import Q_BIAS, Q_LATERAL, Q_SLIP, Q_SLIP_RATE  # the random walks' defaults
 
 DEG = math.pi / 180.0
 LAB_CPR = 4096
@@ -32,7 +32,7 @@ LAB_GYRO_DENSITY = 0.014 * DEG  # rad/s/sqrt(Hz), the lab suite of issue 14
 RL_PROCESS_NOISE = (0.05, 0.05, 0.06, 0.025, 0.02)
 # Initial standard deviations: position (m), heading (rad), b (rad/s), s and eta' (m/s);
 # v (m/s) and omega (rad/s) of the generic filter.
-SIGMA0_POS, SIGMA0_HEADING, SIGMA0_BIAS, SIGMA0_SLIP = 0.01, 0.05, 0.5 * DEG, 1.0
+SIGMA0_POS, SIGMA0_HEADING, SIGMA0_BIAS, SIGMA0_SLIP, SIGMA0_SLIP_RATE = 0.01, 0.05, 0.5 * DEG, 1.0, 1.0
 SIGMA0_V, SIGMA0_OMEGA = 1.0, 1.0
 
 Form = Literal["joseph", "plain", "plain_mirrored"]
@@ -42,7 +42,8 @@ _SELECT = {"pos": [0, 1], "pose": [0, 1, 2], "twist": [3, 4]}
 def initial_covariance(kind: str) -> np.ndarray:
     """P0 of the slip-aware ("slip") or the generic ("cv") filter: DECISIONS section 13's sigmas."""
     if kind == "slip":
-        return np.diag(np.array([SIGMA0_POS, SIGMA0_POS, SIGMA0_HEADING, SIGMA0_BIAS, SIGMA0_SLIP, SIGMA0_SLIP]) ** 2)
+        return np.diag(np.array([SIGMA0_POS, SIGMA0_POS, SIGMA0_HEADING, SIGMA0_BIAS, SIGMA0_SLIP, SIGMA0_SLIP,
+                                 SIGMA0_SLIP_RATE]) ** 2)
     return np.diag(np.array([SIGMA0_POS, SIGMA0_POS, SIGMA0_HEADING, SIGMA0_V, SIGMA0_OMEGA]) ** 2)
 
 
@@ -83,21 +84,21 @@ class Estimator:
     functions: EstimatorFunctions
     xi0: np.ndarray
     P0: np.ndarray
-    q_params: np.ndarray  # slip: [sigma_enc, N_g, q_b, q_s, q_eta]; cv: per-second Q diagonal
+    q_params: np.ndarray  # slip: [sigma_enc, N_g, q_b, q_s, q_eta, q_a]; cv: per-second Q diagonal
     sensor_noise: np.ndarray  # [sigma_enc, N_g] of the encoders and the gyro
 
     @classmethod
     def slip_aware(
         cls, functions: EstimatorFunctions | str | Path | None = None, *, cpr: int = LAB_CPR,
-        gyro_density: float = LAB_GYRO_DENSITY, q_b: float = Q_BIAS, q_s: float = Q_SLIP, q_eta: float = Q_SLIP,
-        pose0: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        gyro_density: float = LAB_GYRO_DENSITY, q_b: float = Q_BIAS, q_s: float = Q_SLIP, q_eta: float = Q_LATERAL,
+        q_a: float = Q_SLIP_RATE, pose0: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> "Estimator":
         """The slip-aware EKF with the sensors' noise (encoder cpr, gyro density) and the random walks."""
         fns = functions if isinstance(functions, EstimatorFunctions) else load_functions(functions)
         noise = np.array([encoder_sigma(cpr), gyro_density])
         P0 = initial_covariance("slip")
-        xi0 = np.array([*pose0, 0.0, 0.0, 0.0])
-        return cls("slip", fns, xi0, P0, np.array([*noise, q_b, q_s, q_eta]), noise)
+        xi0 = np.array([*pose0, 0.0, 0.0, 0.0, 0.0])
+        return cls("slip", fns, xi0, P0, np.array([*noise, q_b, q_s, q_eta, q_a]), noise)
 
     @classmethod
     def constant_velocity(

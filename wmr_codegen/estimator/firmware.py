@@ -55,11 +55,11 @@ from wmr_codegen.estimator.settings import SETTINGS
 
 FRAME = ("enc_R", "enc_L", "gyro", "fix_x", "fix_y", "fix_theta", "fix_valid")
 SENSOR_PARAMS = ("encoder_sigma", "gyro_density", "fix_position_sigma", "fix_heading_sigma")
-# Then the estimator's own settings (estimator.settings: q_bias, q_slip, q_lateral, output_gain,
-# wheel_bandwidth; the generic filter uses robot_localization's process noise, not the q's).
+# Then the estimator's own settings (estimator.settings: q_bias, q_slip, q_lateral, q_slip_rate,
+# output_gain, wheel_bandwidth; the generic filter uses robot_localization's process noise, not the q's).
 PARAMS = SENSOR_PARAMS + tuple(SETTINGS)
 KINDS = ("ekf", "cv")
-N_XI = {"ekf": 6, "cv": 5}  # the states of the slip-aware and the generic EKF (generated/estimator_functions.py)
+N_XI = {"ekf": 7, "cv": 5}  # the states of the slip-aware and the generic EKF (generated/estimator_functions.py)
 
 
 @dataclass(frozen=True)
@@ -153,8 +153,8 @@ def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool) -> Fir
     n_core = core_size(kind, L)
     core, fr = ca.SX.sym("core", n_core), ca.SX.sym("frame", len(FRAME))
     p, dt = ca.SX.sym("params", len(PARAMS)), ca.SX.sym("dt")
-    # [sigma_enc, N_g, q_b, q_s, q_eta] of derive/estimator.py; the output gain; the observer's bandwidth
-    q_params, gain, wb = ca.vertcat(p[0:2], p[4:7]), p[7], p[8]
+    # [sigma_enc, N_g, q_b, q_s, q_eta, q_a] of derive/estimator.py; the output gain; the observer's bandwidth
+    q_params, gain, wb = ca.vertcat(p[0:2], p[4:8]), p[8], p[9]
 
     def new_input(state, frame):
         """u_k = [dphi_R, dphi_L, omega_g]: no increment at the first sample."""
@@ -220,7 +220,8 @@ def _output(fns, kind, L, sl, core, u, stored_old, xi_d, q_params, sensor_noise,
     buffer gets, and the present pose.
 
     The present pose `out` is propagated by the newest input u through the filter's own
-    kinematics; the EKF's pose xi_d[:3] (L samples behind) is compared with the output's pose of
+    kinematics, with the EKF's rates brought to the newest sample (the mean slip moved by its
+    rate over the L - 1 samples since the EKF's time); the EKF's pose xi_d[:3] (L samples behind) is compared with the output's pose of
     that time, the buffer's oldest entry; gain times the difference is the correction. It is
     added to the present pose and to every pose of the buffer, which holds each pose minus the
     offset (the sum of the corrections) at its time, so that adding the correction to the offset
@@ -230,7 +231,11 @@ def _output(fns, kind, L, sl, core, u, stored_old, xi_d, q_params, sensor_noise,
         return ca.SX(0, 1), ca.SX(0, 1), xi_d[:3]
     offset, out = core[sl["offset"]], core[sl["out"]]
     if kind == "ekf":
-        moved = fns["ekf_model"](ca.vertcat(out, xi_d[3:]), u, q_params, dt)[0][:3]
+        # The rate states at the start of the newest sample, L - 1 samples after the EKF's time:
+        # b and eta' are random walks (their mean stays), the mean slip moves by its rate.
+        b, s, eta, a = xi_d[3], xi_d[4], xi_d[5], xi_d[6]
+        rates = ca.vertcat(b, s + a * ((L - 1) * dt), eta, a)
+        moved = fns["ekf_model"](ca.vertcat(out, rates), u, q_params, dt)[0][:3]
     else:
         z_tw = fns["cv_twist"](u, sensor_noise, dt)[0]
         moved = fns["cv_model"](ca.vertcat(out, z_tw), ca.DM(RL_PROCESS_NOISE), dt)[0][:3]

@@ -7,18 +7,23 @@ sets them in its [estimator] table (controller.config). docs/DECISIONS.md sectio
 from __future__ import annotations
 
 # Random-walk densities of the slip-aware filter: the gyro's offset b (rad/s/sqrt(s)), the
-# mean longitudinal slip s and the lateral slip eta' (m/s/sqrt(s)); DECISIONS section 13.
+# mean longitudinal slip s and the lateral slip eta' (m/s/sqrt(s)), and the rate of s
+# (m/s^2/sqrt(s)); DECISIONS sections 13 and 19.
 Q_BIAS = 1e-4
-Q_SLIP = 0.1
+Q_SLIP = 0.01
+Q_LATERAL = 0.003
+Q_SLIP_RATE = 0.5
 SETTINGS: dict[str, float] = {
     "q_bias": Q_BIAS,
     "q_slip": Q_SLIP,
-    "q_lateral": Q_SLIP,
+    "q_lateral": Q_LATERAL,
+    "q_slip_rate": Q_SLIP_RATE,
     # The share of the EKF's correction the output predictor takes each sample, 0 < g <= 1:
     # 1 makes the present pose the EKF's pose moved by the inputs since (DECISIONS section 17).
     "output_gain": 1.0,
     # The critically damped wheel-speed observer's bandwidth (rad/s; DECISIONS section 12).
     "wheel_bandwidth": 80.0,
 }
-UNITS = {"q_bias": "rad/s/sqrt(s)", "q_slip": "m/s/sqrt(s)", "q_lateral": "m/s/sqrt(s)", "output_gain": "",
+UNITS = {"q_bias": "rad/s/sqrt(s)", "q_slip": "m/s/sqrt(s)", "q_lateral": "m/s/sqrt(s)", "q_slip_rate": "m/s^2/sqrt(s)",
+         "output_gain": "",
          "wheel_bandwidth": "rad/s"}

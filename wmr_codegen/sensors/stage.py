@@ -38,7 +38,7 @@ from wmr_codegen.sensors.suite import SensorSuite
 IDEAL_DRAWS = 5  # white noise on x_M, y_M, theta, phi_R', phi_L'
 RAW_DRAWS = 6
 SENSOR_THETA = ("encoder_step", "gyro_sd", "bias_walk_sd", "fix_period", "fix_position_sd", "fix_heading_sd", "dropout_threshold")
-SETTINGS_THETA = ("q_bias", "q_slip", "q_lateral", "output_gain", "wheel_bandwidth")  # estimator.firmware.SETTINGS
+SETTINGS_THETA = ("q_bias", "q_slip", "q_lateral", "q_slip_rate", "output_gain", "wheel_bandwidth")  # estimator.settings
 RAW_THETA = SENSOR_THETA + SETTINGS_THETA
 IDEAL_THETA = ("noise_position", "noise_heading", "noise_wheel_speed")
 

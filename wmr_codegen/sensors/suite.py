@@ -22,7 +22,7 @@ import numpy as np
 from wmr_codegen.errors import InputError
 from wmr_codegen.tomlio import check_keys, number, read_toml, table
 
-BUILTIN = ("ideal", "lab", "field")
+BUILTIN = ("ideal", "lab", "field", "field-dual")
 # What the firmware makes of raw sensors (sim.loop.definition); the first is the default.
 ESTIMATORS = ("ekf", "cv", "hold")
 # Physical bounds, far beyond any robot, that keep every derived figure finite.

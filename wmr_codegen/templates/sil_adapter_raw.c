@@ -35,8 +35,9 @@ int wmr_sil_pair_init(void* user, const double* pose0, const double* params)
     p.q_bias = (wmr_real)params[4];
     p.q_slip = (wmr_real)params[5];
     p.q_lateral = (wmr_real)params[6];
-    p.output_gain = (wmr_real)params[7];
-    p.wheel_bandwidth = (wmr_real)params[8];
+    p.q_slip_rate = (wmr_real)params[7];
+    p.output_gain = (wmr_real)params[8];
+    p.wheel_bandwidth = (wmr_real)params[9];
     wmr_controller_init(&pair->ctl);
     return wmr_estimator_init(&pair->est, pose, &p);
 }
