@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import re
-import shutil
 import subprocess
 
 import numpy as np
@@ -196,26 +195,7 @@ def test_both_variants_compile_cleanly_under_strict_c99(repo, tmp_path, precisio
         assert proc.stderr == "", proc.stderr
 
 
-def test_makefile_builds_and_runs_the_host_examples(repo, tmp_path):
-    if not shutil.which("make"):
-        pytest.skip("make is not installed")
-    work = tmp_path / "c"
-    shutil.copytree(repo / "generated" / "c", work)
-    proc = subprocess.run(["make", "-s"], cwd=work, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
-    for exe, size in (("example", 8), ("example_float", 4)):
-        run = subprocess.run([str(work / exe)], capture_output=True, text=True, timeout=30)
-        assert run.returncode == 0 and f"real size {size}" in run.stdout
-
-
-def test_make_arm_cross_compiles_for_cortex_m4(repo, tmp_path):
-    if not shutil.which("arm-none-eabi-gcc"):
-        pytest.skip("arm-none-eabi-gcc is not installed (Debian package gcc-arm-none-eabi)")
-    work = tmp_path / "c"
-    shutil.copytree(repo / "generated" / "c", work)
-    proc = subprocess.run(["make", "-s", "arm"], cwd=work, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
-    assert re.search(r"^\s*(\d+)\s+(\d+)\s+(\d+)\s+\d+\s+\w+\s+\(TOTALS\)", proc.stdout, re.M), proc.stdout
+# The Makefile (make, make run, make arm) and the example it builds: tests/test_firmware_example.py.
 
 
 def test_float_kernel_takes_the_cube_root_for_alpha_one_third_and_keeps_powf_otherwise(model):

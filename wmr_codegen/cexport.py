@@ -3,8 +3,8 @@
 Files (under c/ of the output directory):
   wmr_step_double.c, wmr_step_float.c   CasADi's code of `wmr_step`, one per precision
   wmr_controller.h, wmr_controller.c    the API: state struct, init, step (no heap, reentrant)
-  main.c, Makefile                      a host example; `make arm` cross-compiles for Cortex-M4F
-  CMakeLists.txt                        the static library target wmr_controller (option WMR_USE_FLOAT)
+`generate` adds the estimator's (estimator/cexport.py), the plant's (plant_export.py) and the
+example and build files of the whole folder (firmware_example.py: main.c, Makefile, CMakeLists.txt).
 
 The non-Python templates are files of their own in wmr_codegen/templates/.
 
@@ -261,14 +261,11 @@ def api_source(controller: Controller, banner_lines: list[str], digest: str) -> 
 
 
 def render_c(controller: Controller, banner_lines: list[str], digest: str) -> dict[str, bytes]:
-    """All C files, keyed by their path under the output directory."""
+    """The controller's C files, keyed by their path under the output directory."""
     banner = _c_banner(banner_lines)
     files = {
         "c/wmr_controller.h": header_source(controller, banner_lines),
         "c/wmr_controller.c": api_source(controller, banner_lines, digest),
-        "c/main.c": template_text("main.c"),
-        "c/Makefile": template_text("Makefile"),
-        "c/CMakeLists.txt": template_text("CMakeLists.txt"),
     }
     for precision, name in SOURCES.items():
         files[f"c/{name}"] = step_source(controller, precision, banner)

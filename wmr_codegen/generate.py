@@ -81,8 +81,9 @@ def payload_inertia_function(model) -> Callable[[Mapping[str, float], list[float
 
 
 def render_model(params: Mapping[str, float], source: str = "parameters",
-                 unmodeled: Mapping[str, float] | None = None) -> Rendered:
-    """Derive the model symbolically and emit its CasADi builder and report.
+                 unmodeled: Mapping[str, float] | None = None, derived=None) -> Rendered:
+    """Derive the model symbolically and emit its CasADi builder and report; derived: a
+    derivation already run (derive.model.derive_model(), which has no numbers in it), reused.
 
     Before anything is emitted, M evaluated in double, and M + dM with the table's payload
     (`unmodeled`: the matrix the plant integrates), must be finite, positive definite and well
@@ -94,9 +95,9 @@ def render_model(params: Mapping[str, float], source: str = "parameters",
     from wmr_codegen.params import check_loaded_inertia
 
     t0 = time.perf_counter()
-    model = derive_model()
+    model = derive_model() if derived is None else derived
     seconds = dict(model.seconds)
-    seconds["derivation total"] = time.perf_counter() - t0
+    seconds["derivation total"] = time.perf_counter() - t0 if derived is None else sum(model.seconds.values())
     check_loaded_inertia(params, unmodeled, source, inertia_function(model), payload_inertia_function(model))
     digest = inputs_hash(params)
     t0 = time.perf_counter()
@@ -163,24 +164,43 @@ def render_plant_c(params: Mapping[str, float], model_source: bytes, out: Render
     out.seconds["plant C export"] = time.perf_counter() - t0
 
 
+def render_example_c(params: Mapping[str, float], config: ControllerConfig, model_source: bytes, out: Rendered,
+                     scenario: str | None = None) -> None:
+    """Add main.c (the robot's firmware in a closed loop on its plant, PASS or FAIL) and the
+    folder's Makefile and CMakeLists.txt to `out`; see firmware_example.py."""
+    from wmr_codegen.firmware_example import example_banner_lines, render_example
+    from wmr_codegen.sim.plant import parametric_functions_from_source
+
+    t0 = time.perf_counter()
+    _, keys = parametric_functions_from_source(model_source.decode())
+    lines = example_banner_lines(tool_versions(), inputs_hash(params, {"config": config.to_dict()}), scenario)
+    out.files.update(render_example(keys, lines, scenario))
+    out.seconds["firmware example"] = time.perf_counter() - t0
+
+
 def render_all(params: Mapping[str, float], config: ControllerConfig, source: str = "parameters",
-               unmodeled: Mapping[str, float] | None = None, ratings: Mapping[str, float] | None = None) -> Rendered:
+               unmodeled: Mapping[str, float] | None = None, ratings: Mapping[str, float] | None = None,
+               scenario: str | None = None, derived=None) -> Rendered:
     """Every file of generated/, manifest last (it lists the others' hashes).
 
     unmodeled: the table's optional plant keys (wmr_codegen.unmodeled). They do not enter the
     derivation; the manifest records them (only when there are any, so a table without them
     writes what it always wrote). ratings: the robot's ratings (wmr_codegen.ratings), recorded
     likewise; the configuration's normalized keys are resolved with them and with the derived M
-    (controller/robot.py), and the manifest records both the normalized and the resolved values."""
+    (controller/robot.py), and the manifest records both the normalized and the resolved values.
+    scenario: what the example main.c runs (a name or a scenario file; Example 1 when None);
+    derived: a derivation to reuse (render_model)."""
     from wmr_codegen.controller.robot import for_robot
+    from wmr_codegen.firmware_example import example_choice
 
-    out = render_model(params, source, unmodeled)
+    out = render_model(params, source, unmodeled, derived)
     model = robot_model(out.files[MODEL_MODULE], unmodeled, ratings)
     normalized = config
     config = for_robot(config, model)
     render_controller_c(params, config, model, out)
     render_estimator_c(params, out.files[ESTIMATOR_MODULE], out, config.estimator_settings())
     render_plant_c(params, out.files[MODEL_MODULE], out)
+    render_example_c(params, config, out.files[MODEL_MODULE], out, scenario)
     manifest = {
         "generator": "wmr-codegen",
         "kind": GENERATE_KIND,
@@ -189,6 +209,7 @@ def render_all(params: Mapping[str, float], config: ControllerConfig, source: st
         "config": config.to_dict(),
         "inputs_sha256": inputs_hash(params, {"config": config.to_dict()}),
         "files": {name: hashlib.sha256(data).hexdigest() for name, data in sorted(out.files.items())},
+        "example": example_choice(scenario),
         **({"unmodeled": dict(unmodeled)} if unmodeled else {}),
         **({"ratings": dict(ratings)} if ratings else {}),
         **({"config_normalized": normalized.to_dict()["relative"]} if normalized.is_relative else {}),

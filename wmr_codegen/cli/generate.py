@@ -5,7 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from wmr_codegen.cli.common import EXIT_STALE, path_arg
+from wmr_codegen.cli.common import EXIT_STALE, name_arg, path_arg
 from wmr_codegen.errors import InputError
 
 
@@ -15,7 +15,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="derive the model and write generated/ (CasADi functions, report, manifest)",
         description=(
             "Derive M, B and the slip torque of (5) by Euler-Lagrange from a parameter file, "
-            "and write the CasADi functions, a model report and a manifest into DIR. "
+            "and write the CasADi functions, a model report, a manifest and the robot's C firmware "
+            "(controller, estimator, plant, and an example main.c that runs them in a closed loop "
+            "and says PASS or FAIL) into DIR. "
             "The output is byte-identical on a rerun; it is built in a temporary "
             "directory and moved into place only when complete."
         ),
@@ -23,12 +25,15 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "examples:\n"
             "  wmr-codegen generate                         # Table 1 -> ./generated\n"
             "  wmr-codegen generate --params my.toml --out build/my_robot\n"
+            "  cd build/my_robot/c && make run              # the firmware in a closed loop: PASS or FAIL\n"
             "  wmr-codegen generate --check                 # exit 1 and a diff if stale"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--params", metavar="FILE", type=path_arg, help="parameter TOML (default: packaged Table 1)")
     p.add_argument("--config", metavar="FILE", type=path_arg, help="controller TOML for the C export (default: packaged controller_smooth.toml; the paper's values are controller_paper.toml)")
+    p.add_argument("--scenario", metavar="NAME|FILE", type=name_arg,
+                   help="what the firmware example c/main.c runs: example1 (default), example2 or a scenario TOML")
     p.add_argument("--out", metavar="DIR", type=path_arg, default=Path("generated"), help="output directory (default: ./generated)")
     p.add_argument("--check", action="store_true", help="do not write; exit 1 with a diff if DIR is stale")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
@@ -45,9 +50,14 @@ def run(args: argparse.Namespace) -> int:
     unmodeled = load_unmodeled(args.params)
     ratings = load_ratings(args.params)
     config = load_config(args.config)
+    if args.scenario is not None:
+        from wmr_codegen.sim.scenario import load_scenario
+
+        load_scenario(args.scenario)  # a bad file is refused before the derivation
     if not args.check:
         check_output_dir(args.out, GENERATE_KIND)  # before the derivation, not after it
-    rendered = render_all(params, config, source=str(args.params or default_params_path()), unmodeled=unmodeled, ratings=ratings)
+    rendered = render_all(params, config, source=str(args.params or default_params_path()), unmodeled=unmodeled, ratings=ratings,
+                          scenario=None if args.scenario is None else str(args.scenario))
     if args.check:
         try:
             diff = stale_report(rendered, args.out)
@@ -57,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
             print("\n".join(diff))
             cmd = "wmr-codegen generate" + (f" --params {args.params}" if args.params else "") + (
                 f" --config {args.config}" if args.config else ""
+            ) + (
+                f" --scenario {args.scenario}" if args.scenario is not None else ""
             ) + (
                 f" --out {args.out}" if args.out != Path("generated") else ""
             )
