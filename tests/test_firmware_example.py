@@ -42,6 +42,13 @@ def figures(stdout: str) -> dict[str, tuple[float, float, str]]:
     return {m.group(1): (float(m.group(2)), float(m.group(3)), m.group(4)) for m in FIGURE_RE.finditer(stdout)}
 
 
+def speed_bound_fraction(stdout: str) -> float:
+    """The share of the steady state with a wheel's command held at the bound WMR_V_MAX (not judged)."""
+    m = re.search(r"^  steady_state_speed_bound_fraction\s+(\S+)", stdout, re.M)
+    assert m, stdout
+    return float(m.group(1))
+
+
 def robot_line(stdout: str) -> tuple[dict[str, float], float, float]:
     m = ROBOT_RE.search(stdout)
     assert m, stdout
@@ -90,14 +97,17 @@ def test_table1_example_passes_the_lab_row(table1, exe, precision):
     assert_passes(proc.stdout, proc.returncode)
     params, top, limit = robot_line(proc.stdout)
     assert params == pytest.approx(load_params(), rel=1e-5) and (top, limit) == (20.0, 30.0)
+    assert speed_bound_fraction(proc.stdout) == 0.0
 
 
 def test_a_run_that_misses_a_bound_says_fail_and_exits_1(table1):
-    """2 s: the steady state's window (from 1 s) is still the transient of (33)."""
+    """2 s: the steady state's window (from 1 s) is still the transient of (33), the robot 4 m
+    behind its target at the wheel-speed bound, and the output says so."""
     proc = run(table1 / "example", "2")
     assert proc.returncode == 1 and proc.stdout.rstrip().endswith("\nFAIL"), proc.stdout
-    assert any(v == "MISSED" for _, _, v in figures(proc.stdout).values())
+    assert figures(proc.stdout)["steady_state_max_abs_e[0]"][2] == "MISSED"
     assert "steady state, t >= 1 s (1000 samples)" in proc.stdout
+    assert speed_bound_fraction(proc.stdout) == 1.0
 
 
 @pytest.mark.parametrize("args", [["0"], ["-1"], ["nan"], ["2s"], ["1", "x"], ["1", "2", "3"]])

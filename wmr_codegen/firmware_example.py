@@ -49,11 +49,14 @@ def main_source(plant_keys: Sequence[str], banner_lines: list[str], scenario: st
     """main.c for the plant whose parameters come in plant_keys' order; scenario: a name or file
     (DEFAULT_SCENARIO when None). The sensors are those the estimator firmware was generated for
     (estimator.cexport.DEFAULT_SUITE at DEFAULT_RATE), the bounds that suite's row."""
+    from wmr_codegen.controller.core import DIAG_NAMES
     from wmr_codegen.estimator.cexport import DEFAULT_RATE, DEFAULT_SUITE
     from wmr_codegen.sensors.suite import BUILTIN as SUITES, load_suite
     from wmr_codegen.sim.reproduce_sensors import BOUNDS, ESTIMATOR_GOAL
     from wmr_codegen.sim.scenario import BUILTIN as SCENARIOS, load_scenario
 
+    if DIAG_NAMES.index("vd_L") != DIAG_NAMES.index("vd_R") + 1:
+        raise RuntimeError("main.c reads v_d as two neighbours of the diagnostics; update firmware_example")
     sc = load_scenario(scenario or DEFAULT_SCENARIO)
     suite = load_suite(DEFAULT_SUITE)
     max_e, peak, variation = BOUNDS[DEFAULT_SUITE]
@@ -73,6 +76,7 @@ def main_source(plant_keys: Sequence[str], banner_lines: list[str], scenario: st
         max_e=", ".join(map(_c, max_e)), max_peak=_c(peak), max_variation=_c(variation),
         max_estimator_rms=_c(ESTIMATOR_GOAL[DEFAULT_SUITE]), index_c=list(plant_keys).index("c"),
         param_names=", ".join(f'"{k}"' for k in plant_keys),
+        diag_vd=DIAG_NAMES.index("vd_R"),
     )
 
 

@@ -81,6 +81,7 @@ static const double EX_MAX_E[2] = {${max_e}}; /* m, max |e| of the true pose, pe
 #define EX_MAX_VARIATION ${max_variation} /* N m a sample, mean |tau_k - tau_k-1| */
 #define EX_MAX_ESTIMATOR_RMS ${max_estimator_rms} /* m, RMS of the estimate's position error */
 #define EX_P_C ${index_c} /* where c (M to the tracked point P) is in the plant's parameters */
+#define EX_DIAG_VD ${diag_vd} /* where v_d (R, then L) is in the controller's diagnostics */
 static const char* const EX_PARAM_NAMES[WMR_PLANT_N_PARAMS] = {${param_names}};
 
 /* splitmix64: a small, seeded, portable generator; Box-Muller for the normal draws. */
@@ -114,15 +115,13 @@ static double ex_normal(ex_rng* g) {
     return r * cos(a);
 }
 
+/* The signal (order 0) or its time derivative (order 1) at t. */
 static wmr_real ex_signal_at(const ex_signal* s, wmr_real t, int order) {
     const wmr_real w = EX_R(s->omega), ct = EX_COS(w * t), st = EX_SIN(w * t);
     if (order == 0) {
         return EX_R(s->offset) + EX_R(s->rate) * t + EX_R(s->c) * ct + EX_R(s->s) * st;
     }
-    if (order == 1) {
-        return EX_R(s->rate) - EX_R(s->c) * w * st + EX_R(s->s) * w * ct;
-    }
-    return -w * w * (EX_R(s->c) * ct + EX_R(s->s) * st);
+    return EX_R(s->rate) - EX_R(s->c) * w * st + EX_R(s->s) * w * ct;
 }
 
 static void ex_slip(wmr_real t, wmr_real slip[3], wmr_real slip_rate[3]) {
@@ -148,7 +147,7 @@ typedef struct {
 
 /* The figures of the steady state, as summary.json names them (accumulated in double). */
 typedef struct {
-    long n_ss, n_limit;
+    long n_ss, n_limit, n_speed_bound;
     double max_e[2], peak[2], variation_sum[2], est2_sum, peak_speed;
     wmr_real prev[2];
 } ex_figures;
@@ -229,7 +228,7 @@ static int ex_move(ex_world* w, wmr_real t, const wmr_real applied[2]) {
 }
 
 static void ex_accumulate(ex_figures* fig, const ex_world* w, const wmr_ref* ref, const wmr_meas* m,
-                          const wmr_real tau[2], const wmr_real applied[2]) {
+                          const wmr_real tau[2], const wmr_real applied[2], const wmr_real diag[WMR_DIAG_SIZE]) {
     const double th = (double)w->x[2], dx = (double)ref->x_D - (double)w->x[0], dy = (double)ref->y_D - (double)w->x[1];
     const double e[2] = {cos(th) * dx + sin(th) * dy - (double)w->params[EX_P_C], -sin(th) * dx + cos(th) * dy};
     const double ex = (double)m->x_M - (double)w->x[0], ey = (double)m->y_M - (double)w->x[1];
@@ -244,6 +243,11 @@ static void ex_accumulate(ex_figures* fig, const ex_world* w, const wmr_ref* ref
     }
     if (EX_TAU_MAX > 0 && (fabs((double)tau[0]) >= EX_TAU_MAX || fabs((double)tau[1]) >= EX_TAU_MAX)) {
         fig->n_limit += 1;
+    }
+    /* The wheel-speed bound: v_d is scaled so that its larger wheel is at WMR_V_MAX (to rounding). */
+    if (WMR_V_MAX > 0 && (fabs((double)diag[EX_DIAG_VD]) >= WMR_V_MAX * (1 - 1e-5) ||
+                          fabs((double)diag[EX_DIAG_VD + 1]) >= WMR_V_MAX * (1 - 1e-5))) {
+        fig->n_speed_bound += 1;
     }
     fig->est2_sum += ex * ex + ey * ey;
     fig->n_ss += 1;
@@ -260,7 +264,7 @@ int main(int argc, char** argv) {
     wmr_estimator_state est;
     wmr_est_params ep;
     ex_world w;
-    ex_figures fig = {0, 0, {0, 0}, {0, 0}, {0, 0}, 0, 0, {0, 0}};
+    ex_figures fig = {0, 0, 0, {0, 0}, {0, 0}, {0, 0}, 0, 0, {0, 0}};
     wmr_real pose0[3];
     double duration = EX_DURATION, steady_from = EX_STEADY_FROM;
     unsigned long seed = EX_SEED;
@@ -299,7 +303,7 @@ int main(int argc, char** argv) {
         wmr_est_frame f;
         wmr_meas m;
         wmr_ref ref;
-        wmr_real tau[2], applied[2];
+        wmr_real tau[2], applied[2], diag[WMR_DIAG_SIZE];
         ref.x_D = ex_signal_at(&EX_TARGET[0], t, 0);
         ref.y_D = ex_signal_at(&EX_TARGET[1], t, 0);
         ref.xdot_D = ex_signal_at(&EX_TARGET[0], t, 1);
@@ -309,8 +313,8 @@ int main(int argc, char** argv) {
             failed = "wmr_estimator_step";
             break;
         }
-        if ((status = wmr_controller_step(&ctl, &m, &ref, EX_R(EX_DT), tau)) != WMR_OK) {
-            failed = "wmr_controller_step";
+        if ((status = wmr_controller_step_diag(&ctl, &m, &ref, EX_R(EX_DT), tau, diag)) != WMR_OK) {
+            failed = "wmr_controller_step_diag";
             break;
         }
         for (i = 0; i < 2; ++i) {
@@ -320,10 +324,10 @@ int main(int argc, char** argv) {
             }
         }
         if ((double)k * EX_DT >= steady_from) {
-            ex_accumulate(&fig, &w, &ref, &m, tau, applied);
+            ex_accumulate(&fig, &w, &ref, &m, tau, applied, diag);
         }
-        if (ex_move(&w, t, applied) != 0 || !(fabs((double)w.x[0]) + fabs((double)w.x[1]) + fabs((double)w.x[3]) +
-                                              fabs((double)w.x[4]) < 1e30)) {
+        if (ex_move(&w, t, applied) != 0 || !(fabs((double)w.x[0]) + fabs((double)w.x[1]) + fabs((double)w.x[2]) +
+                                              fabs((double)w.x[3]) + fabs((double)w.x[4]) < 1e30)) {
             status = -1;
             failed = "the plant (a non-finite state)";
             break;
@@ -356,6 +360,8 @@ int main(int argc, char** argv) {
     ok &= ex_check("steady_state_saturated_fraction", (double)fig.n_limit / (double)fig.n_ss, 0.0, "");
     ok &= ex_check("estimator_rms_position_error", sqrt(fig.est2_sum / (double)fig.n_ss), EX_MAX_ESTIMATOR_RMS, "m");
     printf("  %-34s %-22.6g (rad/s; not judged)\n", "steady_state_peak_wheel_speed", fig.peak_speed);
+    printf("  %-34s %-22.6g (share with a wheel's command at WMR_V_MAX = %g rad/s; not judged)\n",
+           "steady_state_speed_bound_fraction", (double)fig.n_speed_bound / (double)fig.n_ss, (double)WMR_V_MAX);
     printf("%s\n", ok ? "PASS" : "FAIL");
     return ok ? 0 : 1;
 }
