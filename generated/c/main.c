@@ -46,7 +46,7 @@
 #define EX_R(x) ((wmr_real)(x))
 #define EX_PI 3.14159265358979323846
 
-/* The scenario: the packaged scenario example1 (the reference, the slips (31), the start). A signal is
+/* The scenario: the packaged scenario example1 (its reference, slips and start). A signal is
  * offset + rate t + c cos(omega t) + s sin(omega t). */
 typedef struct {
     double offset, rate, c, s, omega;

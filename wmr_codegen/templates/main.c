@@ -40,7 +40,7 @@ ${banner}/*
 #define EX_R(x) ((wmr_real)(x))
 #define EX_PI 3.14159265358979323846
 
-/* The scenario: ${scenario_source} (the reference, the slips (31), the start). A signal is
+/* The scenario: ${scenario_source} (its reference, slips and start). A signal is
  * offset + rate t + c cos(omega t) + s sin(omega t). */
 typedef struct {
     double offset, rate, c, s, omega;
