@@ -18,10 +18,15 @@ then the firmware's: for "hold"
   held (3)      the last valid fix (and, without heading fixes, the gyro heading)
 and for an EKF the state of estimator.firmware.
 Its draws (standard normal, one row a sample): gyro noise, bias walk, fix x, y, heading and
-the dropout draw (a fix is lost when that draw is below Phi^-1(dropout)).
+the dropout draw (a fix is lost when that draw is below Phi^-1(dropout), and is an outlier
+when it is above Phi^-1(1 - outlier_probability): the two tails, so one draw gives both and
+the draws of a suite without faults are what they were). An outlier is displaced by
+outlier_size along the direction of its own noise draws (x, y), which is uniformly random.
+Fixes arriving at t_k = k dt inside an outage (sensors.suite) are lost.
 Run-time inputs (theta): the encoder step 2 pi / cpr, the gyro's per-sample deviation
 density / sqrt(dt), the walk's density sqrt(dt), the fix period in samples, the fix
-deviations and the dropout threshold; then the estimator firmware's settings
+deviations and the dropout threshold, the outages' start, length and period, the outlier
+threshold and size; then the estimator firmware's settings
 (estimator.firmware.SETTINGS, the configuration's [estimator] section). The latency (in samples) and whether fixes carry a
 heading are compiled in.
 """
@@ -37,8 +42,10 @@ from wmr_codegen.sensors.suite import SensorSuite
 
 IDEAL_DRAWS = 5  # white noise on x_M, y_M, theta, phi_R', phi_L'
 RAW_DRAWS = 6
-SENSOR_THETA = ("encoder_step", "gyro_sd", "bias_walk_sd", "fix_period", "fix_position_sd", "fix_heading_sd", "dropout_threshold")
-SETTINGS_THETA = ("q_bias", "q_slip", "q_lateral", "output_gain", "wheel_bandwidth")  # estimator.firmware.SETTINGS
+SENSOR_THETA = ("encoder_step", "gyro_sd", "bias_walk_sd", "fix_period", "fix_position_sd", "fix_heading_sd", "dropout_threshold",
+                "outage_start", "outage_length", "outage_period", "outlier_threshold", "outlier_size")
+SETTINGS_THETA = ("q_bias", "q_slip", "q_lateral", "output_gain", "wheel_bandwidth", "innovation_gate",
+                  "reset_after")  # estimator.firmware.SETTINGS
 RAW_THETA = SENSOR_THETA + SETTINGS_THETA
 IDEAL_THETA = ("noise_position", "noise_heading", "noise_wheel_speed")
 
@@ -80,8 +87,10 @@ def theta_values(suite: SensorSuite, rate: float, noise: tuple[float, float, flo
     dt = 1.0 / rate
     # A threshold far below any draw when nothing is lost (-inf would make 0 * inf elsewhere).
     drop = NormalDist().inv_cdf(suite.fix_dropout) if suite.fix_dropout > 0 else -1e300
+    outlier = NormalDist().inv_cdf(1 - suite.outlier_probability) if suite.outlier_probability > 0 else 1e300
     return [2 * math.pi / suite.counts_per_rev, suite.gyro_noise_density / math.sqrt(dt), suite.gyro_bias_walk * math.sqrt(dt),
             float(suite.fix_period_samples(rate)), suite.fix_position_sigma, suite.fix_heading_sigma, drop,
+            suite.outage_start, suite.outage_length, suite.outage_period, outlier, suite.outlier_size,
             *settings_values(settings).tolist()]
 
 
@@ -135,29 +144,39 @@ def raw_frame(suite: SensorSuite, rate: float, x: ca.SX, sens: ca.SX, draws: ca.
     """
     L = suite.latency_samples(rate)
     phi, bias, line = sens[0:2], sens[2], sens[3 : 3 + 3 * L]
-    step, gyro_sd, walk_sd, period, pos_sd, head_sd, drop = (p[i] for i in range(len(SENSOR_THETA)))
+    step, gyro_sd, walk_sd, period, pos_sd, head_sd, drop, out_start, out_length, out_period, outlier, outlier_size = (
+        p[i] for i in range(len(SENSOR_THETA)))
     q = step * ca.floor(phi / step)  # what the encoders count
     gyro = yaw_rate + bias + gyro_sd * draws[0]
     delayed = line[3 * (L - 1) : 3 * L] if L > 0 else x[:3]
     fix = delayed + ca.vertcat(pos_sd * draws[2], pos_sd * draws[3], head_sd * draws[4])
-    valid = ca.logic_and(ca.fmod(k, period) == 0, draws[5] >= drop)
+    # An outlier: displaced by outlier_size along its own noise draws' direction (uniform in angle).
+    r = ca.sqrt(draws[2] ** 2 + draws[3] ** 2)
+    away = ca.if_else(ca.logic_and(draws[5] > outlier, r > 0), ca.vertcat(outlier_size * draws[2] / r, outlier_size * draws[3] / r, 0), ca.SX.zeros(3))
+    fix = fix + away
+    # Outages: no fix arrives from out_start for out_length s, again every out_period s (0: once).
+    since = k * (1.0 / rate) - out_start
+    into = ca.if_else(out_period > 0, ca.fmod(since, ca.if_else(out_period > 0, out_period, 1.0)), since)
+    outage = ca.logic_and(ca.logic_and(out_length > 0, since >= 0), into < out_length)
+    valid = ca.logic_and(ca.logic_and(ca.fmod(k, period) == 0, draws[5] >= drop), ca.logic_not(outage))
     line_next = ca.vertcat(x[:3], line[: 3 * (L - 1)]) if L > 0 else line
     return ca.vertcat(q, gyro, fix, valid), ca.vertcat(phi, bias + walk_sd * draws[1], line_next)
 
 
 def stage(suite: SensorSuite, rate: float, x: ca.SX, sens: ca.SX, draws: ca.SX, k: ca.SX, p: ca.SX,
-          yaw_rate: ca.SX, firmware: str = "hold", ekf: dict | None = None) -> tuple[ca.SX, ca.SX]:
-    """(meas, sens after the measurement) at sample k; p: the stage's theta entries.
+          yaw_rate: ca.SX, firmware: str = "hold", ekf: dict | None = None) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """(meas, sens after the measurement, frame) at sample k; p: the stage's theta entries.
 
     yaw_rate: the plant's true theta' at k (its slip included), what the gyro measures.
     firmware: what turns the raw frame into the controller's measurement: "hold", "ekf" (the
     slip-aware EKF) or "cv" (the generic constant-velocity EKF), the last two the one firmware
     definition of estimator.firmware; ekf: the emitted functions of
-    generated/estimator_functions.py, by name.
+    generated/estimator_functions.py, by name. frame: the raw frame the firmware saw
+    (estimator.firmware.FRAME; empty for the ideal suite), which a run records as its sensor log.
     """
     if suite.ideal:
         scale = ca.vertcat(p[0], p[0], p[1], p[2], p[2])
-        return x + draws * scale, sens
+        return x + draws * scale, sens, ca.SX(0, 1)
     dt, n_s = 1.0 / rate, n_sensor_state(suite, rate)
     frame, sensors_next = raw_frame(suite, rate, x, sens[:n_s], draws, k, p, yaw_rate)
     fw = sens[n_s:]
@@ -168,7 +187,7 @@ def stage(suite: SensorSuite, rate: float, x: ca.SX, sens: ca.SX, draws: ca.SX, 
 
         f = build_firmware(ekf, firmware, suite.latency_samples(rate), suite.fix_heading_sigma > 0)
         meas, fw_next = f.step(fw, frame, firmware_params(suite, rate, p), dt)
-    return meas, ca.vertcat(sensors_next, fw_next)
+    return meas, ca.vertcat(sensors_next, fw_next), frame
 
 
 def _hold(suite, dt, k, state, frame):

@@ -7,9 +7,15 @@ kind = "raw": what a robot has instead:
   a given density (per sample: density / sqrt(dt));
 - absolute pose fixes: every 1/rate s, the pose of `latency` s ago with Gaussian noise on
   the position (and on the heading, unless heading_sigma = 0), each lost with probability
-  `dropout`.
+  `dropout`;
+- optionally, the faults real fixes have (a [faults] table, FAULT_KEYS): outages, in which no
+  fix arrives (from `outage_start` for `outage_length` s, again every `outage_period` s unless
+  it is 0), and outliers (with probability `outlier_probability` a fix is displaced by
+  `outlier_size` m in a uniformly random direction: multipath, a wrong lidar match).
 Every number is SI, and every key of a raw suite is required (KEYS): 0 is written, never
-implied. Packaged suites: ideal, lab (motion capture) and field (lidar or RTK).
+implied. A suite without a [faults] table has fault-free fixes; one with it states all five
+numbers (docs/DECISIONS.md, "Faults of the fixes"). Packaged suites: ideal, lab (motion
+capture) and field (lidar or RTK).
 """
 from __future__ import annotations
 
@@ -47,6 +53,9 @@ COMPILED = (("fixes", "latency"),)
 # missing bias, latency or heading_sigma would be a perfect gyro, an instant fix or no heading fix).
 KEYS = {"encoders": ("counts_per_rev",), "gyro": ("noise_density", "bias", "bias_walk"),
         "fixes": ("rate", "position_sigma", "heading_sigma", "latency", "dropout")}
+# The optional [faults] table: absent, the fixes have none; present, every key is required.
+FAULT_KEYS = ("outage_start", "outage_length", "outage_period", "outlier_probability", "outlier_size")
+MAX_TIME = 1e7  # s: a bound on the outage times that keeps every derived figure finite
 
 
 @dataclass(frozen=True)
@@ -64,7 +73,17 @@ class SensorSuite:
     fix_heading_sigma: float = 0.0  # rad, 0 = no heading in the fixes
     fix_latency: float = 0.0  # s
     fix_dropout: float = 0.0  # probability
+    # faults of the fixes (the [faults] table; all 0 = none)
+    outage_start: float = 0.0  # s: the first outage begins (no fix arrives in it)
+    outage_length: float = 0.0  # s: how long each outage lasts; 0 = no outages
+    outage_period: float = 0.0  # s: an outage begins again every period; 0 = only once
+    outlier_probability: float = 0.0  # probability that a fix is an outlier
+    outlier_size: float = 0.0  # m: how far an outlier is displaced, in a uniformly random direction
     source: str = ""
+
+    @property
+    def has_faults(self) -> bool:
+        return any((self.outage_length, self.outlier_probability))
 
     @property
     def ideal(self) -> bool:
@@ -108,7 +127,8 @@ class SensorSuite:
         lines += ['kind = "raw"', "", "[encoders]", f"counts_per_rev = {self.counts_per_rev}", "", "[gyro]",
                   f"noise_density = {self.gyro_noise_density!r}", f"bias = {self.gyro_bias!r}", f"bias_walk = {self.gyro_bias_walk!r}",
                   "", "[fixes]", f"rate = {self.fix_rate!r}", f"position_sigma = {self.fix_position_sigma!r}",
-                  f"heading_sigma = {self.fix_heading_sigma!r}", f"latency = {self.fix_latency!r}", f"dropout = {self.fix_dropout!r}"]
+                  f"heading_sigma = {self.fix_heading_sigma!r}", f"latency = {self.fix_latency!r}", f"dropout = {self.fix_dropout!r}",
+                  "", "[faults]", *(f"{k} = {getattr(self, k)!r}" for k in FAULT_KEYS)]
         return "\n".join(lines) + "\n"
 
 
@@ -122,7 +142,7 @@ def load_suite(name_or_path: str | Path | None = None) -> SensorSuite:
     path = data_path(text) if text in BUILTIN else Path(text)
     f = str(path)
     t = read_toml(path)
-    check_keys(t, ("kind", "encoders", "gyro", "fixes"), f, required=("kind",))
+    check_keys(t, ("kind", "encoders", "gyro", "fixes", "faults"), f, required=("kind",))
     kind = t["kind"]
     if kind not in ("ideal", "raw"):
         raise InputError(f, "kind", f"must be 'ideal' or 'raw' (got {kind!r})")
@@ -132,7 +152,7 @@ def load_suite(name_or_path: str | Path | None = None) -> SensorSuite:
         if extra:
             raise InputError(f, extra[0], "an ideal suite has no sensors to describe (remove it, or set kind = 'raw')")
         return SensorSuite(name, source=f)
-    check_keys(t, ("kind", "encoders", "gyro", "fixes"), f, required=("encoders", "gyro", "fixes"))
+    check_keys(t, ("kind", "encoders", "gyro", "fixes", "faults"), f, required=("encoders", "gyro", "fixes"))
     groups = {}
     for group, keys in KEYS.items():  # every key is required: a missing one is never a silent 0
         groups[group] = table(t[group], f, group, keys)
@@ -142,6 +162,7 @@ def load_suite(name_or_path: str | Path | None = None) -> SensorSuite:
     dropout = number(fixes["dropout"], f, "fixes.dropout", nonnegative=True)
     if dropout >= 1:
         raise InputError(f, "fixes.dropout", f"must be below 1: a suite whose every fix is lost has no fixes (got {dropout!r})")
+    faults = _faults(t["faults"], f, dropout) if "faults" in t else {}
     return SensorSuite(
         name, "raw", cpr,
         gyro_noise_density=number(gyro["noise_density"], f, "gyro.noise_density", nonnegative=True, bound=MAX_SIGMA),
@@ -151,8 +172,24 @@ def load_suite(name_or_path: str | Path | None = None) -> SensorSuite:
         fix_position_sigma=number(fixes["position_sigma"], f, "fixes.position_sigma", nonnegative=True, bound=MAX_SIGMA),
         fix_heading_sigma=number(fixes["heading_sigma"], f, "fixes.heading_sigma", nonnegative=True, bound=math.pi),
         fix_latency=number(fixes["latency"], f, "fixes.latency", nonnegative=True, bound=MAX_LATENCY),
-        fix_dropout=dropout, source=f,
+        fix_dropout=dropout, source=f, **faults,
     )
+
+
+def _faults(value: object, f: str, dropout: float) -> dict[str, float]:
+    """The [faults] table: every key of FAULT_KEYS, checked."""
+    t = table(value, f, "faults", FAULT_KEYS)
+    check_keys(t, FAULT_KEYS, f, prefix="faults.", required=FAULT_KEYS)
+    out = {k: number(t[k], f, f"faults.{k}", nonnegative=True, bound=MAX_TIME if k.startswith("outage") else MAX_SIGMA)
+           for k in FAULT_KEYS}
+    if 0 < out["outage_period"] <= out["outage_length"]:
+        raise InputError(f, "faults.outage_period", f"must exceed outage_length ({out['outage_length']!r} s), or be 0 for one "
+                         f"outage: outages that overlap leave no fix at all (got {out['outage_period']!r})")
+    p = out["outlier_probability"]
+    if p >= 1 or p + dropout > 1:
+        raise InputError(f, "faults.outlier_probability", f"must be below 1 and at most 1 - fixes.dropout ({1 - dropout!r}): a fix "
+                         f"is lost or an outlier, not both (got {p!r})")
+    return out
 
 
 def counts_per_rev(value: object, file: str, key: str) -> int:

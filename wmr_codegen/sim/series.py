@@ -25,6 +25,7 @@ class SimResult:
     message: str = ""
     meta: dict = field(default_factory=dict)
     meas: np.ndarray | None = None  # 5 x n: what the controller saw (the sensors' and estimator's output)
+    frames: np.ndarray | None = None  # 7 x n: the raw sensor frames the firmware saw (raw suites; estimator.firmware.FRAME)
 
 
 def _gains(mem_or_adapt: np.ndarray, n_sigma: int) -> np.ndarray:
@@ -33,12 +34,14 @@ def _gains(mem_or_adapt: np.ndarray, n_sigma: int) -> np.ndarray:
 
 
 def _sampled_result(Y: np.ndarray, times, controller: Controller, wall: float, mode: str, meta: dict) -> SimResult:
-    """Y rows: x (5), tau (2), applied (2), diag, mem[:n_w] and, from the sampled loop, meas (5)."""
+    """Y rows: x (5), tau (2), applied (2), diag, mem[:n_w] and, from the sampled loop, meas (5) and,
+    on raw sensors, the raw frame (7)."""
     n_w = 2 + 2 * controller.config.n_sigma
     x, tau, applied = Y[0:5], Y[5:7], Y[7:9]
     diag = Y[9 : 9 + N_DIAG]
     gains = _gains(Y[9 + N_DIAG : 9 + N_DIAG + n_w], controller.config.n_sigma)
     meas = Y[9 + N_DIAG + n_w : 14 + N_DIAG + n_w] if Y.shape[0] >= 14 + N_DIAG + n_w else None
+    frames = Y[14 + N_DIAG + n_w : 21 + N_DIAG + n_w] if Y.shape[0] >= 21 + N_DIAG + n_w else None
     finite = np.all(np.isfinite(Y), axis=0)
     status, msg, reached = "ok", "", float(times[-1])
     if not finite.all():
@@ -47,4 +50,5 @@ def _sampled_result(Y: np.ndarray, times, controller: Controller, wall: float, m
         keep = slice(0, k)
         x, tau, applied, diag, gains, times = x[:, keep], tau[:, keep], applied[:, keep], diag[:, keep], gains[:, keep], times[keep]
         meas = None if meas is None else meas[:, keep]
-    return SimResult(times, x, tau, applied, diag, gains, mode, wall, reached, status, msg, meta, meas)
+        frames = None if frames is None else frames[:, keep]
+    return SimResult(times, x, tau, applied, diag, gains, mode, wall, reached, status, msg, meta, meas, frames)

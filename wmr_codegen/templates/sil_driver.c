@@ -18,6 +18,7 @@ ${prelude}
 #define N_NOISE ${n_noise}
 #define N_DIAG ${n_diag}
 #define N_Y ${n_y}
+#define N_FRAME ${n_frame} /* the raw frame recorded after meas (raw suites; 0 for the ideal one) */
 
 ${before}
 ${after}
@@ -31,7 +32,7 @@ long wmr_sil_run(long n, double dt, const double* theta, const double* x0, const
 {
     static const double zeros[N_NOISE];
     double x[N_X], x_next[N_X], in[N_IN], meas[N_X], ref[4], tau[2], diag[N_DIAG], mem[N_MEM], applied[2], e[2];
-    double sens[N_SENS + 1], sens_mid[N_SENS + 1]; /* + 1: no zero-length arrays in C99 */
+    double sens[N_SENS + 1], sens_mid[N_SENS + 1], frame[N_FRAME + 1]; /* + 1: no zero-length arrays in C99 */
     long k;
     int j, status, finite;
     memcpy(x, x0, sizeof x);
@@ -39,7 +40,7 @@ long wmr_sil_run(long n, double dt, const double* theta, const double* x0, const
     for (k = 0; k < n; ++k) {
         const double kk = (double)k;
         double* yk = y + k * N_Y;
-        wmr_cl_before(x, sens, noise ? noise + k * N_NOISE : zeros, &kk, theta, in, ref, sens_mid);
+        wmr_cl_before(x, sens, noise ? noise + k * N_NOISE : zeros, &kk, theta, in, ref, sens_mid, frame);
         status = controller(user, in, ref, dt, tau, diag, mem, meas);
         if (status != 0) return -(long)status;
         wmr_cl_after(x, tau, mem, sens_mid, &kk, ref, theta, applied, e, x_next, sens);
@@ -53,6 +54,7 @@ long wmr_sil_run(long n, double dt, const double* theta, const double* x0, const
         for (j = 2; j < N_DIAG; ++j) yk[N_X + 4 + j] = diag[j];
         for (j = 0; j < N_W; ++j) yk[N_X + 4 + N_DIAG + j] = mem[j];
         for (j = 0; j < N_X; ++j) yk[N_X + 4 + N_DIAG + N_W + j] = meas[j];
+        for (j = 0; j < N_FRAME; ++j) yk[N_X + 4 + N_DIAG + N_W + N_X + j] = frame[j];
         memcpy(x, x_next, sizeof x);
         finite = 1;
         for (j = 0; j < N_X; ++j) finite = finite && fabs(x[j]) <= 1.7976931348623157e308;

@@ -25,8 +25,9 @@ and the lane state s = [x, mem, sens, acc, act], with acc the in-loop figures of
 summary.json (loop.accumulator). The unmodeled variant (issue 15) puts the motor (lag, rate
 limit, torque-speed curve) between the clip and the plant, and friction and a payload in
 the plant; with every one of them at 0 it computes what the plain loop computes. The recorded y is
-[x, tau, applied, e_true, diag[2:], mem[:n_w], meas]: e_true is the tracking error
-of the plant's true pose, not of the measurement.
+[x, tau, applied, e_true, diag[2:], mem[:n_w], meas, frame]: e_true is the tracking error
+of the plant's true pose, not of the measurement; frame is the raw sensor frame the firmware
+saw (raw suites only: estimator.firmware.FRAME), the run's sensor log.
 """
 from __future__ import annotations
 
@@ -113,10 +114,13 @@ class LoopDefinition:
             from wmr_codegen.estimator.functions import load_functions
 
             ekf = load_functions(model.source).functions  # derived for this robot (generate)
-        meas, sens_mid = sensor_stage.stage(sensors, self.rate, x, sens, noise, k, th[n_par + len(THETA_TAIL) :], yaw_rate,
+        meas, sens_mid, frame = sensor_stage.stage(sensors, self.rate, x, sens, noise, k, th[n_par + len(THETA_TAIL) :], yaw_rate,
                                             firmware, ekf)
         self.sensors = ca.Function("sensors", [x, sens, noise, k, th], [meas, sens_mid], ["x", "sens", "noise", "k", "theta"],
                                    ["meas", "sens_mid"])
+        # The same, with the raw frame the firmware saw (raw suites: estimator.firmware.FRAME), recorded in y.
+        self.sensors_frame = ca.Function("sensors_frame", [x, sens, noise, k, th], [meas, sens_mid, frame],
+                                         ["x", "sens", "noise", "k", "theta"], ["meas", "sens_mid", "frame"])
         self.yaw_rate = ca.Function("yaw_rate", [x, k, th], [yaw_rate])  # for the port's raw cut
         x_next_s = ca.SX.sym("x_next", N_X)
         self.advance = ca.Function("sensors_advance", [sens, x, x_next_s], [sensor_stage.advance(sensors, self.rate, sens, x, x_next_s)])
@@ -201,7 +205,7 @@ class LoopDefinition:
         x, mem = s[:N_X], s[N_X : N_X + n_mem]
         sens, acc = s[N_X + n_mem : N_X + n_mem + n_sens], s[N_X + n_mem + n_sens : N_X + n_mem + n_sens + n_acc]
         ref = self.reference(k)
-        meas, sens_mid = self.sensors(x, sens, noise, k, th)
+        meas, sens_mid, frame = self.sensors_frame(x, sens, noise, k, th)
         tau, mem_next, diag = ctl.step(meas, ref, mem, self.dt)
         applied = self.clip(tau, th)
         if n_act:  # the unmodeled variant: the motor between the clip and the plant
@@ -210,7 +214,7 @@ class LoopDefinition:
         else:
             x_next = self.plant(x, applied, k, th)
         diag = ca.vertcat(self.truth_error(x, ref, mem), diag[2:])
-        y = ca.vertcat(x, tau, applied, diag, mem[: self.n_w], meas)
+        y = ca.vertcat(x, tau, applied, diag, mem[: self.n_w], meas, frame)
         W = mem[2 : self.n_w]
         gains = ca.vertcat(mem[0], mem[1], ca.sqrt(ca.sumsqr(W)))
         d_meas = meas[:3] - x[:3]
@@ -233,7 +237,7 @@ class LoopDefinition:
     def controller_port(self, cut: str = "meas") -> tuple[ca.Function, ca.Function]:
         """The stages around the controller, for an executor that brings its own controller.
 
-        before(x, sens, noise, k, theta) -> (meas, ref, sens'), after(x, tau, mem, sens', k, ref,
+        before(x, sens, noise, k, theta) -> (meas, ref, sens', frame), after(x, tau, mem, sens', k, ref,
         theta) -> (applied, e_true, x_next, sens_next): the sensors and the reference ahead of
         it, the clip, the true error, the plant and the sensors' own advance behind it (the SIL
         and PIL executors).
@@ -252,12 +256,13 @@ class LoopDefinition:
             sens = ca.SX.sym("sens", sensor_stage.n_sensor_state(self.suite, self.rate))
             stage_theta = th[self.n_par + len(THETA_TAIL) :]
             meas, sens_mid = sensor_stage.raw_frame(self.suite, self.rate, x, sens, noise, k, stage_theta, self.yaw_rate(x, k, th))
+            frame = meas
         elif cut == "meas":
             sens = ca.SX.sym("sens", lay.n_sens)
-            meas, sens_mid = self.sensors(x, sens, noise, k, th)
+            meas, sens_mid, frame = self.sensors_frame(x, sens, noise, k, th)
         else:
             raise ValueError(f"cut must be 'meas' or 'raw' (got {cut!r})")
-        before = ca.Function("wmr_cl_before", [x, sens, noise, k, th], [meas, self.reference(k), sens_mid])
+        before = ca.Function("wmr_cl_before", [x, sens, noise, k, th], [meas, self.reference(k), sens_mid, frame])
         applied = self.clip(tau, th)
         x_next = self.plant(x, applied, k, th)
         after = ca.Function("wmr_cl_after", [x, tau, mem, sens, k, ref, th],
