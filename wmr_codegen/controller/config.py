@@ -69,6 +69,8 @@ class ControllerConfig:
     q_lateral: float = ESTIMATOR_SETTINGS["q_lateral"]
     output_gain: float = ESTIMATOR_SETTINGS["output_gain"]
     wheel_bandwidth: float = ESTIMATOR_SETTINGS["wheel_bandwidth"]
+    innovation_gate: float = ESTIMATOR_SETTINGS["innovation_gate"]
+    reset_after: float = ESTIMATOR_SETTINGS["reset_after"]
     # Normalized keys (controller/scales.py): (key, value) pairs in the robot's own units, resolved
     # into the fields above on a robot by controller.robot.for_robot; empty = every field absolute.
     relative: tuple[tuple[str, Any], ...] = ()
@@ -285,6 +287,7 @@ def validate(cfg: ControllerConfig, file: str) -> ControllerConfig:
         ("dynamic.layer_gain_max", cfg.layer_gain_max, False),
         ("estimator.q_bias", cfg.q_bias, False), ("estimator.q_slip", cfg.q_slip, False),
         ("estimator.q_lateral", cfg.q_lateral, False), ("estimator.wheel_bandwidth", cfg.wheel_bandwidth, True),
+        ("estimator.innovation_gate", cfg.innovation_gate, False), ("estimator.reset_after", cfg.reset_after, False),
     ):
         if val < 0 or (strict and val == 0):
             raise InputError(file, key, f"must be {'positive' if strict else 'non-negative'} (got {val!r})")
@@ -375,13 +378,16 @@ def _check_sizes_and_magnitudes(cfg: ControllerConfig, file: str) -> None:
         ("dynamic.layer_gain_max", cfg.layer_gain_max),
         *((("kinematic.Lambda", x) for x in cfg.Lambda)), *((("dynamic.K", x) for x in cfg.K)),
         ("estimator.q_bias", cfg.q_bias), ("estimator.q_slip", cfg.q_slip), ("estimator.q_lateral", cfg.q_lateral),
-        ("estimator.wheel_bandwidth", cfg.wheel_bandwidth),
+        ("estimator.wheel_bandwidth", cfg.wheel_bandwidth), ("estimator.innovation_gate", cfg.innovation_gate),
+        ("estimator.reset_after", cfg.reset_after),
     ):
         if not abs(val) <= MAX_GAIN:
             raise InputError(file, key, f"must be at most {MAX_GAIN:g} in magnitude (got {val!r})")
     for key, val in (("rbf.width", cfg.width), *((("rbf.input_scale", x) for x in cfg.input_scale))):
         if not MIN_SCALE <= val <= MAX_SCALE:
             raise InputError(file, key, f"must be from {MIN_SCALE:g} to {MAX_SCALE:g} (got {val!r})")
+    if not float(cfg.reset_after).is_integer():
+        raise InputError(file, "estimator.reset_after", f"must be a whole number of fixes, 0 for never (got {cfg.reset_after!r})")
     if not 0 < cfg.output_gain <= 1:
         raise InputError(file, "estimator.output_gain", f"must satisfy 0 < output_gain <= 1 (got {cfg.output_gain!r})")
     if cfg.singularity == "damped" and not MIN_MU <= cfg.mu <= MAX_MU:

@@ -39,6 +39,12 @@ def frame_type(precision: str) -> type[ctypes.Structure]:
     return type(f"wmr_est_frame_{precision}", (ctypes.Structure,), {"_fields_": fields})
 
 
+def report_type(precision: str) -> type[ctypes.Structure]:
+    real = _REAL[precision]
+    fields = [("innovation", real * 3), ("nis", real), ("decision", ctypes.c_int), ("rejections", ctypes.c_int)]
+    return type(f"wmr_est_fix_report_{precision}", (ctypes.Structure,), {"_fields_": fields})
+
+
 class CEstimator:
     """The compiled wmr_estimator API, one state struct per instance."""
 
@@ -53,6 +59,9 @@ class CEstimator:
         self.lib.wmr_estimator_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, self.real, ctypes.c_void_p]
         self.lib.wmr_estimator_step.restype = ctypes.c_int
         self.lib.wmr_estimator_inputs_hash.restype = ctypes.c_char_p
+        self._report = report_type(precision)()
+        self.lib.wmr_estimator_fix_report.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        self.lib.wmr_estimator_fix_report.restype = ctypes.c_int
 
     def init(self, pose, params) -> int:
         self._pose[:] = [float(v) for v in pose]
@@ -65,6 +74,14 @@ class CEstimator:
 
     def set_state(self, x) -> None:
         (self.real * self.n_state).from_buffer(self._state)[:] = [float(v) for v in x]
+
+    def fix_report(self) -> tuple[np.ndarray, float, int, int]:
+        """The last step's fix (wmr_estimator_fix_report): innovation (3), NIS, decision
+        (estimator.firmware.DECISION's codes) and the consecutive rejections after it."""
+        r = self._report
+        if self.lib.wmr_estimator_fix_report(self._state, ctypes.byref(r)) != 0:
+            raise RuntimeError("wmr_estimator_fix_report refused its arguments")
+        return np.array(r.innovation[:], dtype=float), float(r.nis), int(r.decision), int(r.rejections)
 
     def raw_state(self) -> bytes:
         return bytes(self._state.raw)

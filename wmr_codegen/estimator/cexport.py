@@ -20,7 +20,7 @@ import casadi as ca
 
 from wmr_codegen.cexport import _c_banner, _c_literal_array, _silence_unused, arithmetic_operation_count, render_template, to_single_precision
 from wmr_codegen.cfiles import ESTIMATOR_SOURCES
-from wmr_codegen.estimator.firmware import FRAME, N_XI, Firmware, build_firmware
+from wmr_codegen.estimator.firmware import FRAME, N_XI, PARAMS, Firmware, build_firmware
 
 KERNELS = {"double": ("wmr_est_predict_d", "wmr_est_correct_d", "wmr_est_output_d"),
            "float": ("wmr_est_predict_f", "wmr_est_correct_f", "wmr_est_output_f")}
@@ -98,7 +98,7 @@ def header_source(fw: Firmware, lines: list[str], settings: Mapping[str, float] 
     ops = [arithmetic_operation_count(f) for f in kernels[:3]]
     sl = fw.slices()
     buffers = f"inputs (3 x {fw.latency}), output poses (3 x {fw.latency}), " if fw.latency else ""
-    doc = (f"[xi ({fw.n_xi}), P ({fw.n_xi}x{fw.n_xi}, column-major), {buffers}"
+    doc = (f"[xi ({fw.n_xi}), P ({fw.n_xi}x{fw.n_xi}, column-major), gate counts (2), {buffers}"
            "observer angles (2), observer speeds (2), previous encoder angles (2), started flag]")
     body = lines + [
         f"Operations: predict {ops[0]} and output {ops[2]} (every sample), correct {ops[1]} (samples with a valid fix).",
@@ -109,7 +109,7 @@ def header_source(fw: Firmware, lines: list[str], settings: Mapping[str, float] 
     ]
     return render_template(
         "wmr_estimator.h.in", banner=_c_banner(body), n_state=fw.n_state, n_xi=fw.n_xi, latency=fw.latency,
-        n_upd=fw.n_xi + fw.n_xi**2, n_frame=len(FRAME), state_doc=doc,
+        n_upd=fw.n_xi + fw.n_xi**2 + 2, n_frame=len(FRAME), state_doc=doc, n_params=len(PARAMS),
         inputs=sl["inputs"].start if fw.latency else sl["phi_hat"].start, outputs=sl["outputs"].start if fw.latency else sl["phi_hat"].start,
         heading=int(fw.heading_fix), kind=fw.kind, **{k: _c_real(v) for k, v in _settings(settings).items()},
         sz_arg=max(k.sz_arg() for k in kernels), sz_res=max(k.sz_res() for k in kernels),

@@ -10,11 +10,17 @@ loop's sensor stage (sensors.stage) and exported as C (estimator.cexport) for th
           figures the filter is tuned with (rad per increment, rad/s/sqrt(Hz), m, rad), then the
           estimator's own settings (SETTINGS): the random walks of the gyro offset (rad/s/sqrt(s)),
           the mean longitudinal and the lateral slip (m/s/sqrt(s)), the output predictor's gain
-          (0 < g <= 1) and the wheel observer's bandwidth (rad/s). All are run-time inputs, so a
-          sweep or a search varies them without a recompile, and the C takes them at init;
+          (0 < g <= 1), the wheel observer's bandwidth (rad/s), the innovation gate (a chi-square
+          value, 0: none) and the consecutive rejections after which a fix resets the pose
+          (0: never). All are run-time inputs, so a sweep or a search varies them without a
+          recompile, and the C takes them at init;
   meas    [x_M, y_M, theta, phi_R', phi_L']: what the controller sees;
-  state   [xi (n), P (n x n, column-major), inputs (3 L), outputs (3 L), phi_hat (2), w_hat (2),
-           q_prev (2), started]                             (the two buffers only when L > 0)
+  state   [xi (n), P (n x n, column-major), gate (2), inputs (3 L), outputs (3 L), phi_hat (2),
+           w_hat (2), q_prev (2), started]                  (the two buffers only when L > 0)
+          gate: the fixes rejected in a row, and those fused since the start or the last reset
+  report  [nu_x, nu_y, nu_theta, nis, decision] of the sample's fix (step_report): its innovation
+          (nu_theta 0 for position fixes), its normalised innovation squared nu' S^-1 nu, and
+          DECISION's code (none, rejected, fused, reset)
 
 A delayed-horizon filter, the structure of PX4's EKF2 (docs/DECISIONS.md, "The delayed-horizon
 estimator"). A fix describes the pose of L samples ago, so the EKF of derive/estimator.py ("ekf":
@@ -30,6 +36,13 @@ EKF's pose is compared with the output's pose of the same time (the oldest), and
 is added to every pose (times `output_gain`, 1 by default: the present estimate is then the
 EKF's pose plus the motion since). With L = 0 there is no buffer and the measurement is the
 EKF's pose.
+
+The fix's update is gated (`_gated_update`): a fix whose NIS exceeds the gate is rejected, and
+after `reset_after` consecutive rejections the next fix resets the EKF's position (and heading,
+with heading fixes) to itself with the fix's covariance, PX4 EKF2's way back after an outage in
+which the estimate drifted beyond its covariance. The gate is armed once `reset_after` fixes
+have been fused since the start or the last reset: before the filter has converged its
+innovations test nothing (docs/DECISIONS.md, "Faults of the fixes").
 
 The wheel speeds come from a critically damped second-order observer on each encoder angle. At
 the first sample (started = 0) there is no increment and the observer starts at the encoder
@@ -57,6 +70,10 @@ SENSOR_PARAMS = ("encoder_sigma", "gyro_density", "fix_position_sigma", "fix_hea
 # wheel_bandwidth; the generic filter uses robot_localization's process noise, not the q's).
 PARAMS = SENSOR_PARAMS + tuple(SETTINGS)
 KINDS = ("ekf", "cv")
+# What became of a sample's fix (the report's last entry): no fix, rejected by the gate, fused,
+# or accepted as a reset of the pose after `reset_after` rejections in a row.
+DECISION = {"none": -1, "rejected": 0, "fused": 1, "reset": 2}
+N_REPORT = 5
 N_XI = {"ekf": 6, "cv": 5}  # the states of the slip-aware and the generic EKF (generated/estimator_functions.py)
 
 
@@ -71,6 +88,7 @@ class Firmware:
     predict: ca.Function  # (state, frame, params, dt) -> (pred, w_next): the step without a fix and before the output
     correct: ca.Function  # (frame, params, pred) -> (xi_u, P_u): the fix's update of the EKF in pred
     output: ca.Function  # (state, frame, params, xi, dt) -> (outputs, pose): the output predictor on the EKF's xi
+    step_report: ca.Function  # (state, frame, params, dt) -> (meas, state_next, report): the step and its fix's report
 
     @property
     def n_xi(self) -> int:
@@ -100,12 +118,12 @@ def initial_state(kind: str, latency: int, pose) -> np.ndarray:
     P0 = initial_covariance("slip" if kind == "ekf" else "cv")
     L = int(latency)
     buffers = np.r_[np.zeros(3 * L), np.tile(pose, L)] if L > 0 else np.zeros(0)
-    return np.r_[xi0, P0.ravel(order="F"), buffers, np.zeros(7)]
+    return np.r_[xi0, P0.ravel(order="F"), 0.0, 0.0, buffers, np.zeros(7)]
 
 
 def state_slices(kind: str, latency: int) -> dict[str, slice]:
     n, L = N_XI[kind], int(latency)
-    edges = [("xi", n), ("P", n * n)]
+    edges = [("xi", n), ("P", n * n), ("gate", 2)]  # the gate's counts: rejected in a row, fused since a (re)start
     if L > 0:
         edges += [("inputs", 3 * L), ("outputs", 3 * L)]
     edges += [("phi_hat", 2), ("w_hat", 2), ("q_prev", 2), ("started", 1)]
@@ -117,7 +135,7 @@ def state_slices(kind: str, latency: int) -> dict[str, slice]:
 
 def state_size(kind: str, latency: int) -> int:
     n, L = N_XI[kind], int(latency)
-    return n + n * n + 6 * L + 7
+    return n + n * n + 2 + 6 * L + 7
 
 
 def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool) -> Firmware:
@@ -158,7 +176,7 @@ def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool) -> Fir
     r = q - phi0
     phi_next = phi0 + dt * w_hat + 2 * wb * dt * r
     w_next = w_hat + wb * wb * dt * r
-    parts = [xi_p, ca.reshape(P_p, n * n, 1)]
+    parts = [xi_p, ca.reshape(P_p, n * n, 1), s[sl["gate"]]]
     if L > 0:
         inputs_next = ca.vertcat(u, s[sl["inputs"]][: 3 * (L - 1)])
         parts += [inputs_next, s[sl["outputs"]]]  # the output cut overwrites them
@@ -167,11 +185,12 @@ def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool) -> Fir
     predict = ca.Function("wmr_est_predict", [s, fr, p, dt], [pred, w_next], ["state", "frame", "params", "dt"],
                           ["pred", "w_next"])
 
-    # -- correct: the fix, fused at its own time (the EKF's) -------------------------------------
+    # -- correct: the fix, gated and fused at its own time (the EKF's) ---------------------------
     pr = ca.SX.sym("pred", N)
-    xi_u, P_u = _update(fns, kind, heading_fix, fr[3:6], p, pr[sl["xi"]], ca.reshape(pr[sl["P"]], n, n))
-    correct = ca.Function("wmr_est_correct", [fr, p, pr], [xi_u, ca.reshape(P_u, n * n, 1)], ["frame", "params", "pred"],
-                          ["xi_u", "P_u"])
+    xi_u, P_u, gate_u, report = _gated_update(fns, kind, heading_fix, fr[3:6], p, pr[sl["xi"]], ca.reshape(pr[sl["P"]], n, n),
+                                              pr[sl["gate"]])
+    correct = ca.Function("wmr_est_correct", [fr, p, pr], [xi_u, ca.reshape(P_u, n * n, 1), gate_u, report],
+                          ["frame", "params", "pred"], ["xi_u", "P_u", "gate_u", "report"])
 
     # -- output: the present pose from the EKF's, L samples behind -----------------------------
     xi_e = ca.SX.sym("xi", n)
@@ -180,15 +199,19 @@ def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool) -> Fir
                          ["outputs", "pose"])
 
     # -- the step: the three, the fix's update selected by its flag ------------------------------
-    xi_u_s, P_u_s = correct(fr, p, pred)
+    xi_u_s, P_u_s, gate_u_s, report_s = correct(fr, p, pred)
     xi_d = ca.if_else(fr[6], xi_u_s, xi_p)
     P_d = ca.if_else(fr[6], P_u_s, ca.reshape(P_p, n * n, 1))
+    gate_d = ca.if_else(fr[6], gate_u_s, pred[sl["gate"]])
     outputs_s, pose_s = output(s, fr, p, xi_d, dt)
-    state_next = ca.vertcat(xi_d, P_d, *([pred[sl["inputs"]], outputs_s] if L > 0 else []), phi_next, w_next, q, ca.SX(1))
+    state_next = ca.vertcat(xi_d, P_d, gate_d, *([pred[sl["inputs"]], outputs_s] if L > 0 else []), phi_next, w_next, q, ca.SX(1))
     meas = ca.vertcat(pose_s, w_next)
     step = ca.Function("wmr_est_step", [s, fr, p, dt], [meas, state_next], ["state", "frame", "params", "dt"],
                        ["meas", "state_next"])
-    return Firmware(kind, L, bool(heading_fix), step, predict, correct, output)
+    none = ca.DM([0, 0, 0, 0, DECISION["none"]])
+    step_report = ca.Function("wmr_est_step_report", [s, fr, p, dt], [meas, state_next, ca.if_else(fr[6], report_s, none)],
+                              ["state", "frame", "params", "dt"], ["meas", "state_next", "report"])
+    return Firmware(kind, L, bool(heading_fix), step, predict, correct, output, step_report)
 
 
 def _output(fns, kind, L, sl, s, u, xi_d, q_params, sensor_noise, dt, gain):
@@ -225,11 +248,49 @@ def settings_values(settings=None) -> np.ndarray:
 
 
 def _update(fns, kind, heading_fix, fix, p, xi_p, P_p):
-    """The fix's update, at the fix's own time: R = diag of the fixes' variances."""
+    """The fix's update, at the fix's own time: R = diag of the fixes' variances.
+    Returns (xi_u, P_u, innovation, S, R)."""
     if heading_fix:
         R = ca.diag(ca.vertcat(p[2] ** 2, p[2] ** 2, p[3] ** 2))
-        xi_u, P_u, _, _ = fns[f"{kind}_update_pose"](xi_p, P_p, fix, R)
+        xi_u, P_u, nu, S = fns[f"{kind}_update_pose"](xi_p, P_p, fix, R)
     else:
         R = ca.diag(ca.vertcat(p[2] ** 2, p[2] ** 2))
-        xi_u, P_u, _, _ = fns[f"{kind}_update_pos"](xi_p, P_p, fix[:2], R)
-    return xi_u, P_u
+        xi_u, P_u, nu, S = fns[f"{kind}_update_pos"](xi_p, P_p, fix[:2], R)
+    return xi_u, P_u, nu, S, R
+
+
+def _gated_update(fns, kind, heading_fix, fix, p, xi_p, P_p, gate_state):
+    """(xi, P, gate_state, report) after a valid fix: fused, rejected by the gate, or a reset.
+
+    The gate is the fix's normalised innovation squared, nis = nu' S^-1 nu with S = H P H' + R,
+    against params' innovation_gate g (chi-square with 2 or 3 degrees of freedom for a
+    consistent filter; g = 0: no gate), armed once N = reset_after fixes have been fused since
+    the start or the last reset (gate_state = [rejected in a row, fused], the second counted up
+    to N). A rejected fix leaves the prediction and counts; the fix after N rejections in a row
+    (N > 0) is accepted as a reset: the EKF's position (and heading, with heading fixes) becomes
+    the fix with the covariance R; the other states keep their values, their covariance back to
+    the initial one, uncorrelated, and the gate disarms until N more fixes are fused.
+    """
+    n = xi_p.numel()
+    xi_f, P_f, nu, S, R = _update(fns, kind, heading_fix, fix, p, xi_p, P_p)
+    m = nu.numel()
+    nis = ca.dot(nu, ca.mtimes(ca.inv(S), nu))
+    gate, reset_after = p[PARAMS.index("innovation_gate")], p[PARAMS.index("reset_after")]
+    rejections, fused = gate_state[0], gate_state[1]
+    passed = ca.logic_or(ca.logic_or(gate <= 0, fused < reset_after), nis <= gate)
+    reset = ca.logic_and(ca.logic_not(passed), ca.logic_and(reset_after > 0, rejections + 1 >= reset_after))
+    xi_r = ca.vertcat(xi_p[:m] + nu, xi_p[m:])  # the fix, its heading on the estimate's branch (nu is wrapped)
+    # As at power-up, but at the fix: the pose's covariance R, the other states' their initial
+    # one (their estimates kept but no longer trusted, so that the next fixes correct them too).
+    P0 = initial_covariance("slip" if kind == "ekf" else "cv")
+    P_r = ca.SX(ca.DM(P0))
+    P_r[:m, :m] = R
+    if m == 2:  # position fixes: the heading keeps its own variance
+        P_r[2, 2] = P_p[2, 2]
+    xi_u = ca.if_else(passed, xi_f, ca.if_else(reset, xi_r, xi_p))
+    P_u = ca.if_else(passed, P_f, ca.if_else(reset, P_r, P_p))
+    rej_u = ca.if_else(ca.logic_or(passed, reset), 0.0, rejections + 1)
+    fused_u = ca.if_else(reset, 0.0, ca.if_else(passed, ca.fmin(fused + 1, reset_after), fused))
+    decision = ca.if_else(passed, DECISION["fused"], ca.if_else(reset, DECISION["reset"], DECISION["rejected"]))
+    report = ca.vertcat(nu, ca.SX.zeros(3 - m), nis, decision)
+    return xi_u, P_u, ca.vertcat(rej_u, fused_u), report

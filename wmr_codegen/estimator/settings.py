@@ -19,6 +19,14 @@ SETTINGS: dict[str, float] = {
     "output_gain": 1.0,
     # The critically damped wheel-speed observer's bandwidth (rad/s; DECISIONS section 12).
     "wheel_bandwidth": 80.0,
+    # The innovation gate: a fix whose normalised innovation squared nu' S^-1 nu exceeds this
+    # chi-square value is rejected (0: no gate). 30 is passed by a consistent filter's fix with
+    # probability 1.4e-6 (3 degrees of freedom) or 3.1e-7 (2); DECISIONS, "Faults of the fixes".
+    "innovation_gate": 30.0,
+    # The way back after a long outage: the fix after this many consecutive rejections is not
+    # gated but resets the position (and heading) to itself, as PX4's EKF2 does (0: never); the
+    # gate is armed once this many fixes have been fused since the start or the last reset.
+    "reset_after": 10.0,
 }
 UNITS = {"q_bias": "rad/s/sqrt(s)", "q_slip": "m/s/sqrt(s)", "q_lateral": "m/s/sqrt(s)", "output_gain": "",
-         "wheel_bandwidth": "rad/s"}
+         "wheel_bandwidth": "rad/s", "innovation_gate": "chi-square value", "reset_after": "fixes"}

@@ -17,7 +17,7 @@ import numpy as np
 
 MAGIC = 0x50524D57
 VERSION = 1
-VERSION_RAW = 3  # the target runs the estimator firmware too (pil_target.c built with -DWMR_PIL_RAW)
+VERSION_RAW = 4  # the target runs the estimator firmware too (pil_target.c built with -DWMR_PIL_RAW)
 STEP, STOP, INIT = 1, 2, 3
 QEMU_ARGS = ["-machine", "mps2-an386", "-cpu", "cortex-m4", "-icount", "shift=0",
              "-semihosting-config", "enable=on,target=native",
@@ -37,7 +37,7 @@ class PilTarget:
 
     def __init__(self, elf: Path, work: Path, n_mem: int, n_diag: int, timeout_s: float = 30.0, raw: bool = False):
         self.work, self.n_mem, self.n_diag, self.timeout_s, self.raw = Path(work), n_mem, n_diag, timeout_s, raw
-        self._request = struct.Struct("<I12f" if raw else "<I10f")
+        self._request = struct.Struct("<I14f" if raw else "<I10f")  # raw: room for init's pose (3) and params (11)
         self.work.mkdir(parents=True, exist_ok=True)
         for name in ("to_target.fifo", "from_target.fifo"):
             path = self.work / name
@@ -112,7 +112,8 @@ class PilTarget:
 
     def step(self, meas, ref, dt: float) -> tuple[np.ndarray, ...]:
         """One sample: meas (or the raw frame) and ref in; (tau, diag), with raw (tau, diag, meas)."""
-        os.write(self._to, self._request.pack(STEP, *map(float, meas), *map(float, ref), float(dt)))
+        values = [*map(float, meas), *map(float, ref), float(dt)]
+        os.write(self._to, self._request.pack(STEP, *values, *([0.0] * (self._request.size // 4 - 1 - len(values)))))
         fields = self._reply.unpack(self._read(self._reply.size))
         status, ticks, stack = fields[:3]
         if status != 0:

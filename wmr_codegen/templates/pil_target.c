@@ -11,13 +11,13 @@
  *   request:       u32 command (1 step, 2 stop), f32 meas[5], f32 ref[4], f32 dt
  *   reply:         i32 status, u32 SysTick ticks of the step, u32 stack bytes used by the
  *                  step, f32 tau[2], f32 diag[WMR_DIAG_SIZE], f32 mem[WMR_MEM_SIZE] (after)
- * Built with -DWMR_PIL_RAW (version 3: the init frame carries the nine wmr_est_params), the target runs the estimator firmware too
+ * Built with -DWMR_PIL_RAW (version 4: the init frame carries the eleven wmr_est_params), the target runs the estimator firmware too
  * (wmr_estimator.h): the host sends the raw sensor frame, the target runs the estimator's
  * step and then the controller's on its measurement, and the sizeof(wmr_controller_state)
  * field of the hello frame holds both states' sizes:
  *   request:       u32 command (1 step, 2 stop, 3 init), f32 frame[7] (enc_R, enc_L, gyro,
- *                  fix_x, fix_y, fix_theta, fix_valid), f32 ref[4], f32 dt; for init, f32
- *                  pose0[3] and f32 params[9] (wmr_est_params, in order) in their place
+ *                  fix_x, fix_y, fix_theta, fix_valid), f32 ref[4], f32 dt, f32 pad[2]; for
+ *                  init, f32 pose0[3] and f32 params[11] (wmr_est_params, in order) in their place
  *   reply:         i32 status, u32 ticks of both steps, u32 stack bytes, u32 ticks of the
  *                  estimator's step, f32 tau[2], f32 diag[WMR_DIAG_SIZE], f32 mem[WMR_MEM_SIZE],
  *                  f32 meas[5] (what the controller saw)
@@ -49,8 +49,8 @@
 #define WMR_PAINT_BYTES 4096u
 #define WMR_PAINT 0xA5C3E10Fu
 #ifdef WMR_PIL_RAW
-#define WMR_VERSION 3u
-#define WMR_REQ_SIZE (4 * 13)
+#define WMR_VERSION 4u
+#define WMR_REQ_SIZE (4 * 15)
 #define WMR_REPLY_SIZE (4 * (4 + 2 + WMR_DIAG_SIZE + WMR_MEM_SIZE + 5))
 #else
 #define WMR_VERSION 1u
@@ -274,6 +274,8 @@ int main(void) {
             ep.q_lateral = get_f32(req + 40);
             ep.output_gain = get_f32(req + 44);
             ep.wheel_bandwidth = get_f32(req + 48);
+            ep.innovation_gate = get_f32(req + 52);
+            ep.reset_after = get_f32(req + 56);
             memset(frame, 0, WMR_REPLY_SIZE);
             p = put_u32(frame, (uint32_t)wmr_estimator_init(&est, pose, &ep));
             write_all(out, frame, WMR_REPLY_SIZE);

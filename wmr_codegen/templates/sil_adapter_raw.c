@@ -37,6 +37,8 @@ int wmr_sil_pair_init(void* user, const double* pose0, const double* params)
     p.q_lateral = (wmr_real)params[6];
     p.output_gain = (wmr_real)params[7];
     p.wheel_bandwidth = (wmr_real)params[8];
+    p.innovation_gate = (wmr_real)params[9];
+    p.reset_after = (wmr_real)params[10];
     wmr_controller_init(&pair->ctl);
     return wmr_estimator_init(&pair->est, pose, &p);
 }
