@@ -77,8 +77,16 @@ def timeseries_csv(res: SimResult, every: int = 1) -> str:
     """
     head = ["t", "x_M", "y_M", "theta", "phidot_R", "phidot_L", "tau_R", "tau_L", "tau_applied_R", "tau_applied_L",
             *DIAG_NAMES, "Gamma_hat", "gamma_hat", "W_hat_fro"]
-    data = np.vstack([res.t, res.x, res.tau, res.tau_applied, res.diag, res.gains])[:, ::every]
-    row = ",".join(["%.9g"] * data.shape[0]) + "\n"
+    rows = [res.t, res.x, res.tau, res.tau_applied, res.diag, res.gains]
+    formats = ["%.9g"] * len(head)
+    if res.meas is not None and res.meta.get("sensors", "ideal") != "ideal":
+        # What the controller saw (the estimator's output on raw sensors), exact: `replay` of the
+        # run's sensor_log.csv gives these numbers back (docs/DECISIONS.md, "Replay").
+        head += ["meas_x_M", "meas_y_M", "meas_theta", "meas_phidot_R", "meas_phidot_L"]
+        rows.append(res.meas)
+        formats += ["%.17g"] * 5
+    data = np.vstack(rows)[:, ::every]
+    row = ",".join(formats) + "\n"
     return ",".join(head) + "\n" + "".join([row % tuple(r) for r in data.T.tolist()])
 
 
@@ -151,11 +159,18 @@ def plot_estimate(res: SimResult, scenario: Scenario, out_dir: Path, title: str)
 
 
 def write_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str, plots: bool = True, every: int = 1) -> dict:
-    """Write summary.json, timeseries.csv (every `every`-th sample; 1 = all) and the figures into out_dir."""
+    """Write summary.json, timeseries.csv (every `every`-th sample; 1 = all), on raw sensors
+    sensor_log.csv (every sample: the log format of wmr_codegen.replay.log) and the figures into out_dir."""
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = summarize(res, scenario)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out_dir / "timeseries.csv").write_text(timeseries_csv(res, every=every))
+    if res.frames is not None and "fix_latency_samples" in res.meta:
+        from wmr_codegen.replay.log import csv_text, from_frames
+
+        # The raw frames the firmware saw, with the truth and the commands: a log `replay` reads.
+        log = from_frames(res.t, res.frames, int(res.meta["fix_latency_samples"]), bool(res.meta["fix_heading"]), res.x[:3], res.tau)
+        (out_dir / "sensor_log.csv").write_text(csv_text(log))
     if plots:
         summary["figures"] = plot_run(res, scenario, out_dir, title)
     return summary

@@ -131,5 +131,8 @@ def run_single(
     res.meta["c"] = m.params["c"]
     res.meta["sensors"] = suite.name
     res.meta["estimator"] = "none" if suite.ideal else estimator
+    if not suite.ideal and mode == "sampled":  # what the run's sensor log needs (sim.results.write_run)
+        res.meta["fix_latency_samples"] = suite.latency_samples(rate)
+        res.meta["fix_heading"] = int(suite.fix_heading_sigma > 0)
     return Single(res, sc, cfg)
 
