@@ -278,7 +278,7 @@ def _gated_update(fns, kind, heading_fix, fix, p, xi_p, P_p, gate_state):
     gate, reset_after = p[PARAMS.index("innovation_gate")], p[PARAMS.index("reset_after")]
     rejections, fused = gate_state[0], gate_state[1]
     passed = ca.logic_or(ca.logic_or(gate <= 0, fused < reset_after), nis <= gate)
-    reset = ca.logic_and(ca.logic_not(passed), ca.logic_and(reset_after > 0, rejections + 1 >= reset_after))
+    reset = ca.logic_and(ca.logic_not(passed), ca.logic_and(reset_after > 0, rejections >= reset_after))
     xi_r = ca.vertcat(xi_p[:m] + nu, xi_p[m:])  # the fix, its heading on the estimate's branch (nu is wrapped)
     # As at power-up, but at the fix: the pose's covariance R, the other states' their initial
     # one (their estimates kept but no longer trusted, so that the next fixes correct them too).
