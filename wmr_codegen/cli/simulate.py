@@ -53,7 +53,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "4096-count encoders, a MEMS gyro; field: 20 Hz lidar/RTK fixes without heading, 1024-count "
                         "encoders; or a sensors TOML (copy wmr_codegen/data/sensors/lab.toml: every key of a raw suite "
                         "is required, 0 written out where there is none, e.g. heading_sigma = 0 for fixes without a "
-                        "heading, latency = 0, bias = 0)")
+                        "heading, latency = 0, bias = 0; an optional [faults] table adds outages and outliers, all five "
+                        "of its keys given). Raw sensors also write sensor_log.csv, the frames the firmware saw, for 'replay'")
     p.add_argument("--estimator", choices=("ekf", "cv", "hold"), default=None,
                    help="what the firmware makes of raw sensors: ekf (default: the derived slip-aware EKF on the pose, "
                         "an observer on the wheel speeds), cv (a generic constant-velocity EKF instead, as "
