@@ -81,16 +81,16 @@ def test_sil_with_the_c_estimator_follows_the_loop_with_the_firmware_inline(mode
 def test_pil_with_the_estimator_meets_the_target_goals_and_says_so(pil_lab):
     """The PIL row of the real-sensors goals: <= 8000 instructions a step (mean), stack <= 1 kB,
     text <= 24 kB. The target's figures are deterministic (-icount, one toolchain); the bands
-    around DECISIONS section 14's measurements with the delayed-horizon estimator (5333 / 1991
-    instructions, 512 B, 17089 B) catch a regression long before it reaches a goal."""
+    around DECISIONS section 18's measurements with the delayed-horizon estimator and its innovation
+    gate (5513 / 2171 instructions, 512 B, 20425 B) catch a regression long before it reaches a goal."""
     s, out = pil_lab
     assert s["status"] == "ok" and s["steps"] == 10_000 and s["target_exit_status"] == 0
     assert (s["sensors"], s["estimator"], s["cut"]) == ("lab", "ekf", "raw")
     assert 0 < s["estimator_instructions_per_step_mean"] < s["instructions_per_step_mean"] <= 8000
-    assert 5100 <= s["instructions_per_step_mean"] <= 5600, s["instructions_per_step_mean"]
-    assert 1850 <= s["estimator_instructions_per_step_mean"] <= 2150, s["estimator_instructions_per_step_mean"]
+    assert 5300 <= s["instructions_per_step_mean"] <= 5800, s["instructions_per_step_mean"]
+    assert 2000 <= s["estimator_instructions_per_step_mean"] <= 2350, s["estimator_instructions_per_step_mean"]
     assert s["stack_bytes_measured"] <= 1024 and s["controller_text_bytes"] <= 24 * 1024
-    assert s["stack_bytes_measured"] <= 576 and 15_000 <= s["controller_text_bytes"] <= 18_000, s["controller_text_bytes"]
+    assert s["stack_bytes_measured"] <= 576 and 18_500 <= s["controller_text_bytes"] <= 21_500, s["controller_text_bytes"]
     assert s["heap_symbols_in_image"] == []
     assert all(g["met"] for g in s["goals"].values()), s["goals"]
     assert json.loads((out / "pil" / "summary.json").read_text()) == s

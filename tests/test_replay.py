@@ -218,3 +218,21 @@ def test_read_csv_reads_what_csv_text_wrote(tmp_path):
         a, b = getattr(log, name), getattr(back, name)
         assert np.array_equal(bits(a.t), bits(b.t)) and np.array_equal(bits(a.values), bits(b.values)), name
     assert np.array_equal(bits(log.fix_time), bits(back.fix_time))
+
+
+def test_the_log_of_a_run_with_the_c_controller_in_the_loop_replays_to_its_estimate_bit_for_bit():
+    """SIL (--controller-impl c-float): the firmware runs inline in the stages' library, emitted as the
+    compiled loop's, so its log replays to its estimate exactly too."""
+    from wmr_codegen.controller.config import load_config
+    from wmr_codegen.controller.core import build_controller
+    from wmr_codegen.sim.scenario import load_scenario
+    from wmr_codegen.sim.sil import simulate_c
+
+    model = wmr_codegen.Model.load()
+    sc = load_scenario("example1").replace(duration=0.5, steady_state_from=0.25, tau_max=30.0)
+    res = simulate_c(model, build_controller(model, load_config(None)), sc, "c-float", sensors=load_suite("lab"), seed=4,
+                     compare=False)
+    assert res.frames is not None and res.frames.shape == (7, 500)
+    log = from_frames(res.t, res.frames, 7, True, res.x[:3], res.tau)
+    rp = replay(log, load_suite("lab"), engine="casadi")
+    assert np.array_equal(bits(rp.result.meas), bits(res.meas))
