@@ -121,6 +121,8 @@ void wmr_replay_run(long n, const double* theta, const double* s0, const double*
 
 def _library(fw: Firmware, suite, rate: float, model) -> Path | None:
     """The emitted step's library from the loop's cache (built on a miss), or None without a compiler."""
+    import hashlib
+
     from wmr_codegen.cbuild import find_compiler
     from wmr_codegen.sim.loop import lanes_c, library
     from wmr_codegen.sim.loop.executors import _estimator_digest
@@ -131,7 +133,8 @@ def _library(fw: Firmware, suite, rate: float, model) -> Path | None:
         return None
     # The scalar loop's vector math (sim.compiled.ClosedLoop: libmvec's variant of at most 4 lanes).
     vmath, width = default_vmath(), min(4, native_lanes())
-    inputs = {"variant": "replay firmware", "code": library.code_fingerprint(), "estimator_sha256": _estimator_digest(model),
+    inputs = {"variant": "replay firmware", "code": library.code_fingerprint(), "driver": hashlib.sha256(_DRIVER.encode()).hexdigest(),
+              "estimator_sha256": _estimator_digest(model),
               "kind": fw.kind, "latency": fw.latency, "heading_fix": fw.heading_fix, "rate": float(rate), "vmath": vmath,
               "vmath_width": width, "casadi": ca.__version__, "compiler": library.compiler_identity(cc),
               "flags": library.flags(1, "native", vmath), "libs": ["-lmvec", "-lm"] if vmath == "libmvec" else ["-lm"]}
