@@ -81,17 +81,18 @@ def test_sil_with_the_c_estimator_follows_the_loop_with_the_firmware_inline(mode
 def test_pil_with_the_estimator_meets_the_target_goals_and_says_so(pil_lab):
     """The PIL row of the real-sensors goals: <= 8000 instructions a step (mean), stack <= 1 kB,
     text <= 24 kB. The target's figures are deterministic (-icount, one toolchain); the bands
-    around DECISIONS' measurements of the delayed-horizon estimator with its rings and the slip's
-    rate (5467 / 2126 instructions, 512 B, 19009 B) catch a regression long before it reaches a goal."""
+    around DECISIONS' measurements of the delayed-horizon estimator with its rings, the slip's rate
+    and the innovation gate (measured on merging; see DECISIONS) catch a regression long before it
+    reaches a goal."""
     s, out = pil_lab
     # 10 s of Example 1, whose steady state starts at 20 s: the loop ran to its end, with nothing to judge
     assert s["finished"] and s["status"] == "no_steady_state" and s["steps"] == 10_000 and s["target_exit_status"] == 0
     assert (s["sensors"], s["estimator"], s["cut"]) == ("lab", "ekf", "raw")
     assert 0 < s["estimator_instructions_per_step_mean"] < s["instructions_per_step_mean"] <= 8000
-    assert 5200 <= s["instructions_per_step_mean"] <= 5700, s["instructions_per_step_mean"]
-    assert 2000 <= s["estimator_instructions_per_step_mean"] <= 2300, s["estimator_instructions_per_step_mean"]
+    assert 5300 <= s["instructions_per_step_mean"] <= 6100, s["instructions_per_step_mean"]
+    assert 2000 <= s["estimator_instructions_per_step_mean"] <= 2700, s["estimator_instructions_per_step_mean"]
     assert s["stack_bytes_measured"] <= 1024 and s["controller_text_bytes"] <= 24 * 1024
-    assert s["stack_bytes_measured"] <= 576 and 17_000 <= s["controller_text_bytes"] <= 20_500, s["controller_text_bytes"]
+    assert s["stack_bytes_measured"] <= 576 and 18_500 <= s["controller_text_bytes"] <= 22_500, s["controller_text_bytes"]
     assert s["heap_symbols_in_image"] == []
     assert all(g["met"] for g in s["goals"].values()), s["goals"]
     assert json.loads((out / "pil" / "summary.json").read_text()) == s

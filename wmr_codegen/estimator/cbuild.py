@@ -39,6 +39,12 @@ def frame_type(precision: str) -> type[ctypes.Structure]:
     return type(f"wmr_est_frame_{precision}", (ctypes.Structure,), {"_fields_": fields})
 
 
+def report_type(precision: str) -> type[ctypes.Structure]:
+    real = _REAL[precision]
+    fields = [("innovation", real * 3), ("nis", real), ("decision", ctypes.c_int), ("rejections", ctypes.c_int)]
+    return type(f"wmr_est_fix_report_{precision}", (ctypes.Structure,), {"_fields_": fields})
+
+
 class CEstimator:
     """The compiled wmr_estimator API, one state struct per instance."""
 
@@ -55,6 +61,9 @@ class CEstimator:
         self.lib.wmr_estimator_inputs_hash.restype = ctypes.c_char_p
         self.lib.wmr_estimator_state_vector.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
         self.lib.wmr_estimator_state_vector.restype = ctypes.c_int
+        self._report = report_type(precision)()
+        self.lib.wmr_estimator_fix_report.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        self.lib.wmr_estimator_fix_report.restype = ctypes.c_int
 
     def init(self, pose, params) -> int:
         self._pose[:] = [float(v) for v in pose]
@@ -85,6 +94,14 @@ class CEstimator:
         r = ctypes.sizeof(self.real)
         params_at = -(-(self.n_state * r + ctypes.sizeof(ctypes.c_int)) // r) * r
         return bytes(self._state.raw[: params_at + N_PARAMS * r])
+
+    def fix_report(self) -> tuple[np.ndarray, float, int, int]:
+        """The last step's fix (wmr_estimator_fix_report): innovation (3), NIS, decision
+        (estimator.firmware.DECISION's codes) and the consecutive rejections after it."""
+        r = self._report
+        if self.lib.wmr_estimator_fix_report(self._state, ctypes.byref(r)) != 0:
+            raise RuntimeError("wmr_estimator_fix_report refused its arguments")
+        return np.array(r.innovation[:], dtype=float), float(r.nis), int(r.decision), int(r.rejections)
 
     def raw_state(self) -> bytes:
         return bytes(self._state.raw)

@@ -99,7 +99,7 @@ def header_source(fw: Firmware, lines: list[str], settings: Mapping[str, float] 
     sl = fw.slices()
     tail = "output offset (3), present pose (3), " if fw.latency else ""
     rings = f", then the rings of inputs (3 x {fw.latency}) and output poses (3 x {fw.latency})" if fw.latency else ""
-    doc = (f"[xi ({fw.n_xi}), P ({fw.n_xi}x{fw.n_xi}, column-major), {tail}"
+    doc = (f"[xi ({fw.n_xi}), P ({fw.n_xi}x{fw.n_xi}, column-major), gate counts (2), {tail}"
            f"observer angles (2), observer speeds (2), previous encoder angles (2), started flag]{rings}")
     body = lines + [
         f"Operations: predict {ops[0]} and output {ops[2]} (every sample), correct {ops[1]} (samples with a valid fix).",
@@ -110,7 +110,7 @@ def header_source(fw: Firmware, lines: list[str], settings: Mapping[str, float] 
     ]
     return render_template(
         "wmr_estimator.h.in", banner=_c_banner(body), n_state=fw.n_state, n_xi=fw.n_xi, latency=fw.latency,
-        n_upd=fw.n_xi + fw.n_xi**2, n_frame=len(FRAME), n_params=len(PARAMS), state_doc=doc,
+        n_upd=fw.n_xi + fw.n_xi**2 + 2, n_frame=len(FRAME), n_params=len(PARAMS), state_doc=doc,
         n_core=fw.n_core, tail=sl["tail"].start if fw.latency else fw.n_core,
         inputs=sl["inputs"].start if fw.latency else fw.n_core, outputs=sl["outputs"].start if fw.latency else fw.n_core,
         heading=int(fw.heading_fix), kind=fw.kind, **{k: _c_real(v) for k, v in _settings(settings).items()},

@@ -10,12 +10,18 @@ loop's sensor stage (sensors.stage) and exported as C (estimator.cexport) for th
           figures the filter is tuned with (rad per increment, rad/s/sqrt(Hz), m, rad), then the
           estimator's own settings (SETTINGS): the random walks of the gyro offset (rad/s/sqrt(s)),
           the mean longitudinal and the lateral slip (m/s/sqrt(s)), the output predictor's gain
-          (0 < g <= 1) and the wheel observer's bandwidth (rad/s). All are run-time inputs, so a
-          sweep or a search varies them without a recompile, and the C takes them at init;
+          (0 < g <= 1), the wheel observer's bandwidth (rad/s), the innovation gate (a chi-square
+          value, 0: none) and the consecutive rejections after which a fix resets the pose
+          (0: never). All are run-time inputs, so a sweep or a search varies them without a
+          recompile, and the C takes them at init;
   meas    [x_M, y_M, theta, phi_R', phi_L']: what the controller sees;
-  state   the core [xi (n), P (n x n, column-major), offset (3), out (3), phi_hat (2), w_hat (2),
-          q_prev (2), started], then the buffers inputs (3 L) and outputs (3 L), newest first
-          (offset, out and the buffers only when L > 0)
+  state   the core [xi (n), P (n x n, column-major), gate (2), offset (3), out (3), phi_hat (2),
+          w_hat (2), q_prev (2), started], then the buffers inputs (3 L) and outputs (3 L), newest
+          first (offset, out and the buffers only when L > 0); gate: the fixes rejected in a row,
+          and those fused since the start or the last reset
+  report  [nu_x, nu_y, nu_theta, nis, decision] of the sample's fix (step_report): its innovation
+          (nu_theta 0 for position fixes), its normalised innovation squared nu' S^-1 nu, and
+          DECISION's code (none, rejected, fused, reset)
 
 A delayed-horizon filter, the structure of PX4's EKF2 (docs/DECISIONS.md, "The delayed-horizon
 estimator"). A fix describes the pose of L samples ago, so the EKF of derive/estimator.py ("ekf":
@@ -33,6 +39,13 @@ is then the EKF's pose plus the motion since). The buffer holds each pose minus 
 of the corrections so far, so adding a correction to the offset adds it to every entry; each
 sample touches one entry of each buffer, and the C keeps them as rings. With L = 0 there is no
 buffer and the measurement is the EKF's pose.
+
+The fix's update is gated (`_gated_update`): a fix whose NIS exceeds the gate is rejected, and
+after `reset_after` consecutive rejections the next fix resets the EKF's position (and heading,
+with heading fixes) to itself with the fix's covariance, PX4 EKF2's way back after an outage in
+which the estimate drifted beyond its covariance. The gate is armed once `reset_after` fixes
+have been fused since the start or the last reset: before the filter has converged its
+innovations test nothing (docs/DECISIONS.md, "Faults of the fixes").
 
 The wheel speeds come from a critically damped second-order observer on each encoder angle. At
 the first sample (started = 0) there is no increment and the observer starts at the encoder
@@ -59,6 +72,10 @@ SENSOR_PARAMS = ("encoder_sigma", "gyro_density", "fix_position_sigma", "fix_hea
 # output_gain, wheel_bandwidth; the generic filter uses robot_localization's process noise, not the q's).
 PARAMS = SENSOR_PARAMS + tuple(SETTINGS)
 KINDS = ("ekf", "cv")
+# What became of a sample's fix (the report's last entry): no fix, rejected by the gate, fused,
+# or accepted as a reset of the pose after `reset_after` rejections in a row.
+DECISION = {"none": -1, "rejected": 0, "fused": 1, "reset": 2}
+N_REPORT = 5
 N_XI = {"ekf": 7, "cv": 5}  # the states of the slip-aware and the generic EKF (generated/estimator_functions.py)
 
 
@@ -75,6 +92,7 @@ class Firmware:
     predict: ca.Function  # (core, frame, u_old, params, dt) -> (pred, w_next, u_new)
     correct: ca.Function  # (frame, params, pred) -> (xi_u, P_u): the fix's update of the EKF in pred
     output: ca.Function  # (core, frame, stored_old, params, xi, dt) -> (tail, stored_new, pose)
+    step_report: ca.Function  # (state, frame, params, dt) -> (meas, state_next, report): the step and its fix's report
 
     @property
     def n_xi(self) -> int:
@@ -109,13 +127,13 @@ def initial_state(kind: str, latency: int, pose) -> np.ndarray:
     L = int(latency)
     output = np.r_[np.zeros(3), pose] if L > 0 else np.zeros(0)  # the offset, the present pose
     buffers = np.r_[np.zeros(3 * L), np.tile(pose, L)] if L > 0 else np.zeros(0)
-    return np.r_[xi0, P0.ravel(order="F"), output, np.zeros(7), buffers]
+    return np.r_[xi0, P0.ravel(order="F"), 0.0, 0.0, output, np.zeros(7), buffers]
 
 
 def state_slices(kind: str, latency: int) -> dict[str, slice]:
-    """The core [xi, P, (offset, out), phi_hat, w_hat, q_prev, started], then the two buffers."""
+    """The core [xi, P, gate, (offset, out), phi_hat, w_hat, q_prev, started], then the two buffers."""
     n, L = N_XI[kind], int(latency)
-    edges = [("xi", n), ("P", n * n)]
+    edges = [("xi", n), ("P", n * n), ("gate", 2)]  # the gate's counts: rejected in a row, fused since a (re)start
     if L > 0:
         edges += [("offset", 3), ("out", 3)]
     edges += [("phi_hat", 2), ("w_hat", 2), ("q_prev", 2), ("started", 1)]
@@ -132,7 +150,7 @@ def state_slices(kind: str, latency: int) -> dict[str, slice]:
 
 def core_size(kind: str, latency: int) -> int:
     n, L = N_XI[kind], int(latency)
-    return n + n * n + (6 if L > 0 else 0) + 7
+    return n + n * n + 2 + (6 if L > 0 else 0) + 7
 
 
 def state_size(kind: str, latency: int) -> int:
@@ -178,18 +196,19 @@ def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool) -> Fir
     r = q - phi0
     phi_next = phi0 + dt * w_hat + 2 * wb * dt * r
     w_next = w_hat + wb * wb * dt * r
-    parts = [xi_p, ca.reshape(P_p, n * n, 1)]
+    parts = [xi_p, ca.reshape(P_p, n * n, 1), core[sl["gate"]]]
     if L > 0:
         parts.append(core[sl["tail"]])  # the output cut overwrites it
     pred = ca.vertcat(*parts, phi_next, w_next, q, ca.SX(1))
     predict = ca.Function("wmr_est_predict", [core, fr, u_old, p, dt], [pred, w_next, u],
                           ["core", "frame", "u_old", "params", "dt"], ["pred", "w_next", "u_new"])
 
-    # -- correct: the fix, fused at its own time (the EKF's) -------------------------------------
+    # -- correct: the fix, gated and fused at its own time (the EKF's) ---------------------------
     pr = ca.SX.sym("pred", n_core)
-    xi_u, P_u = _update(fns, kind, heading_fix, fr[3:6], p, pr[sl["xi"]], ca.reshape(pr[sl["P"]], n, n))
-    correct = ca.Function("wmr_est_correct", [fr, p, pr], [xi_u, ca.reshape(P_u, n * n, 1)], ["frame", "params", "pred"],
-                          ["xi_u", "P_u"])
+    xi_u, P_u, gate_u, report = _gated_update(fns, kind, heading_fix, fr[3:6], p, pr[sl["xi"]], ca.reshape(pr[sl["P"]], n, n),
+                                              pr[sl["gate"]])
+    correct = ca.Function("wmr_est_correct", [fr, p, pr], [xi_u, ca.reshape(P_u, n * n, 1), gate_u, report],
+                          ["frame", "params", "pred"], ["xi_u", "P_u", "gate_u", "report"])
 
     # -- output: the present pose from the EKF's, L samples behind -----------------------------
     xi_e, stored_old = ca.SX.sym("xi", n), ca.SX.sym("stored_old", 3)
@@ -204,15 +223,20 @@ def build_firmware(fns: dict, kind: str, latency: int, heading_fix: bool) -> Fir
     inputs, outputs = (s[sl["inputs"]], s[sl["outputs"]]) if L > 0 else (ca.SX(0, 1), ca.SX(0, 1))
     oldest = slice(3 * (L - 1), 3 * L)
     pred_s, w_s, u_new = predict(c, fr, inputs[oldest] if L > 0 else ca.SX.zeros(3), p, dt)
-    xi_u_s, P_u_s = correct(fr, p, pred_s)
-    xi_p_s, P_p_s = pred_s[sl["xi"]], pred_s[sl["P"]]
+    xi_u_s, P_u_s, gate_u_s, report_s = correct(fr, p, pred_s)
+    xi_p_s, P_p_s, gate_p_s = pred_s[sl["xi"]], pred_s[sl["P"]], pred_s[sl["gate"]]
     xi_d, P_d = ca.if_else(fr[6], xi_u_s, xi_p_s), ca.if_else(fr[6], P_u_s, P_p_s)
+    gate_d = ca.if_else(fr[6], gate_u_s, gate_p_s)
     tail_s, stored_s, pose_s = output(c, fr, outputs[oldest] if L > 0 else ca.SX.zeros(3), p, xi_d, dt)
-    core_next = ca.vertcat(xi_d, P_d, tail_s, pred_s[sl["P"].stop + tail_s.numel():])
+    core_next = ca.vertcat(xi_d, P_d, gate_d, tail_s, pred_s[sl["phi_hat"].start :])
     buffers = [ca.vertcat(u_new, inputs[: 3 * (L - 1)]), ca.vertcat(stored_s, outputs[: 3 * (L - 1)])] if L > 0 else []
-    step = ca.Function("wmr_est_step", [s, fr, p, dt], [ca.vertcat(pose_s, w_s), ca.vertcat(core_next, *buffers)],
-                       ["state", "frame", "params", "dt"], ["meas", "state_next"])
-    return Firmware(kind, L, bool(heading_fix), step, predict, correct, output)
+    meas, state_next = ca.vertcat(pose_s, w_s), ca.vertcat(core_next, *buffers)
+    step = ca.Function("wmr_est_step", [s, fr, p, dt], [meas, state_next], ["state", "frame", "params", "dt"],
+                       ["meas", "state_next"])
+    none = ca.DM([0, 0, 0, 0, DECISION["none"]])
+    step_report = ca.Function("wmr_est_step_report", [s, fr, p, dt], [meas, state_next, ca.if_else(fr[6], report_s, none)],
+                              ["state", "frame", "params", "dt"], ["meas", "state_next", "report"])
+    return Firmware(kind, L, bool(heading_fix), step, predict, correct, output, step_report)
 
 
 def _output(fns, kind, L, sl, core, u, stored_old, xi_d, q_params, sensor_noise, dt, gain):
@@ -254,11 +278,49 @@ def settings_values(settings=None) -> np.ndarray:
 
 
 def _update(fns, kind, heading_fix, fix, p, xi_p, P_p):
-    """The fix's update, at the fix's own time: R = diag of the fixes' variances."""
+    """The fix's update, at the fix's own time: R = diag of the fixes' variances.
+    Returns (xi_u, P_u, innovation, S, R)."""
     if heading_fix:
         R = ca.diag(ca.vertcat(p[2] ** 2, p[2] ** 2, p[3] ** 2))
-        xi_u, P_u, _, _ = fns[f"{kind}_update_pose"](xi_p, P_p, fix, R)
+        xi_u, P_u, nu, S = fns[f"{kind}_update_pose"](xi_p, P_p, fix, R)
     else:
         R = ca.diag(ca.vertcat(p[2] ** 2, p[2] ** 2))
-        xi_u, P_u, _, _ = fns[f"{kind}_update_pos"](xi_p, P_p, fix[:2], R)
-    return xi_u, P_u
+        xi_u, P_u, nu, S = fns[f"{kind}_update_pos"](xi_p, P_p, fix[:2], R)
+    return xi_u, P_u, nu, S, R
+
+
+def _gated_update(fns, kind, heading_fix, fix, p, xi_p, P_p, gate_state):
+    """(xi, P, gate_state, report) after a valid fix: fused, rejected by the gate, or a reset.
+
+    The gate is the fix's normalised innovation squared, nis = nu' S^-1 nu with S = H P H' + R,
+    against params' innovation_gate g (chi-square with 2 or 3 degrees of freedom for a
+    consistent filter; g = 0: no gate), armed once N = reset_after fixes have been fused since
+    the start or the last reset (gate_state = [rejected in a row, fused], the second counted up
+    to N). A rejected fix leaves the prediction and counts; the fix after N rejections in a row
+    (N > 0) is accepted as a reset: the EKF's position (and heading, with heading fixes) becomes
+    the fix with the covariance R; the other states keep their values, their covariance back to
+    the initial one, uncorrelated, and the gate disarms until N more fixes are fused.
+    """
+    n = xi_p.numel()
+    xi_f, P_f, nu, S, R = _update(fns, kind, heading_fix, fix, p, xi_p, P_p)
+    m = nu.numel()
+    nis = ca.dot(nu, ca.mtimes(ca.inv(S), nu))
+    gate, reset_after = p[PARAMS.index("innovation_gate")], p[PARAMS.index("reset_after")]
+    rejections, fused = gate_state[0], gate_state[1]
+    passed = ca.logic_or(ca.logic_or(gate <= 0, fused < reset_after), nis <= gate)
+    reset = ca.logic_and(ca.logic_not(passed), ca.logic_and(reset_after > 0, rejections >= reset_after))
+    xi_r = ca.vertcat(xi_p[:m] + nu, xi_p[m:])  # the fix, its heading on the estimate's branch (nu is wrapped)
+    # As at power-up, but at the fix: the pose's covariance R, the other states' their initial
+    # one (their estimates kept but no longer trusted, so that the next fixes correct them too).
+    P0 = initial_covariance("slip" if kind == "ekf" else "cv")
+    P_r = ca.SX(ca.DM(P0))
+    P_r[:m, :m] = R
+    if m == 2:  # position fixes: the heading keeps its own variance
+        P_r[2, 2] = P_p[2, 2]
+    xi_u = ca.if_else(passed, xi_f, ca.if_else(reset, xi_r, xi_p))
+    P_u = ca.if_else(passed, P_f, ca.if_else(reset, P_r, P_p))
+    rej_u = ca.if_else(ca.logic_or(passed, reset), 0.0, rejections + 1)
+    fused_u = ca.if_else(reset, 0.0, ca.if_else(passed, ca.fmin(fused + 1, reset_after), fused))
+    decision = ca.if_else(passed, DECISION["fused"], ca.if_else(reset, DECISION["reset"], DECISION["rejected"]))
+    report = ca.vertcat(nu, ca.SX.zeros(3 - m), nis, decision)
+    return xi_u, P_u, ca.vertcat(rej_u, fused_u), report

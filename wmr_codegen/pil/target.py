@@ -17,7 +17,7 @@ import numpy as np
 
 MAGIC = 0x50524D57
 VERSION = 1
-VERSION_RAW = 4  # the target runs the estimator firmware too (pil_target.c built with -DWMR_PIL_RAW)
+VERSION_RAW = 5  # the target runs the estimator firmware too (pil_target.c built with -DWMR_PIL_RAW)
 STEP, STOP, INIT = 1, 2, 3
 QEMU_ARGS = ["-machine", "mps2-an386", "-cpu", "cortex-m4", "-icount", "shift=0",
              "-semihosting-config", "enable=on,target=native",
@@ -37,7 +37,7 @@ class PilTarget:
 
     def __init__(self, elf: Path, work: Path, n_mem: int, n_diag: int, timeout_s: float = 30.0, raw: bool = False):
         self.work, self.n_mem, self.n_diag, self.timeout_s, self.raw = Path(work), n_mem, n_diag, timeout_s, raw
-        self._request = struct.Struct("<I13f" if raw else "<I10f")
+        self._request = struct.Struct("<I15f" if raw else "<I10f")  # raw: room for init's pose (3) and params (12)
         self.work.mkdir(parents=True, exist_ok=True)
         for name in ("to_target.fifo", "from_target.fifo"):
             path = self.work / name

@@ -152,6 +152,9 @@ def run_single(
     res.meta["c"] = m.params["c"]
     res.meta["sensors"] = suite.name
     res.meta["estimator"] = "none" if suite.ideal else estimator
+    if not suite.ideal and mode == "sampled":  # what the run's sensor log needs (sim.results.write_run)
+        res.meta["fix_latency_samples"] = suite.latency_samples(rate)
+        res.meta["fix_heading"] = int(suite.fix_heading_sigma > 0)
     from wmr_codegen.sim.verdict import criteria_for
 
     return Single(res, sc, cfg, criteria_for(sc, cfg, suite, verdict, out_rate))
