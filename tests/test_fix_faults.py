@@ -208,7 +208,7 @@ def test_in_the_loop_every_outlier_is_rejected_and_the_estimate_recovers_after_a
 
     run = wmr_codegen.simulate("example1", sensors=faulted_lab(tmp_path, 1.0, "f.toml"), duration=3.0, tau_max=30, seed=2)
     res = run.result
-    assert res.status == "ok"
+    assert res.status == "finished"
     valid = np.flatnonzero(res.frames[6] == 1)
     assert not np.any((valid >= 1000) & (valid < 2000))  # the outage
     off = np.hypot(*(res.frames[3:5, valid] - res.x[:2, np.maximum(valid - 7, 0)]))

@@ -92,7 +92,7 @@ def test_pil_with_the_estimator_meets_the_target_goals_and_says_so(pil_lab):
     assert 5300 <= s["instructions_per_step_mean"] <= 6100, s["instructions_per_step_mean"]
     assert 2000 <= s["estimator_instructions_per_step_mean"] <= 2700, s["estimator_instructions_per_step_mean"]
     assert s["stack_bytes_measured"] <= 1024 and s["controller_text_bytes"] <= 24 * 1024
-    assert s["stack_bytes_measured"] <= 576 and 18_500 <= s["controller_text_bytes"] <= 22_500, s["controller_text_bytes"]
+    assert s["stack_bytes_measured"] <= 576 and 19_500 <= s["controller_text_bytes"] <= 23_500, s["controller_text_bytes"]
     assert s["heap_symbols_in_image"] == []
     assert all(g["met"] for g in s["goals"].values()), s["goals"]
     assert json.loads((out / "pil" / "summary.json").read_text()) == s

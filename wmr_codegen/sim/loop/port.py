@@ -73,7 +73,7 @@ def render_c(defn: LoopDefinition, title: str, vmath: str = "libm", width: int =
     text = render_template(
         "sil_driver.c", version=tool_versions()["wmr-codegen"], title=title, prelude=lanes_c.prelude(1, vmath, width), n_x=lay.n_x,
         n_in=N_IN[cut], n_mem=lay.n_mem, n_sens=n_sens, n_w=lay.n_w,
-        n_theta=lay.n_theta, n_noise=lay.n_noise, n_diag=N_DIAG, n_y=lay.n_y, n_frame=before.nnz_out(3),
+        n_theta=lay.n_theta, n_noise=lay.n_noise, n_diag=N_DIAG, n_y=lay.n_y, n_frame=before.nnz_out(2),
         before=lanes_c.emit_function(before, "wmr_cl_before", 1, shared=frozenset({3}), vmath=vmath).code,
         after=lanes_c.emit_function(after, "wmr_cl_after", 1, shared=frozenset({4}), vmath=vmath).code,
     )
