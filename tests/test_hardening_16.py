@@ -117,7 +117,7 @@ def test_a_target_within_the_bound_or_a_controller_without_one_runs(tmp_path):
     assert code == EXIT_NOT_TRACKING and "did not track (infeasible)" in err, err
     paper = str(REPO / "wmr_codegen/data/controller_paper.toml")  # v_max = 0: no bound to compare with
     code, _, err = cli("simulate", "--scenario", str(fast_scenario(tmp_path)), "--config", paper, "--duration", "0.01",
-                       "--no-plots", "--out", str(tmp_path / "b"))
+                       "--tau-max", "0", "--no-plots", "--out", str(tmp_path / "b"))  # nor a torque limit
     assert code == EXIT_NOT_TRACKING and "error" not in err, err
 
 

@@ -133,8 +133,11 @@ def test_pil_summary_carries_the_target_loop_s_verdict_as_simulate_gives_it(pil_
     from wmr_codegen.sim.verdict import STATUSES, criteria_for
 
     s, out = pil_example2
-    model, cfg = Model.load(), load_config()
-    scenario = load_scenario("example2").replace(duration=2.0, steady_state_from=1.0)
+    from wmr_codegen.controller.robot import for_robot
+
+    model = Model.load()
+    cfg = for_robot(load_config(), model)  # as pil resolves it, on the robot's ratings
+    scenario = load_scenario("example2").replace(duration=2.0, steady_state_from=1.0, tau_max=model.ratings.plant_torque_limit)
     host = simulate_c(model, build_controller(model, cfg), scenario, "c-float", compare=False)
     host.meta["c"] = model.params["c"]
     expected = summarize(host, scenario, criteria_for(scenario, cfg))

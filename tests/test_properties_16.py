@@ -140,6 +140,19 @@ def test_bad_varied_inputs_name_the_key(box, data):
     assert f"key '{key}" in line, line  # the key, or key.normal for a Gaussian
 
 
+def _two_numbers(text: str) -> bool:
+    """Whether a TOML value reads as a list of two finite positive numbers (a valid [e_1, e_2])."""
+    import math
+    import tomllib
+
+    try:
+        v = tomllib.loads(f"x = {text}")["x"]
+    except tomllib.TOMLDecodeError:
+        return False
+    return (isinstance(v, list) and len(v) == 2
+            and all(isinstance(e, (int, float)) and not isinstance(e, bool) and math.isfinite(e) and e > 0 for e in v))
+
+
 @given(data=st.data())
 def test_wrong_shapes_unknown_keys_and_nesting_name_the_key(box, data):
     doc = spec_doc()
@@ -173,7 +186,9 @@ def test_wrong_shapes_unknown_keys_and_nesting_name_the_key(box, data):
         if data.draw(st.booleans()):
             doc["success"].pop(k)
         else:
-            doc["success"][k] = data.draw(st.one_of(negatives(), st.just("0"), NON_FINITE, NOT_A_NUMBER))
+            # max_abs_e may be [e_1, e_2] (one bound per component): a list of two numbers is not wrong there
+            wrong = NOT_A_NUMBER.filter(lambda v: k != "max_abs_e" or not _two_numbers(v))
+            doc["success"][k] = data.draw(st.one_of(negatives(), st.just("0"), NON_FINITE, wrong))
         key = f"success.{k}"
     elif case == "deep":
         depth = data.draw(st.integers(17, 60))

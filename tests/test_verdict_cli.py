@@ -49,7 +49,11 @@ def test_a_run_that_tracks_exits_0_with_no_verdict_line(tmp_path):
 def test_a_run_that_does_not_track_exits_3_with_one_line_saying_why(tmp_path, args, status, fragment):
     if "NOCAP" in args:
         cfg = tmp_path / "nocap.toml"
-        cfg.write_text(data_path("controller_smooth.toml").read_text().replace("v_max = 15.0 ", "v_max = 0.0  "))
+        import re
+
+        text, n = re.subn(r"(?m)^v_max_rel = \S+", "v_max = 0.0", data_path("controller_smooth.toml").read_text())
+        assert n == 1  # the default's wheel-speed bound, in the robot's units, replaced by none
+        cfg.write_text(text)
         args = tuple(str(cfg) if a == "NOCAP" else a for a in args)
     code, s, err = _simulate(tmp_path, *args)
     line = _verdict_line(err)

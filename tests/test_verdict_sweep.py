@@ -10,7 +10,11 @@ import pytest
 LAB = (Path(__file__).resolve().parents[1] / "wmr_codegen/data/sensors/lab.toml").read_text()
 
 
-def test_a_sweep_row_on_the_20_ms_lab_suite_does_not_say_ok_and_success_stays_the_spec_s(tmp_path):
+def test_a_sweep_row_on_the_20_ms_lab_suite_is_judged_on_its_estimate_and_success_stays_the_spec_s(tmp_path):
+    """The 20 ms latency once sent the EKF kilometres off while the rows said ok. With the
+    delayed-horizon estimator it stays within a few millimetres; the rows' status is judged on the
+    estimate all the same: estimator_diverged exactly where it is above the bound the sensors
+    justify, and never ok there."""
     import wmr_codegen
 
     suite = tmp_path / "lab20ms.toml"
@@ -20,8 +24,10 @@ def test_a_sweep_row_on_the_20_ms_lab_suite_does_not_say_ok_and_success_stays_th
                     '[[controller]]\nname = "proposed"\n[vary]\ntau_max = 30.0\n'
                     '[success]\nmax_abs_e = 1e6\nmax_abs_tau = 1e6\n')
     df = wmr_codegen.sweep(str(spec), None, progress=False, threads=1)
-    assert not (df["status"] == "ok").any(), df[["status", "message"]]
-    assert (df["status"] == "estimator_diverged").all() == (df["estimator_rms_position_error"] > df["estimator_bound"]).all()
+    above = df["estimator_rms_position_error"] > df["estimator_bound"]
+    assert ((df["status"] == "estimator_diverged") == above).all(), df[["status", "message"]]
+    assert not ((df["status"] == "ok") & above).any()
+    assert (df["estimator_rms_position_error"] < 3e-3).all()  # the fixes in flight are fused at their own time
     # success is the spec's own (here: finished, any error): a row can succeed and not track
     assert df["success"].all() and df["finished"].all()
 
