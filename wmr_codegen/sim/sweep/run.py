@@ -1,10 +1,9 @@
 """Running a sweep: chunks of runs on CasADi threads or as Dask tasks, each chunk saved at once.
 
-A chunk is `spec.chunk` consecutive design points run with one controller. It
-is the unit of work (one `ClosedLoop.run_metrics` call, one Dask task) and of
-saving (one Parquet file under chunks/, written through a temporary file and
-renamed, so that an interrupt never leaves half a chunk). `--resume` skips
-every chunk whose file exists; nothing is computed twice.
+A chunk is `spec.chunk` consecutive design points run with one controller. It is the unit of work
+(one `ClosedLoop.run_metrics` call, one Dask task) and of saving (one Parquet file under chunks/,
+written through a temporary file and renamed, so that an interrupt never leaves half a chunk).
+`--resume` skips every chunk whose file exists; nothing is computed twice.
 """
 from __future__ import annotations
 
@@ -31,8 +30,7 @@ from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, d
 CHUNKS = "chunks"
 RESULTS = "results.parquet"
 MANIFEST = "manifest.json"
-# How long --scheduler may take to answer. Dask's own default is 30 s; a wrong address should
-# cost a few seconds, and a scheduler that is up answers in milliseconds.
+# How long --scheduler may take to answer (Dask's default 30 s); one that is up answers in milliseconds.
 CONNECT_TIMEOUT_S = 5.0
 # Run-samples a thread computes between two checks for a signal within a chunk: about a second
 # (0.14 us each on the 2-core machine of DECISIONS section 10), and so many that the fixed cost
@@ -326,7 +324,7 @@ def _require_dask() -> None:
     try:
         import dask.distributed  # noqa: F401
     except ImportError:
-        raise InputError("command line", "--workers/--scheduler", "needs dask.distributed: pip install \"wmr-codegen[cluster]\"") from None
+        raise InputError("command line", "--workers/--scheduler", 'needs dask.distributed: pip install "wmr-codegen[cluster]"') from None
 
 
 @contextlib.contextmanager
@@ -336,9 +334,7 @@ def _dask_client(workers: int | None, scheduler: str | None) -> Iterator:
     from dask.distributed import Client, LocalCluster
 
     cluster, scratch = None, None
-    if scheduler is None:
-        # The workers' scratch space in a directory of our own, removed with the cluster (Dask's
-        # default, $TMPDIR/dask-scratch-space, stays behind).
+    if scheduler is None:  # the workers' scratch in a directory of ours, removed with the cluster (Dask's stays)
         import dask
 
         scratch = tempfile.TemporaryDirectory(prefix="wmr-dask-")
