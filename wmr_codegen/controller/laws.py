@@ -15,6 +15,17 @@ _NORM_FLOOR_SQ = 1e-30
 _DET_FLOOR = 1e-12
 
 
+def _off(value) -> bool:
+    """Whether a bound or rate given as a number turns its term off (<= 0). A symbol (a run-time
+    knob, controller/knobs.py) keeps the term: its value is checked to be positive at run time."""
+    return not isinstance(value, (ca.SX, ca.MX)) and value <= 0
+
+
+def _floor(value, low: float):
+    """max(value, low), for a number or a symbol."""
+    return ca.fmax(value, low) if isinstance(value, (ca.SX, ca.MX)) else max(value, low)
+
+
 def rotation(theta: ca.SX) -> ca.SX:
     """R(theta) of (11): world-frame vectors to the body frame M-XY."""
     c, s = ca.cos(theta), ca.sin(theta)
@@ -107,9 +118,9 @@ def conditional_integration_weight(e: ca.SX, psi: float, excess: ca.SX, s: ca.SX
     |e| >= psi, v_d 10 % over v_max or |s| >= 2 s_layer; linear in between, so
     chi_hat' is continuous and a rounding never flips a switch.
     """
-    in_layer = ca.fmin(1, ca.fmax(0, 2 - 2 * safe_norm(e) / max(psi, 1e-9)))
+    in_layer = ca.fmin(1, ca.fmax(0, 2 - 2 * safe_norm(e) / _floor(psi, 1e-9)))
     unsaturated = ca.fmin(1, ca.fmax(0, 1 - 10 * (excess - 1)))
-    tracking = ca.fmin(1, ca.fmax(0, 2 - safe_norm(s) / max(s_layer, 1e-9)))
+    tracking = ca.fmin(1, ca.fmax(0, 2 - safe_norm(s) / _floor(s_layer, 1e-9)))
     return in_layer * unsaturated * tracking
 
 
@@ -165,7 +176,7 @@ def inertia_damping(s: ca.SX, M: ca.DM, rate: float, torque_max: float) -> ca.SX
     proof's bound is kept. The bound keeps it inside the torque budget of a transient.
     """
     d = -rate * ca.mtimes(M, s)
-    if torque_max <= 0:
+    if _off(torque_max):
         return d
     return d * ca.fmin(1, torque_max / safe_norm(d))
 
@@ -322,7 +333,7 @@ def projected_gain_increment(gain: ca.SX, increment: ca.SX, gain_max: float) -> 
     true bound (Gamma of Assumption 4, Upsilon of (22)) below gain_max, stopping
     the growth at gain_max only removes a term of sign -gain_tilde * rate <= 0 from V'.
     """
-    if gain_max <= 0:
+    if _off(gain_max):
         return increment
     return ca.fmin(increment, gain_max - gain)
 
@@ -335,7 +346,7 @@ def projected_ball_increment(W: ca.SX, increment: ca.SX, W_max: float) -> ca.SX:
     W' = (W + dW) min(1, W_max/|W + dW|_F), written so that it is exactly dW
     whenever the ball is not left.
     """
-    if W_max <= 0:
+    if _off(W_max):
         return increment
     nxt = W + increment
     scale = ca.fmin(1, W_max / safe_norm(ca.vec(nxt)))
