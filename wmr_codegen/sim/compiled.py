@@ -78,6 +78,10 @@ class RunInputs:
     # The run's own sensor numbers (a sweep's [vary.sensors]): a suite with the loop's structure
     # (SensorSuite.structure, the latency in samples); None = the loop's suite.
     sensors: SensorSuite | None = None
+    # The run's own controller configuration (absolute), on a loop whose controller was built with
+    # run-time knobs: its knob values and initial memory; it must have the loop's structure
+    # (controller.knobs.structure_key). None = the loop's controller.
+    controller: ControllerConfig | None = None
 
 
 def noise_matrix(noise: tuple[float, float, float], seed: int, n: int) -> np.ndarray:
@@ -146,6 +150,10 @@ class ClosedLoop:
                                           firmware=self.firmware)
             if self.unmodeled:
                 inputs["unmodeled"] = list(um.KEYS)  # the variant (absent from the plain loop's key)
+            if self.controller.knobs:  # the knobs' values are run-time inputs: only the structure is compiled in
+                from wmr_codegen.controller.knobs import structure_key
+
+                inputs["config"] = structure_key(self.controller.config, self.controller.knobs)
             entry = executors.compiled_entry(inputs, self._cc, lambda: self.definition, self.scenario.name)
             from wmr_codegen.sim.loop.definition import Layout
 
@@ -185,7 +193,30 @@ class ClosedLoop:
         elif run.unmodeled and any(run.unmodeled.values()):
             raise ValueError("unmodeled dynamics need the unmodeled variant of the loop (closed_loop(..., unmodeled=True))")
         return np.array([*(params[k] for k in self.param_keys), run.slip_scale, *dist, tau_max, sc.steady_state_from, *stage,
-                         *extra], dtype=float)
+                         *extra, *self.knob_values(run)], dtype=float)
+
+    def config_of(self, run: RunInputs) -> ControllerConfig:
+        """The run's controller configuration: its own (on a loop with knobs, of the loop's structure) or the loop's."""
+        cfg = self.controller.config if run.controller is None else run.controller
+        if run.controller is not None and run.controller is not self.controller.config:
+            from wmr_codegen.controller import knobs
+
+            if not self.controller.knobs:
+                raise ValueError("a run's own controller configuration needs a loop whose controller has run-time knobs")
+            if cfg.is_relative:
+                raise ValueError("a run's controller configuration must be resolved on the robot (controller.robot.for_robot)")
+            if not knobs.same_structure(cfg, self.controller.config, self.controller.knobs):
+                raise ValueError("the run's controller configuration differs from the loop's in more than its knobs' values "
+                                 f"({', '.join(self.controller.knobs)}), or turns a term off")
+        return cfg
+
+    def knob_values(self, run: RunInputs) -> np.ndarray:
+        """The end of theta: the values of the controller's run-time knobs (none without knobs)."""
+        if not self.controller.knobs:
+            return np.zeros(0)
+        from wmr_codegen.controller import knobs
+
+        return knobs.values(self.config_of(run), self.controller.knobs)
 
     def suite_of(self, run: RunInputs) -> SensorSuite:
         """The run's sensor numbers: its own suite, which must compile to this loop, or the loop's."""
@@ -198,7 +229,12 @@ class ClosedLoop:
     def state0(self, run: RunInputs) -> np.ndarray:
         """The lane state at k = 0: pose, wheel speeds, the controller's memory, fresh figures."""
         pose = self.scenario.initial_pose if run.initial_pose is None else run.initial_pose
-        return initial_state(pose, self.scenario, self.controller.mem0, self.suite_of(run), self.rate, self.firmware,
+        mem0 = self.controller.mem0
+        if run.controller is not None and self.controller.knobs:
+            from wmr_codegen.controller.core import initial_memory
+
+            mem0 = initial_memory(self.config_of(run))  # the initial values are knobs of the state
+        return initial_state(pose, self.scenario, mem0, self.suite_of(run), self.rate, self.firmware,
                              getattr(self.layout, "n_act", 0))
 
     def noise(self, run: RunInputs) -> np.ndarray:
@@ -270,7 +306,12 @@ def closed_loop(model: Model, controller: Controller, scenario: Scenario, rate: 
     unmodeled: the variant with the motor, friction and a payload as run-time inputs (issue 15)."""
     import json
 
-    key = (str(model.source), tuple(sorted(model.params.items())), json.dumps(controller.config.to_dict(), sort_keys=True),
+    cfg_key = controller.config.to_dict()
+    if controller.knobs:  # one loop serves every configuration of this structure (RunInputs.controller)
+        from wmr_codegen.controller.knobs import structure_key
+
+        cfg_key = structure_key(controller.config, controller.knobs)
+    key = (str(model.source), tuple(sorted(model.params.items())), json.dumps(cfg_key, sort_keys=True),
            _neutral(scenario), float(rate), backend, sensors, firmware, bool(unmodeled))
     if key not in _LOOPS:
         _LOOPS[key] = ClosedLoop(model, controller, _neutral(scenario), rate=rate, backend=backend, sensors=sensors, firmware=firmware,

@@ -18,7 +18,8 @@ Signals of one sample k (t_k = k dt):
   tau     the commanded torque; applied = clip(tau, tau_max)
   theta   run-time inputs: [plant parameters (Table 1 keys), slip scale, tau_dist (2), tau_max,
           steady_state_from, the sensor stage's numbers (sensors.stage.theta_names)], and in the
-          unmodeled variant the plant's unmodeled dynamics (wmr_codegen.unmodeled.KEYS) after them
+          unmodeled variant the plant's unmodeled dynamics (wmr_codegen.unmodeled.KEYS) after them,
+          and last, with a controller built with run-time knobs (controller/knobs.py), their values
   act     the unmodeled variant's actuator state: the motor's torque (2), empty otherwise
 
 and the lane state s = [x, mem, sens, acc, act], with acc the in-loop figures of
@@ -66,17 +67,22 @@ class Layout:
     n_w: int
     param_keys: tuple[str, ...]
     n_act: int = 0  # the unmodeled variant's motor torque (2); the state ends with it
+    knobs: tuple[str, ...] = ()  # the controller's run-time knobs; their values end theta
+    n_knob: int = 0
 
     @property
     def n_s(self) -> int:
         return self.n_x + self.n_mem + self.n_sens + self.n_acc + self.n_act
 
     def to_dict(self) -> dict:
-        return {**self.__dict__, "param_keys": list(self.param_keys)}
+        d = {**self.__dict__, "param_keys": list(self.param_keys), "knobs": list(self.knobs)}
+        if not self.knobs:  # a loop without knobs keeps the layout it always had
+            del d["knobs"], d["n_knob"]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "Layout":
-        return cls(**{**d, "param_keys": tuple(d["param_keys"])})
+        return cls(**{**d, "param_keys": tuple(d["param_keys"]), "knobs": tuple(d.get("knobs", ()))})
 
 
 class LoopDefinition:
@@ -96,6 +102,10 @@ class LoopDefinition:
         self.n_theta = n_par + len(THETA_TAIL) + len(sensor_stage.theta_names(sensors))
         self.u0 = self.n_theta  # where the unmodeled inputs start in theta (the variant only)
         self.n_theta += len(um.KEYS) if unmodeled else 0
+        from wmr_codegen.controller import knobs as knob_table
+
+        self.k0, self.n_knob = self.n_theta, knob_table.n_values(controller.knobs)  # the knobs end theta
+        self.n_theta += self.n_knob
         self.n_sens, self.n_draws = sensor_stage.n_state(sensors, self.rate, firmware), sensor_stage.n_draws(sensors)
         x, tau, k = ca.SX.sym("x", N_X), ca.SX.sym("tau", 2), ca.SX.sym("k")
         noise, th = ca.SX.sym("noise", self.n_draws), ca.SX.sym("theta", self.n_theta)
@@ -202,7 +212,8 @@ class LoopDefinition:
         sens, acc = s[N_X + n_mem : N_X + n_mem + n_sens], s[N_X + n_mem + n_sens : N_X + n_mem + n_sens + n_acc]
         ref = self.reference(k)
         meas, sens_mid = self.sensors(x, sens, noise, k, th)
-        tau, mem_next, diag = ctl.step(meas, ref, mem, self.dt)
+        knob_in = (th[self.k0 : self.k0 + self.n_knob],) if ctl.knobs else ()
+        tau, mem_next, diag = ctl.step(meas, ref, mem, self.dt, *knob_in)
         applied = self.clip(tau, th)
         if n_act:  # the unmodeled variant: the motor between the clip and the plant
             wheel, act_next = self.actuator(s[N_X + n_mem + n_sens + n_acc :], applied, x, th)
@@ -228,7 +239,7 @@ class LoopDefinition:
         self.sample = ca.Function("wmr_cl_sample", [s, k, noise, th, q], [s_next, y],
                                   ["s", "k", "noise", "theta", "q"], ["s_next", "y"])
         self.layout = Layout(N_X, n_mem, n_sens, n_acc, self.n_draws, th.numel(), q.numel(), y.numel(), self.n_w, tuple(self.param_keys),
-                             n_act)
+                             n_act, tuple(ctl.knobs), self.n_knob)
 
     def controller_port(self, cut: str = "meas") -> tuple[ca.Function, ca.Function]:
         """The stages around the controller, for an executor that brings its own controller.
