@@ -9,6 +9,7 @@ every chunk whose file exists; nothing is computed twice.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -65,6 +66,14 @@ class ChunkTask:
 
 
 _SETUP: dict = {}
+_KNOB_LOOPS: dict = {}  # (structure, spec, scenario) -> the loop of a spec with knobs
+_MAX_SETUPS = 256
+
+
+def knobs_structure(cfg, knobs):
+    from wmr_codegen.controller.knobs import structure_key
+
+    return structure_key(cfg, knobs)
 
 
 def scenario_of(spec: dict, index: int) -> str:
@@ -85,8 +94,10 @@ def _setup(spec: dict, controller: int, scenario: int = 0):
     from wmr_codegen.sim.compiled import closed_loop
     from wmr_codegen.sim.scenario import load_scenario
 
-    key = (json.dumps({k: spec.get(k) for k in ("scenario", "model", "duration", "rate", "sensors", "factors")}, sort_keys=True),
+    key = (json.dumps({k: spec.get(k) for k in ("scenario", "model", "duration", "rate", "sensors", "factors", "knobs")}, sort_keys=True),
            json.dumps(spec["controllers"][controller], sort_keys=True), scenario_of(spec, scenario))
+    if len(_SETUP) > _MAX_SETUPS:  # a search makes a controller per trial; the loops stay cached (closed_loop)
+        _SETUP.clear()
     if key not in _SETUP:
         model = Model.load(spec["model"])
         c = spec["controllers"][controller]
@@ -98,15 +109,22 @@ def _setup(spec: dict, controller: int, scenario: int = 0):
         from wmr_codegen.controller.robot import for_robot
 
         cfg = for_robot(cfg, model, unmodeled=nominal)  # normalized keys in the robot's units
-        ctl = build_controller(model, cfg)
         sc = load_scenario(scenario_of(spec, scenario))
         if spec.get("duration"):
             sc = sc.replace(duration=spec["duration"], steady_state_from=min(sc.steady_state_from, spec["duration"] / 2))
         from wmr_codegen.sensors.suite import load_suite
 
         suite = load_suite(spec.get("sensors"))
-        _SETUP[key] = (model, ctl, sc, closed_loop(model, ctl, sc, rate=spec["rate"], sensors=suite,
-                                                   unmodeled=bool(swept or model.unmodeled)))
+        knobs = tuple(spec.get("knobs", ()))
+        loop_key = (json.dumps(knobs_structure(cfg, knobs), sort_keys=True) if knobs else None, key[0], key[2])
+        if knobs and loop_key in _KNOB_LOOPS:  # this structure's loop is built: only the numbers differ
+            ctl = dataclasses.replace(_KNOB_LOOPS[loop_key].controller, config=cfg)
+        else:
+            ctl = build_controller(model, cfg, knobs)
+        loop = closed_loop(model, ctl, sc, rate=spec["rate"], sensors=suite, unmodeled=bool(swept or model.unmodeled))
+        if knobs:
+            _KNOB_LOOPS[loop_key] = loop
+        _SETUP[key] = (model, ctl, sc, loop)
     return _SETUP[key]
 
 
@@ -154,6 +172,8 @@ def run_chunk(task: ChunkTask, threads: int = 1):
     n = task.size
     rows = [{k: task.rows[k][i] for k in task.rows} for i in range(n)]
     runs = [run_inputs(model, sc, r, loop.sensors) for r in rows]
+    if task.spec.get("knobs"):  # the controller's numbers go in at run time (one loop for the structure)
+        runs = [dataclasses.replace(r, controller=ctl.config) for r in runs]
     # A long chunk runs in several calls, each a safe point for a signal; a lane's result does not
     # depend on its neighbours, so the figures are the same.
     vectors = max(1, SAFE_POINT_RUN_SAMPLES // max(1, loop.n * loop.lanes))
@@ -256,8 +276,10 @@ def _prepare_out(out: Path, spec: Spec) -> None:
 
 
 def execute(spec: Spec, out: Path | None, *, workers: int | None = None, scheduler: str | None = None,
-            threads: int | None = None, resume: bool = False, progress: bool = True, on_chunk=None):
+            threads: int | None = None, resume: bool = False, progress: bool = True, on_chunk=None, client=None):
     """Run every chunk not yet saved; return (results DataFrame, number of chunks computed now).
+
+    client: a Dask Client to send the chunks to (a caller that runs many sweeps keeps one open).
 
     Every check comes first (--out, then the Dask scheduler), so that a refusal writes nothing.
     Between chunks, and every few runs within one, a signal whose exception was lost is acted on.
@@ -270,8 +292,7 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
         _check_out(out, spec, resume)
     all_tasks = tasks(spec)
     with contextlib.ExitStack() as stack:
-        client = None
-        if scheduler is not None or workers is not None:
+        if client is None and (scheduler is not None or workers is not None):
             client = stack.enter_context(_dask_client(workers, scheduler))
         if out is not None:
             _prepare_out(out, spec)

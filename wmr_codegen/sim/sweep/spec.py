@@ -8,6 +8,9 @@
     duration = 40.0                # optional: overrides the scenario's
     rate = 1000.0                  # controller rate, Hz
     chunk = 50                     # runs per chunk (a chunk file, a Dask task)
+    knobs = ["Lambda", "damping"]  # optional: controller numbers that are run-time inputs of the loop
+                                   # (wmr_codegen.controller.knobs): controllers that differ only in them
+                                   # share one compiled loop (what `tune` uses)
 
     [[controller]]                 # one or more
     name = "proposed"              # a label for the report
@@ -113,6 +116,7 @@ class Spec:
     extra: dict = field(default_factory=dict, compare=False)
     sensors: str | None = None  # packaged suite name or absolute path; None is ideal
     scenarios: tuple[str, ...] = ()  # when the spec names several: every point runs in each
+    knobs: tuple[str, ...] = ()  # controller numbers given to the compiled loop at run time
 
     @property
     def points(self) -> int:
@@ -130,6 +134,7 @@ class Spec:
             # Only when given, so that the digest of a spec without sensors (and its --resume) stays as it was.
             **({"sensors": self.sensors} if self.sensors is not None else {}),
             **({"scenarios": list(self.scenarios)} if len(self.scenarios) > 1 else {}),
+            **({"knobs": list(self.knobs)} if self.knobs else {}),
         }
 
     def digest(self) -> str:
@@ -253,6 +258,18 @@ def _unmodeled(vary: dict, f: str) -> dict[str, Dist]:
     return out
 
 
+def _knobs(value: Any, f: str) -> tuple[str, ...]:
+    """`knobs`: names of wmr_codegen.controller.knobs.KNOBS, in that table's order."""
+    from wmr_codegen.controller.knobs import KNOBS, check_names
+
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value) or len(set(value)) != len(value):
+        raise InputError(f, "knobs", f"must be a list of different knob names (got {value!r})"[:200])
+    try:
+        return check_names(value)
+    except ValueError:
+        raise InputError(f, "knobs", f"unknown knob(s) {sorted(set(value) - set(KNOBS))}; known: {', '.join(KNOBS)}"[:300]) from None
+
+
 def spec_path(name_or_path: str | Path) -> Path:
     text = str(name_or_path)
     if text in PACKAGED:
@@ -268,7 +285,7 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     f = str(path)
     t = read_toml(path)
     base = path.resolve().parent
-    check_keys(t, ("scenario", "runs", "seed", "model", "duration", "rate", "chunk", "sensors", "controller", "vary", "success"), f,
+    check_keys(t, ("scenario", "runs", "seed", "model", "duration", "rate", "chunk", "sensors", "controller", "vary", "success", "knobs"), f,
                required=("scenario", "runs", "controller"))
     runs = check_runs(t["runs"], f, "runs")
     seed = seed_option(t.get("seed", 0), f, "seed")
@@ -343,7 +360,7 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     duration = number(t["duration"], f, "duration", positive=True) if "duration" in t else None
     rate = number(t.get("rate", 1000.0), f, "rate", positive=True)
     spec = Spec(path.stem, f, scenario, runs, seed, tuple(controllers), factors, success, model, duration, rate, chunk,
-                sensors=sensors, scenarios=scenarios if len(scenarios) > 1 else ())
+                sensors=sensors, scenarios=scenarios if len(scenarios) > 1 else (), knobs=_knobs(t.get("knobs", []), f))
     check_spec(spec, duration is not None, param_keys)
     return spec
 
