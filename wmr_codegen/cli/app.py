@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from wmr_codegen import interrupt
-from wmr_codegen.cli import bench, frontier, generate, pil, reproduce, simulate, sweep
+from wmr_codegen.cli import bench, frontier, generate, pil, reproduce, simulate, sweep, tune
 from wmr_codegen.cli.common import EXIT_BAD_INPUT, Parser
 from wmr_codegen.errors import InputError
 from wmr_codegen.interrupt import Terminated
@@ -22,6 +22,7 @@ COMMANDS = {
     "reproduce": reproduce,
     "pil": pil,
     "frontier": frontier,
+    "tune": tune,
 }
 
 

@@ -1,0 +1,120 @@
+"""What `tune` tunes for, written as sweep specs, and one trial's score through the sweep machinery.
+
+A problem is a robot (a model directory), a sensor suite with its estimator, scenarios, a rate and
+a torque limit, the bounds, and a robustness set: factors on the masses and inertias of the robot's
+table, a range of slip scales, and a number of design points (robots, slips and sensor-noise seeds
+drawn by the sweep's scrambled Sobol design from a seed). The search's set and the certificate's
+are the same kind of sweep spec with different seeds and sizes: `spec_text` writes one, and
+`wmr-codegen sweep --spec` runs it as well as `tune` does.
+
+A trial runs its configuration over the search's set through wmr_codegen.sim.sweep.run.execute
+(the lane library on local threads, or the chunks as Dask tasks), with the controller's knobs as
+run-time inputs of the loop (spec key `knobs`): one compiled loop serves every trial.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from wmr_codegen.tune import bounds as bnd
+
+
+@dataclass(frozen=True)
+class Problem:
+    model: str  # a directory `generate` wrote
+    scenarios: tuple[str, ...]
+    sensors: str  # packaged suite name or absolute path
+    rate: float
+    tau_max: float  # N m per wheel
+    bounds: dict[str, float]
+    bounds_name: str
+    mass: tuple[float, float] = (0.7, 1.3)  # factors on m_c and m_w
+    inertia: tuple[float, float] = (0.7, 1.3)  # factors on I_c and I_w
+    slip: tuple[float, float] = (0.0, 1.25)
+    duration: float | None = None
+
+    def to_json(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+
+
+def _range(r: tuple[float, float]) -> str:
+    return f"[{float(r[0])!r}, {float(r[1])!r}]" if r[0] != r[1] else repr(float(r[0]))
+
+
+def spec_text(p: Problem, *, seed: int, points: int, controllers: list[tuple[str, str]], knobs: tuple[str, ...] = (),
+              title: str) -> str:
+    """A sweep spec of the problem: `points` design points in each scenario for each controller."""
+    runs = points * len(p.scenarios) * len(controllers)
+    scen = "[" + ", ".join(f'"{s}"' for s in p.scenarios) + "]" if len(p.scenarios) > 1 else f'"{p.scenarios[0]}"'
+    lines = [f"# {title}", f"# Rerun: wmr-codegen sweep --spec THIS_FILE --out DIR", f"scenario = {scen}", f"runs = {runs}",
+             f"seed = {int(seed)}", f'model = "{p.model}"', f"rate = {float(p.rate)!r}", "chunk = 64", f'sensors = "{p.sensors}"']
+    if p.duration:
+        lines.append(f"duration = {float(p.duration)!r}")
+    if knobs:
+        lines.append("knobs = [" + ", ".join(f'"{k}"' for k in knobs) + "]")
+    for name, path in controllers:
+        lines += ["", "[[controller]]", f'name = "{name}"', f'config = "{path}"']
+    b = p.bounds
+    e = f"[{b['max_abs_e']!r}, {b['max_abs_e_2']!r}]" if "max_abs_e_2" in b else repr(b["max_abs_e"])
+    lines += ["", "[vary]", f"slip_scale = {_range(p.slip)}", f"tau_max = {float(p.tau_max)!r}", "", "[vary.params]",
+              f"m_c = {_range(p.mass)}", f"m_w = {_range(p.mass)}", f"I_c = {_range(p.inertia)}", f"I_w = {_range(p.inertia)}",
+              "", f"[success]                      # the {p.bounds_name} bounds", f"max_abs_e = {e}",
+              f"max_abs_tau = {b['max_abs_tau']!r}"]
+    for k in ("max_saturated_fraction", "max_tau_variation"):
+        if k in b:
+            lines.append(f"{k} = {b[k]!r}")
+    return "\n".join(lines) + "\n"
+
+
+def score(df, b: dict, tail: float = 0.0) -> dict:
+    """A trial's figures over its runs. Each feasible run's worst margin over the bounds; the objective
+    is the mean of the worst `tail` share of them (at least one run: tail 0 is the worst margin, a
+    conditional value at risk otherwise), plus a hundredth of their mean (a tie-break on plateaus).
+    Also: the worst margin, the worst per bound, success among the feasible runs, and the worst value
+    of each figure (the frontier)."""
+    feasible = df["feasible"].astype(bool).to_numpy() if "feasible" in df else np.ones(len(df), bool)
+    m = bnd.margins(df, b)
+    fig = bnd.figures(df)
+    if not feasible.any():
+        return {"objective": bnd.FLOOR, "worst": bnd.FLOOR, "tail_mean": bnd.FLOOR, "per_bound": {k: bnd.FLOOR for k in m}, "mean_run_worst": bnd.FLOOR,
+                "feasible": 0, "runs": int(len(df)), "success_feasible": 0.0, "worst_figures": {}}
+    per_run = np.min(np.vstack([v for v in m.values()]), axis=0)[feasible]
+    per_bound = {k: float(np.min(v[feasible])) for k, v in m.items()}
+    worst = float(np.min(per_run))
+    n_tail = max(1, int(np.ceil(tail * per_run.size - 1e-9)))
+    cvar = float(np.mean(np.sort(per_run)[:n_tail]))
+    ok = (df["status"] == "ok").to_numpy()[feasible]
+    worst_fig = {k: (float(np.nanmax(v[feasible])) if ok.all() else float("inf")) for k, v in fig.items()}
+    objective = cvar + 0.01 * float(np.mean(per_run))
+    return {"objective": objective, "worst": worst, "tail_mean": cvar, "per_bound": per_bound, "mean_run_worst": float(np.mean(per_run)),
+            "feasible": int(feasible.sum()), "runs": int(len(df)), "success_feasible": float(np.mean(per_run >= 0)),
+            "worst_figures": worst_fig}
+
+
+class Evaluator:
+    """Runs a configuration file over the search's sweep spec (local threads or a Dask client)."""
+
+    def __init__(self, spec_path: Path, b: dict, threads: int | None = None, client=None, tail: float = 0.0):
+        from wmr_codegen.model import Model
+        from wmr_codegen.sim.sweep.spec import load_spec
+
+        self.spec_path, self.bounds, self.threads, self.client, self.tail = Path(spec_path), b, threads, client, tail
+        self.spec = load_spec(self.spec_path)
+        self.spec = load_spec(self.spec_path, param_keys=tuple(Model.load(self.spec.model).params))
+
+    def run(self, name: str, config: Path, knobs: bool = True):
+        """The sweep's rows for one configuration (knobs=False: its own compiled loop, the plain sweep's)."""
+        from wmr_codegen.sim.sweep.run import execute, success
+        from wmr_codegen.sim.sweep.spec import ControllerSpec
+
+        sp = dataclasses.replace(self.spec, controllers=(ControllerSpec(name, str(Path(config).resolve())),),
+                                 knobs=self.spec.knobs if knobs else ())
+        df, _ = execute(sp, None, threads=self.threads, progress=False, client=self.client)
+        df["success"] = success(df, sp)
+        return df
+
+    def evaluate(self, name: str, config: Path, knobs: bool = True) -> dict:
+        return score(self.run(name, config, knobs), self.bounds, self.tail)

@@ -1,0 +1,240 @@
+"""`tune`, end to end: the problem, the search, the tuned file, its certificate and the report.
+
+Output directory (every file written through a temporary file and renamed):
+
+  manifest.json        what was asked (a --resume with other inputs is refused)
+  model/               the robot's model, when it was given as a table (`generate` wrote it)
+  search/spec.toml     the search's robustness set as a sweep spec (the knobs at run time)
+  search/start.toml    the start configuration as given; start.json its figures on the search's set
+  study.journal        the Optuna study (every trial told); trials/trial-NNNN.toml each trial's file
+  trials.csv           every trial: its knobs, objective and margins per bound
+  tuned.toml           the best trial's file, saying what it was tuned for
+  certificate.toml     the certificate's sweep spec; certificate/ the plain sweep of it (results.parquet,
+                       report.md, worst/)
+  report.md            convergence, margins per bound, the knobs that moved, the certificate, the frontier
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+from wmr_codegen.errors import InputError
+from wmr_codegen.fsutil import write_file_atomically
+from wmr_codegen.tune import bounds as bnd
+from wmr_codegen.tune import search, space
+from wmr_codegen.tune.config_file import config_toml
+from wmr_codegen.tune.problem import Evaluator, Problem, spec_text
+
+MANIFEST = "manifest.json"
+
+
+@dataclass(frozen=True)
+class Request:
+    """Everything `wmr-codegen tune` was asked (the manifest's inputs)."""
+
+    robot: str | None  # a model directory, a robot table, or None (the packaged Table 1)
+    scenarios: tuple[str, ...]
+    sensors: str
+    estimator: str
+    rate: float
+    tau_max: float | None
+    bounds: str
+    start: str | None
+    mass: tuple[float, float]
+    inertia: tuple[float, float]
+    slip: tuple[float, float]
+    points: int
+    seed: int
+    trials: int
+    timeout_min: float | None
+    sampler: str
+    certificate_runs: int
+    certificate_seed: int | None
+    knobs: tuple[str, ...] | None
+    compare: tuple[str, ...] = ()
+    duration: float | None = None
+    tail: float = 0.25  # the objective: the mean of the worst `tail` share of the runs' worst margins (0: the worst)
+
+    def to_json(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+
+    def digest(self) -> str:
+        """What the search depends on (the budget may grow on --resume)."""
+        d = {k: v for k, v in self.to_json().items() if k not in ("trials", "timeout_min", "certificate_runs", "compare")}
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()
+
+
+def _write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_file_atomically(path, text.encode())
+
+
+def _prepare(out: Path, req: Request, resume: bool) -> None:
+    from wmr_codegen.fsutil import check_output_dir
+
+    check_output_dir(out, "tune", in_place=True)
+    if out.is_dir() and any(out.iterdir()):
+        try:
+            have = json.loads((out / MANIFEST).read_text())
+        except (OSError, ValueError):
+            raise InputError(str(out), None, "exists and is not a wmr-codegen tune directory; choose another --out") from None
+        if not resume:
+            raise InputError(str(out), None, "holds a search already; pass --resume to finish it, or choose another --out")
+        if have.get("digest") != req.digest():
+            raise InputError(str(out), None, "was started with other inputs (robot, sensors, scenarios, bounds, set, seed or "
+                             "sampler); --resume needs the same ones")
+    out.mkdir(parents=True, exist_ok=True)
+    _write(out / MANIFEST, json.dumps({"generator": "wmr-codegen", "kind": "tune", "digest": req.digest(),
+                                       "request": req.to_json()}, indent=2) + "\n")
+
+
+def _model_dir(req: Request, out: Path) -> Path:
+    """The robot as a model directory: given, or generated from its table into out/model."""
+    from wmr_codegen.model import Model
+
+    if req.robot is None:
+        return Path(Model.load().source)
+    p = Path(req.robot)
+    if p.is_dir():
+        if not (p / "model_functions.py").is_file():
+            raise InputError(str(p), None, "is not a directory written by 'wmr-codegen generate'")
+        return p.resolve()
+    target = out / "model"
+    if not (target / "model_functions.py").is_file():
+        import argparse
+
+        from wmr_codegen.cli import generate
+
+        generate.run(argparse.Namespace(params=p, config=None, out=target, check=False, quiet=True))
+    return target.resolve()
+
+
+def tune(req: Request, out: Path, *, resume: bool = False, progress: bool = True, threads: int | None = None,
+         workers: int | None = None, scheduler: str | None = None, say=print, certify: bool = True) -> dict:
+    """Run the whole of `wmr-codegen tune`; returns the report's facts (also in report.json).
+
+    certify=False stops after tuned.toml and the report of the search (no certificate)."""
+    import contextlib
+    import time
+
+    from wmr_codegen.controller.config import load_config
+    from wmr_codegen.controller.robot import scales_of
+    from wmr_codegen.model import Model
+    from wmr_codegen.sensors.suite import BUILTIN, load_suite
+
+    out = Path(out)
+    if req.estimator != "ekf":
+        raise InputError("command line", "--estimator", "the search runs the firmware's EKF (the sweep's estimator); got "
+                         f"{req.estimator!r}")
+    bounds_name, b = bnd.load_bounds(req.bounds)
+    start = load_config(req.start)  # checked before anything is written
+    dims = space.dimensions(req.knobs)
+    sensors = req.sensors if req.sensors in BUILTIN else str(Path(req.sensors).resolve())
+    load_suite(sensors)
+    _prepare(out, req, resume)
+    t_start = time.perf_counter()
+    model_dir = _model_dir(req, out)
+    model = Model.load(model_dir)
+    tau_max = req.tau_max if req.tau_max is not None else model.ratings.plant_torque_limit
+    if not tau_max:
+        raise InputError("command line", "--tau-max", "the robot has no rated torque_limit: give the limit to tune under")
+    problem = Problem(str(model_dir), tuple(req.scenarios), sensors, req.rate, float(tau_max), b, bounds_name, tuple(req.mass),
+                      tuple(req.inertia), tuple(req.slip), req.duration)
+    structure = space.complete_structure(start)
+    scales = scales_of(structure, model)
+    x0 = space.start_point(start, scales, start.alpha, dims)
+    knob_names = tuple(d.knob for d in dims)
+    start_file = out / "search" / "start.toml"
+    _write(start_file, config_toml(start, [f"the start configuration of the search ({req.start or 'the packaged default'})"]))
+    spec_file = out / "search" / "spec.toml"
+    _write(spec_file, spec_text(problem, seed=req.seed, points=req.points, controllers=[("trial", str(start_file.resolve()))],
+                                knobs=knob_names, title="the search's robustness set (tune); the knobs are run-time inputs"))
+    with contextlib.ExitStack() as stack:
+        client = None
+        if workers is not None or scheduler is not None:
+            from wmr_codegen.sim.sweep.run import _dask_client
+
+            client = stack.enter_context(_dask_client(workers, scheduler))
+        ev = Evaluator(spec_file, b, threads=threads, client=client, tail=req.tail)
+        start_json = out / "search" / "start.json"
+        if start_json.exists():
+            start_score = json.loads(start_json.read_text())
+        else:
+            say("tune: the start configuration on the search's set (its own compiled loop)")
+            start_score = ev.evaluate("start", start_file, knobs=False)
+            _write(start_json, json.dumps(start_score, indent=2) + "\n")
+
+        def evaluate(number: int, params: dict) -> dict:
+            cfg = space.point_config(structure, params, dims)
+            try:
+                cfg, _ = space.on_robot(cfg, model)
+            except InputError:  # a point the configuration's own checks refuse
+                return {"objective": bnd.FLOOR, "worst": bnd.FLOOR, "tail_mean": bnd.FLOOR, "per_bound": {}, "mean_run_worst": bnd.FLOOR,
+                        "success_feasible": 0.0, "feasible": 0, "runs": 0, "worst_figures": {}}
+            path = out / "trials" / f"trial-{number:04d}.toml"
+            _write(path, config_toml(cfg, [f"tune trial {number}"]))
+            return ev.evaluate(f"trial {number}", path)
+
+        study = search.open_study(out / "study.journal", search.make_sampler(req.sampler, req.seed, x0), resume)
+        timeout = None if req.timeout_min is None else 60.0 * req.timeout_min
+        ran = search.run(study, dims, evaluate, req.trials, timeout, x0, progress=progress)
+        rows = search.trial_rows(study)
+        if not rows:
+            raise InputError("command line", "--trials", "no trial finished within the budget")
+        best = max(rows, key=lambda r: (r["objective"], -r["number"]))
+        best_file = out / "trials" / f"trial-{best['number']:04d}.toml"
+        tuned_cfg = load_config(best_file)
+        t_search = time.perf_counter() - t_start
+        header = tuned_header(req, problem, best, len(rows), t_search)
+        tuned = out / "tuned.toml"
+        _write(tuned, config_toml(tuned_cfg, header))
+        if not certify:
+            from wmr_codegen.tune import report
+
+            return report.write(out, req, problem, rows, best, start_score, None, None, dims, x0, scales, start.alpha, ran, t_search)
+        # The certificate: the plain sweep of a fresh design (another seed), never seen by the search.
+        from wmr_codegen.sim.sweep import sweep
+
+        cseed = req.certificate_seed if req.certificate_seed is not None else req.seed + 1
+        if cseed == req.seed:
+            raise InputError("command line", "--certificate-seed", "must differ from --seed (the search's design)")
+        points = math.ceil(req.certificate_runs / len(problem.scenarios))
+        controllers = [("tuned", str(tuned.resolve()))]
+        for i, c in enumerate(req.compare):
+            controllers.append((f"compare {i + 1}: {Path(c).stem}", str(Path(c).resolve())))
+        cert_dir = out / "certificate"
+        cert_spec = out / "certificate.toml"
+        text = spec_text(problem, seed=cseed, points=points, controllers=controllers,
+                         title=f"the certificate of {tuned.name}: a fresh design (seed {cseed}) the search never saw")
+        if cert_spec.exists() and cert_spec.read_text() != text:  # a new best since: the old certificate is stale
+            shutil.rmtree(cert_dir)
+        _write(cert_spec, text)
+        say(f"tune: the certificate, {points * len(problem.scenarios) * len(controllers)} runs (seed {cseed})")
+        df = sweep(cert_spec, cert_dir, resume=True, progress=progress, workers=workers, scheduler=scheduler)
+    from wmr_codegen.tune import report
+
+    facts = report.write(out, req, problem, rows, best, start_score, df, cert_spec, dims, x0, scales, start.alpha, ran, t_search)
+    return facts
+
+
+def tuned_header(req: Request, problem: Problem, best: dict, n_trials: int, wall_s: float) -> list[str]:
+    """The comment block of tuned.toml: what it was tuned for, and how."""
+    return [
+        "A controller configuration tuned by `wmr-codegen tune` (docs/DECISIONS.md, \"Tuning as a command\").",
+        f"robot: {req.robot or 'the packaged Table 1'} (model {problem.model})",
+        f"sensors: {req.sensors}, estimator: {req.estimator}; rate {problem.rate:g} Hz; torque limit {problem.tau_max:g} N m",
+        f"scenarios: {', '.join(Path(s).stem for s in problem.scenarios)}",
+        f"bounds: {problem.bounds_name} ({bnd.describe(problem.bounds)})",
+        f"robustness set: masses x{list(problem.mass)}, inertias x{list(problem.inertia)}, slip x{list(problem.slip)}, "
+        f"{req.points} design points a scenario",
+        f"search: {req.sampler}, seed {req.seed}, budget {req.trials} trials"
+        + (f" or {req.timeout_min:g} min" if req.timeout_min else "") + f"; {n_trials} trials run in {wall_s:.0f} s",
+        f"start: {req.start or 'the packaged default'}; this is trial {best['number']}, worst margin {best['worst']:+.4f} "
+        f"({100 * best['success_feasible']:.0f} % of the feasible runs within the bounds)",
+        "",
+    ]
