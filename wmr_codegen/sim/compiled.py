@@ -113,6 +113,7 @@ class ClosedLoop:
         self.lanes = native_lanes() if lanes is None else int(lanes)
         self.isa, self.vmath = isa, default_vmath() if vmath is None else vmath
         self.compile_s = 0.0
+        self._run_configs: dict = {}  # the runs' own configurations checked (knobs): their knob values and mem(0)
         self.library: Path | None = None
         self.backend = "sx"
         self._definition: LoopDefinition | None = None
@@ -198,7 +199,7 @@ class ClosedLoop:
     def config_of(self, run: RunInputs) -> ControllerConfig:
         """The run's controller configuration: its own (on a loop with knobs, of the loop's structure) or the loop's."""
         cfg = self.controller.config if run.controller is None else run.controller
-        if run.controller is not None and run.controller is not self.controller.config:
+        if run.controller is not None and run.controller is not self.controller.config and cfg not in self._run_configs:
             from wmr_codegen.controller import knobs
 
             if not self.controller.knobs:
@@ -208,15 +209,24 @@ class ClosedLoop:
             if not knobs.same_structure(cfg, self.controller.config, self.controller.knobs):
                 raise ValueError("the run's controller configuration differs from the loop's in more than its knobs' values "
                                  f"({', '.join(self.controller.knobs)}), or turns a term off")
+            from wmr_codegen.controller.core import initial_memory
+
+            if len(self._run_configs) > 64:
+                self._run_configs.clear()
+            # checked once: its knob values and initial memory, for every run that has it
+            self._run_configs[cfg] = (knobs.values(cfg, self.controller.knobs), initial_memory(cfg))
         return cfg
 
     def knob_values(self, run: RunInputs) -> np.ndarray:
         """The end of theta: the values of the controller's run-time knobs (none without knobs)."""
         if not self.controller.knobs:
             return np.zeros(0)
+        cfg = self.config_of(run)
+        if cfg in self._run_configs:
+            return self._run_configs[cfg][0]
         from wmr_codegen.controller import knobs
 
-        return knobs.values(self.config_of(run), self.controller.knobs)
+        return knobs.values(cfg, self.controller.knobs)
 
     def suite_of(self, run: RunInputs) -> SensorSuite:
         """The run's sensor numbers: its own suite, which must compile to this loop, or the loop's."""
@@ -231,9 +241,8 @@ class ClosedLoop:
         pose = self.scenario.initial_pose if run.initial_pose is None else run.initial_pose
         mem0 = self.controller.mem0
         if run.controller is not None and self.controller.knobs:
-            from wmr_codegen.controller.core import initial_memory
-
-            mem0 = initial_memory(self.config_of(run))  # the initial values are knobs of the state
+            cfg = self.config_of(run)  # the initial values are knobs of the state
+            mem0 = self._run_configs[cfg][1] if cfg in self._run_configs else mem0
         return initial_state(pose, self.scenario, mem0, self.suite_of(run), self.rate, self.firmware,
                              getattr(self.layout, "n_act", 0))
 

@@ -70,6 +70,26 @@ _KNOB_LOOPS: dict = {}  # (structure, spec, scenario) -> the loop of a spec with
 _MAX_SETUPS = 256
 
 
+def _model(path):
+    """Model.load, once per directory and version of its model (a search sets up a controller per trial)."""
+    from wmr_codegen.model import Model, packaged_generated_dir
+    from wmr_codegen.sim.plant import MODULE
+
+    d = Path(path) if path is not None else packaged_generated_dir()
+    try:
+        st = (d / MODULE).stat()
+        stamp = (str(d.resolve()), st.st_mtime_ns, st.st_size)
+    except OSError:
+        return Model.load(path)  # its own error
+    if stamp not in _MODELS:
+        _MODELS.clear()
+        _MODELS[stamp] = Model.load(path)
+    return _MODELS[stamp]
+
+
+_MODELS: dict = {}
+
+
 def knobs_structure(cfg, knobs):
     from wmr_codegen.controller.knobs import structure_key
 
@@ -99,7 +119,7 @@ def _setup(spec: dict, controller: int, scenario: int = 0):
     if len(_SETUP) > _MAX_SETUPS:  # a search makes a controller per trial; the loops stay cached (closed_loop)
         _SETUP.clear()
     if key not in _SETUP:
-        model = Model.load(spec["model"])
+        model = _model(spec["model"])
         c = spec["controllers"][controller]
         cfg = load_config(c["config"])
         if c.get("law"):
