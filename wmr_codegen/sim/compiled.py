@@ -84,6 +84,41 @@ class RunInputs:
     controller: ControllerConfig | None = None
 
 
+class _DrawCache:
+    """The standard normal draws of recent seeds, up to a byte budget (oldest out first), thread-safe."""
+
+    def __init__(self, budget_bytes: int):
+        import threading
+        from collections import OrderedDict
+
+        self.budget, self.used, self._lock, self._items = budget_bytes, 0, threading.Lock(), OrderedDict()
+
+    def get(self, key):
+        with self._lock:
+            hit = self._items.get(key)
+            if hit is not None:
+                self._items.move_to_end(key)
+            return hit
+
+    def put(self, key, value: np.ndarray) -> None:
+        if value.nbytes > self.budget // 4:
+            return
+        copy = value.copy()
+        with self._lock:
+            if key in self._items:
+                return
+            self._items[key] = copy
+            self.used += copy.nbytes
+            while self.used > self.budget:
+                _, old = self._items.popitem(last=False)
+                self.used -= old.nbytes
+
+
+# 256 MB: the draws of a sweep's chunk of 64 lab-suite runs of 40 s (64 x 40 000 x 6 doubles, 123 MB)
+# while the next controllers run the same points, or of a search's whole design.
+_DRAWS = _DrawCache(256 << 20)
+
+
 def noise_matrix(noise: tuple[float, float, float], seed: int, n: int) -> np.ndarray:
     """5 x n sensor noise: column k is added to [x_M, y_M, theta, phi_R', phi_L'] at sample k.
 
@@ -260,8 +295,16 @@ class ClosedLoop:
             rows = self.layout.n_noise
 
             def draws(j: int, out: np.ndarray) -> None:
-                """Run j's standard normal draws, (n, rows) in row order; theta scales them."""
+                """Run j's standard normal draws, (n, rows) in row order; theta scales them. The draws of a
+                seed are kept a while: every controller of a sweep's design point, and every trial of a
+                search, draws the same ones."""
+                key = (int(runs[j].seed), self.n, rows)
+                kept = _DRAWS.get(key)
+                if kept is not None:
+                    np.copyto(out, kept)
+                    return
                 np.random.default_rng(runs[j].seed).standard_normal((self.n, rows), out=out)
+                _DRAWS.put(key, out)
         return TH, ex.run(TH, S, self.n, draws, record=record, threads=threads)
 
     def run_full(self, run: RunInputs = RunInputs()) -> SimResult:

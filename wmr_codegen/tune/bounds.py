@@ -97,6 +97,23 @@ def margins(df, bounds: dict) -> dict[str, np.ndarray]:
     return out
 
 
+def demand(df) -> np.ndarray:
+    """The steady-state torque perfect tracking needs (N m): sim.feasibility's share of the torque
+    available times the run's limit (the torque available, on a plant without a torque-speed line)."""
+    return (df["feasible_torque_share"].astype(float) * df["tau_max_applied"].astype(float)).to_numpy()
+
+
+def attainable(df, bounds: dict) -> np.ndarray:
+    """The runs the bounds can be met on: feasible (sim.feasibility: within the robot's wheel-speed
+    bound and torque limit) and needing no more steady-state torque for perfect tracking than the peak
+    bound allows. On the others no controller meets the bounds (Example 1 above slip x1.0 turns
+    for ever and needs about 9 N m in the steady state, above the lab row's 5)."""
+    feasible = df["feasible"].astype(bool).to_numpy() if "feasible" in df else np.ones(len(df), bool)
+    if "feasible_torque_share" not in df:
+        return feasible
+    return feasible & ~(demand(df) > bounds["max_abs_tau"])
+
+
 def bound_of(bounds: dict, key: str) -> float:
     return e2_bound(bounds) if key == "max_abs_e_2" else bounds[key]
 

@@ -26,8 +26,10 @@ def summarize(df, b: dict, name: str) -> dict:
     m = bnd.margins(g, b)
     fig = bnd.figures(g)
     ok = (g["status"] == "ok").to_numpy()
+    att = bnd.attainable(g, b)
     out = {"runs": int(len(g)), "feasible": int(feas.sum()), "success_overall": float(g["success"].mean()) if len(g) else 0.0,
-           "success_feasible": float(g.loc[feas, "success"].mean()) if feas.any() else 0.0, "per_bound": {}, "met_by_share": {},
+           "success_feasible": float(g.loc[feas, "success"].mean()) if feas.any() else 0.0, "attainable": int(att.sum()),
+           "success_attainable": float(g.loc[att, "success"].mean()) if att.any() else 0.0, "per_bound": {}, "met_by_share": {},
            "met_by_all": {}}
     for k, v in m.items():
         out["per_bound"][k] = float(np.mean(v[feas] >= 0)) if feas.any() else 0.0

@@ -70,12 +70,13 @@ def spec_text(p: Problem, *, seed: int, points: int, controllers: list[tuple[str
 
 
 def score(df, b: dict, tail: float = 0.0) -> dict:
-    """A trial's figures over its runs. Each feasible run's worst margin over the bounds; the objective
+    """A trial's figures over its runs (the attainable ones: bounds.attainable). Each run's worst margin
+    over the bounds; the objective
     is the mean of the worst `tail` share of them (at least one run: tail 0 is the worst margin, a
     conditional value at risk otherwise), plus a hundredth of their mean (a tie-break on plateaus).
     Also: the worst margin, the worst per bound, success among the feasible runs, and the worst value
     of each figure (the frontier)."""
-    feasible = df["feasible"].astype(bool).to_numpy() if "feasible" in df else np.ones(len(df), bool)
+    feasible = bnd.attainable(df, b)  # the runs the bounds can be met on
     m = bnd.margins(df, b)
     fig = bnd.figures(df)
     if not feasible.any():

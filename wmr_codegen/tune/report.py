@@ -88,13 +88,13 @@ def write(out: Path, req, problem, rows, best, start_score, df, cert_spec, dims,
              f"(-ln(figure/bound) beyond the bound); the objective is the mean of the worst {req.tail:g} of the runs' margins "
              "(0: the worst run alone), plus a hundredth of their mean as a tie-break.", "",
              "## Convergence", "", "![convergence](convergence.png)", "",
-             "## Margins per bound on the search's set (worst over the feasible runs)", "",
+             "## Margins per bound on the search's set (worst over the attainable runs)", "",
              "| bound | limit | start | tuned (trial %d) |" % best["number"], "| --- | ---: | ---: | ---: |"]
     lines.append(f"| objective (tail {req.tail:g}) | | {_fmt(start_score['objective'])} | {_fmt(best['objective'])} |")
     for k in keys:
         lines.append(f"| {label[k]} | {bnd.bound_of(b, k):g} | {_fmt(start_score['per_bound'].get(k))} | {_fmt(best['per_bound'][k])} |")
     lines += [f"| **worst** | | {_fmt(start_score['worst'])} | {_fmt(best['worst'])} |",
-              f"| feasible runs within every bound | | {100 * start_score['success_feasible']:.0f} % | {100 * best['success_feasible']:.0f} % |",
+              f"| attainable runs within every bound | | {100 * start_score['success_feasible']:.0f} % | {100 * best['success_feasible']:.0f} % |",
               "", "## The knobs (in the robot's units where the range is)", "",
               "| knob | unit | range | start | tuned | tuned / start |", "| --- | --- | --- | ---: | ---: | ---: |"]
     from wmr_codegen.controller.scales import RULES, UNITS_TEXT
@@ -143,12 +143,17 @@ def _certificate_lines(df, spec, cert, cert_spec, req, b, keys, label, out, mode
               f"A fresh sweep of `tuned.toml` drawn with seed {spec.seed} (the search's was {req.seed}): {spec.points} design points "
               f"a scenario, the plain compiled loop (every number a constant). `certificate.toml` is its spec: "
               f"`wmr-codegen sweep --spec {cert_spec} --out DIR` gives the same rows; `certificate/report.md` is that sweep's report.", "",
-              "| controller | runs | feasible | success among feasible | overall | " + " | ".join(label[k] for k in keys) + " |",
-              "| --- | ---: | ---: | ---: | ---: | " + " | ".join("---:" for _ in keys) + " |"]
+              "| controller | runs | feasible | success among feasible | attainable | success among attainable | overall | "
+              + " | ".join(label[k] for k in keys) + " |",
+              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | " + " | ".join("---:" for _ in keys) + " |"]
     for name, c in cert.items():
-        lines.append(f"| {name} | {c['runs']} | {c['feasible']} | {100 * c['success_feasible']:.1f} % | {100 * c['success_overall']:.1f} % | "
+        lines.append(f"| {name} | {c['runs']} | {c['feasible']} | {100 * c['success_feasible']:.1f} % | {c['attainable']} | "
+                     f"{100 * c['success_attainable']:.1f} % | {100 * c['success_overall']:.1f} % | "
                      + " | ".join(f"{100 * c['per_bound'][k]:.1f} %" for k in keys) + " |")
-    lines += ["", "The columns per bound are the share of the feasible runs within that bound alone.", "",
+    lines += ["", "Feasible: perfect tracking stays within the robot's wheel-speed bound and torque limit (sim.feasibility). "
+              "Attainable: feasible, and perfect tracking needs no more steady-state torque than the peak bound; on the other "
+              "runs no controller meets the bounds. The columns per bound are the share of the feasible runs within that bound "
+              "alone.", "",
               f"What the feasible runs of `tuned.toml` stay within (the nearest bounds it meets): {int(100 * certificate.SHARE)} % of them / all of them:", "",
               "| figure | bound | 95 % of the feasible | all the feasible |", "| --- | ---: | ---: | ---: |"]
     for k in keys:

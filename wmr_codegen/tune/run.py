@@ -235,6 +235,6 @@ def tuned_header(req: Request, problem: Problem, best: dict, n_trials: int, wall
         f"search: {req.sampler}, seed {req.seed}, budget {req.trials} trials"
         + (f" or {req.timeout_min:g} min" if req.timeout_min else "") + f"; {n_trials} trials run in {wall_s:.0f} s",
         f"start: {req.start or 'the packaged default'}; this is trial {best['number']}, worst margin {best['worst']:+.4f} "
-        f"({100 * best['success_feasible']:.0f} % of the feasible runs within the bounds)",
+        f"({100 * best['success_feasible']:.0f} % of the attainable runs of the search within the bounds)",
         "",
     ]

@@ -228,13 +228,15 @@ def run_chunk(task: ChunkTask, threads: int = 1):
 
 
 def tasks(spec: Spec) -> list[ChunkTask]:
+    """The chunks, the controllers of the same points one after the other: they draw the same sensor
+    noise (a paired comparison), which the loop then draws once (compiled._DRAWS)."""
     cols = design(spec)
     sj = spec.to_json()
     out = []
-    for c in range(len(spec.controllers)):
+    for start in range(0, spec.points, spec.chunk):
+        stop = min(start + spec.chunk, spec.points)
         for s in range(max(1, len(spec.scenarios))):  # every point in every scenario: the same robots in each
-            for start in range(0, spec.points, spec.chunk):
-                stop = min(start + spec.chunk, spec.points)
+            for c in range(len(spec.controllers)):
                 out.append(ChunkTask(sj, c, start, stop, {k: v[start:stop].tolist() for k, v in cols.items()}, s))
     return out
 
