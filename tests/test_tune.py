@@ -84,11 +84,13 @@ class Cut(Exception):
 def test_resume_after_an_interrupt_runs_no_finished_trial_again(tmp_path, monkeypatch):
     out = tmp_path / "t"
     seen: list[str] = []
+    armed = [True]
     real = tune_problem.Evaluator.evaluate
 
     def counting(self, name, config, knobs=True):
         seen.append(name)
-        if len(seen) == 4:  # the start, then trials 0, 1 and 2 cut short
+        if armed[0] and len(seen) == 4:  # the start, then trials 0, 1 and 2 cut short
+            armed[0] = False
             raise Cut
         return real(self, name, config, knobs)
 

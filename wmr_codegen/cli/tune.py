@@ -27,9 +27,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "tune",
         help="search the controller's knobs for a robot, sensors and bounds; write tuned.toml, its certificate and a report",
         description=(
-            "Maximise the normalised margin to the bounds (1 - figure/bound, each run's worst over the bounds; the mean of "
-            "the worst --tail share of the feasible runs of a robustness set: mass and inertia factors, slip scales, "
-            "sensor-noise seeds; --tail 0 is the worst run) over the controller's knobs, with Optuna "
+            "Maximise the normalised margin to the bounds (1 - figure/bound, each run's worst over the bounds; by default "
+            "the mean over the attainable runs of a robustness set, clipped to [-1, --target]; --objective worst: the worst "
+            "run) over the controller's knobs, with Optuna "
             "(CMA-ES or TPE), every trial a sweep of the compiled loop with the knobs as run-time inputs. Then a fresh "
             "sweep of the tuned file with another seed (the certificate, a plain `sweep` of certificate.toml) and "
             "report.md. --resume continues an interrupted search (no finished trial runs twice)."
@@ -59,8 +59,10 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="of the search's design and of the sampler (default: 0)")
     p.add_argument("--trials", type=int, default=150, metavar="N", help="the budget in trials (default: 150)")
     p.add_argument("--timeout", type=float, metavar="MIN", help="and at most this many minutes of search")
-    p.add_argument("--tail", type=float, default=0.25, metavar="SHARE",
-                   help="the objective: the mean of the worst SHARE of the runs' worst margins (default: 0.25; 0: the worst run)")
+    p.add_argument("--objective", default="clipped", choices=("clipped", "worst"),
+                   help="clipped (default): the mean of the runs' margins clipped to [-1, --target]; worst: the worst run's margin")
+    p.add_argument("--target", type=float, default=0.1, metavar="MARGIN",
+                   help="the margin inside every bound a run is to have, the clipped objective's top (default: 0.1)")
     p.add_argument("--sampler", default="cmaes", choices=("cmaes", "tpe"), help="Optuna's sampler (default: cmaes)")
     p.add_argument("--knobs", metavar="A,B,...", help="search only these knobs (default: all of wmr_codegen.tune.space.SPACE)")
     p.add_argument("--certificate-runs", type=int, default=512, metavar="N", help="runs of the certificate (default: 512, at least 500)")
@@ -85,8 +87,8 @@ def run(args: argparse.Namespace) -> int:
             raise InputError("command line", f"--{name}", f"must be at least 1 (got {v})")
     if args.certificate_runs < 500:
         raise InputError("command line", "--certificate-runs", f"a certificate has at least 500 runs (got {args.certificate_runs})")
-    if not 0 <= args.tail <= 1:
-        raise InputError("command line", "--tail", f"must be from 0 to 1 (got {args.tail})")
+    if not 0 < args.target < 1:
+        raise InputError("command line", "--target", f"must be between 0 and 1 (got {args.target})")
     if args.timeout is not None and not args.timeout > 0:
         raise InputError("command line", "--timeout", f"must be positive (got {args.timeout})")
     if not args.rate > 0:
@@ -104,7 +106,8 @@ def run(args: argparse.Namespace) -> int:
                   mass=_range(args.mass, "--mass"), inertia=_range(args.inertia, "--inertia"), slip=_range(args.slip, "--slip"),
                   points=args.points, seed=args.seed, trials=args.trials, timeout_min=args.timeout, sampler=args.sampler,
                   certificate_runs=args.certificate_runs, certificate_seed=args.certificate_seed,
-                  knobs=tuple(args.knobs.split(",")) if args.knobs else None, compare=tuple(compare), duration=args.duration, tail=args.tail)
+                  knobs=tuple(args.knobs.split(",")) if args.knobs else None, compare=tuple(compare), duration=args.duration, objective=args.objective,
+                  target=args.target)
     facts = tune(req, args.out, resume=args.resume, progress=not args.no_progress, threads=args.threads, workers=args.workers,
                  scheduler=args.scheduler)
     c = facts["certificate"]["tuned"]

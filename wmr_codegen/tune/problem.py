@@ -69,28 +69,37 @@ def spec_text(p: Problem, *, seed: int, points: int, controllers: list[tuple[str
     return "\n".join(lines) + "\n"
 
 
-def score(df, b: dict, tail: float = 0.0) -> dict:
-    """A trial's figures over its runs (the attainable ones: bounds.attainable). Each run's worst margin
-    over the bounds; the objective
-    is the mean of the worst `tail` share of them (at least one run: tail 0 is the worst margin, a
-    conditional value at risk otherwise), plus a hundredth of their mean (a tie-break on plateaus).
-    Also: the worst margin, the worst per bound, success among the feasible runs, and the worst value
-    of each figure (the frontier)."""
+OBJECTIVES = ("clipped", "worst")
+CLIP_LOW = -1.0  # a run's margin counts at most this far below the bound in the clipped objective
+
+
+def score(df, b: dict, objective: str = "clipped", target: float = 0.1) -> dict:
+    """A trial's figures over its runs (the attainable ones: bounds.attainable). A run's margin is its
+    worst over the bounds. The objective:
+
+    - "clipped": the mean of the runs' margins clipped to [CLIP_LOW, target]. Every run that misses
+      a bound pulls it down by how much it misses (a miss by 2.7 times the bound or more counts as
+      one), and a run with the target margin inside every bound gains nothing more, so the search
+      does not trade the many runs' margins for the few hardest ones, nor the reverse; its maximum,
+      `target`, is every run `target` inside every bound;
+    - "worst": the worst run's margin, plus a hundredth of the runs' mean (a tie-break on plateaus).
+
+    Also: the worst margin, the worst per bound, success among the attainable runs, and the worst
+    value of each figure (the frontier)."""
     feasible = bnd.attainable(df, b)  # the runs the bounds can be met on
     m = bnd.margins(df, b)
     fig = bnd.figures(df)
     if not feasible.any():
-        return {"objective": bnd.FLOOR, "worst": bnd.FLOOR, "tail_mean": bnd.FLOOR, "per_bound": {k: bnd.FLOOR for k in m}, "mean_run_worst": bnd.FLOOR,
+        return {"objective": bnd.FLOOR, "worst": bnd.FLOOR, "clipped_mean": bnd.FLOOR, "per_bound": {k: bnd.FLOOR for k in m}, "mean_run_worst": bnd.FLOOR,
                 "feasible": 0, "runs": int(len(df)), "success_feasible": 0.0, "worst_figures": {}}
     per_run = np.min(np.vstack([v for v in m.values()]), axis=0)[feasible]
     per_bound = {k: float(np.min(v[feasible])) for k, v in m.items()}
     worst = float(np.min(per_run))
-    n_tail = max(1, int(np.ceil(tail * per_run.size - 1e-9)))
-    cvar = float(np.mean(np.sort(per_run)[:n_tail]))
+    clipped = float(np.mean(np.clip(per_run, CLIP_LOW, target)))
     ok = (df["status"] == "ok").to_numpy()[feasible]
     worst_fig = {k: (float(np.nanmax(v[feasible])) if ok.all() else float("inf")) for k, v in fig.items()}
-    objective = cvar + 0.01 * float(np.mean(per_run))
-    return {"objective": objective, "worst": worst, "tail_mean": cvar, "per_bound": per_bound, "mean_run_worst": float(np.mean(per_run)),
+    value = clipped if objective == "clipped" else worst + 0.01 * float(np.mean(per_run))
+    return {"objective": value, "worst": worst, "clipped_mean": clipped, "per_bound": per_bound, "mean_run_worst": float(np.mean(per_run)),
             "feasible": int(feasible.sum()), "runs": int(len(df)), "success_feasible": float(np.mean(per_run >= 0)),
             "worst_figures": worst_fig}
 
@@ -98,11 +107,13 @@ def score(df, b: dict, tail: float = 0.0) -> dict:
 class Evaluator:
     """Runs a configuration file over the search's sweep spec (local threads or a Dask client)."""
 
-    def __init__(self, spec_path: Path, b: dict, threads: int | None = None, client=None, tail: float = 0.0):
+    def __init__(self, spec_path: Path, b: dict, threads: int | None = None, client=None, objective: str = "clipped",
+                 target: float = 0.1):
         from wmr_codegen.model import Model
         from wmr_codegen.sim.sweep.spec import load_spec
 
-        self.spec_path, self.bounds, self.threads, self.client, self.tail = Path(spec_path), b, threads, client, tail
+        self.spec_path, self.bounds, self.threads, self.client = Path(spec_path), b, threads, client
+        self.objective, self.target = objective, target
         self.spec = load_spec(self.spec_path)
         self.spec = load_spec(self.spec_path, param_keys=tuple(Model.load(self.spec.model).params))
 
@@ -118,4 +129,4 @@ class Evaluator:
         return df
 
     def evaluate(self, name: str, config: Path, knobs: bool = True) -> dict:
-        return score(self.run(name, config, knobs), self.bounds, self.tail)
+        return score(self.run(name, config, knobs), self.bounds, self.objective, self.target)

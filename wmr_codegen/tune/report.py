@@ -85,12 +85,13 @@ def write(out: Path, req, problem, rows, best, start_score, df, cert_spec, dims,
              f"x{list(problem.mass)}, inertias x{list(problem.inertia)}, slip x{list(problem.slip)}, the sensors' noise drawn per point.",
              f"Search: Optuna {req.sampler}, seed {req.seed}, {len(rows)} trials ({ran} in this call), {t_search:.0f} s; the knobs "
              "are run-time inputs of one compiled loop. Each feasible run's margin is its worst over the bounds of 1 - figure/bound "
-             f"(-ln(figure/bound) beyond the bound); the objective is the mean of the worst {req.tail:g} of the runs' margins "
-             "(0: the worst run alone), plus a hundredth of their mean as a tie-break.", "",
+             "(-ln(figure/bound) beyond the bound); the objective is " + (
+                 f"the mean of the attainable runs' margins clipped to [-1, {req.target:g}]" if req.objective == "clipped" else
+                 "the worst attainable run's margin, plus a hundredth of their mean as a tie-break") + ".", "",
              "## Convergence", "", "![convergence](convergence.png)", "",
              "## Margins per bound on the search's set (worst over the attainable runs)", "",
              "| bound | limit | start | tuned (trial %d) |" % best["number"], "| --- | ---: | ---: | ---: |"]
-    lines.append(f"| objective (tail {req.tail:g}) | | {_fmt(start_score['objective'])} | {_fmt(best['objective'])} |")
+    lines.append(f"| objective ({req.objective}) | | {_fmt(start_score['objective'])} | {_fmt(best['objective'])} |")
     for k in keys:
         lines.append(f"| {label[k]} | {bnd.bound_of(b, k):g} | {_fmt(start_score['per_bound'].get(k))} | {_fmt(best['per_bound'][k])} |")
     lines += [f"| **worst** | | {_fmt(start_score['worst'])} | {_fmt(best['worst'])} |",

@@ -58,7 +58,8 @@ class Request:
     knobs: tuple[str, ...] | None
     compare: tuple[str, ...] = ()
     duration: float | None = None
-    tail: float = 0.25  # the objective: the mean of the worst `tail` share of the runs' worst margins (0: the worst)
+    objective: str = "clipped"  # problem.score: the mean of the runs' margins clipped to [-1, target], or the worst
+    target: float = 0.1  # the margin inside every bound a run is to have (the clipped objective's top)
 
     def to_json(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
@@ -160,7 +161,7 @@ def tune(req: Request, out: Path, *, resume: bool = False, progress: bool = True
             from wmr_codegen.sim.sweep.run import _dask_client
 
             client = stack.enter_context(_dask_client(workers, scheduler))
-        ev = Evaluator(spec_file, b, threads=threads, client=client, tail=req.tail)
+        ev = Evaluator(spec_file, b, threads=threads, client=client, objective=req.objective, target=req.target)
         start_json = out / "search" / "start.json"
         if start_json.exists():
             start_score = json.loads(start_json.read_text())
@@ -174,7 +175,7 @@ def tune(req: Request, out: Path, *, resume: bool = False, progress: bool = True
             try:
                 cfg, _ = space.on_robot(cfg, model)
             except InputError:  # a point the configuration's own checks refuse
-                return {"objective": bnd.FLOOR, "worst": bnd.FLOOR, "tail_mean": bnd.FLOOR, "per_bound": {}, "mean_run_worst": bnd.FLOOR,
+                return {"objective": bnd.FLOOR, "worst": bnd.FLOOR, "clipped_mean": bnd.FLOOR, "per_bound": {}, "mean_run_worst": bnd.FLOOR,
                         "success_feasible": 0.0, "feasible": 0, "runs": 0, "worst_figures": {}}
             path = out / "trials" / f"trial-{number:04d}.toml"
             _write(path, config_toml(cfg, [f"tune trial {number}"]))

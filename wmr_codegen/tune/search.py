@@ -92,7 +92,7 @@ def run(study, dims, evaluate: Callable[[int, dict], dict], trials: int, timeout
             t_trial = time.monotonic()
             result = evaluate(trial.number, trial.params)
             trial.set_user_attr("wall_s", time.monotonic() - t_trial)
-            for k in ("worst", "tail_mean", "mean_run_worst", "success_feasible", "feasible", "runs"):
+            for k in ("worst", "clipped_mean", "mean_run_worst", "success_feasible", "feasible", "runs"):
                 trial.set_user_attr(k, result[k])
             trial.set_user_attr("per_bound", result["per_bound"])
             trial.set_user_attr("worst_figures", result["worst_figures"])
