@@ -69,8 +69,9 @@ def distributions(dims) -> dict:
 
 
 def run(study, dims, evaluate: Callable[[int, dict], dict], trials: int, timeout_s: float | None,
-        enqueue: dict[str, float] | None, progress: bool = True) -> int:
-    """Ask and tell until `trials` trials are complete (or the time is up); returns how many ran now.
+        enqueue: dict[str, float] | None, progress: bool = True, stop_at: float | None = None) -> int:
+    """Ask and tell until `trials` trials are complete, the time is up or a trial reaches `stop_at`
+    (the objective's top, when it has one); returns how many ran now.
 
     evaluate(number, params) -> the trial's score (problem.score); its `objective` is told."""
     optuna = _optuna()
@@ -87,7 +88,8 @@ def run(study, dims, evaluate: Callable[[int, dict], dict], trials: int, timeout
               desc="tune") as bar:
         if best is not None:
             bar.set_postfix_str(f"worst margin {best:+.3f}")
-        while done < trials and (timeout_s is None or time.monotonic() - t0 < timeout_s):
+        while done < trials and (timeout_s is None or time.monotonic() - t0 < timeout_s) and not (
+                stop_at is not None and best is not None and best >= stop_at):
             trial = study.ask(dist)
             t_trial = time.monotonic()
             result = evaluate(trial.number, trial.params)
