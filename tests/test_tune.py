@@ -117,3 +117,31 @@ def test_bad_bounds_and_budgets_are_one_line_errors(tmp_path, capsys):
         assert main(["tune", "--out", str(tmp_path / "x"), "--no-progress", *argv]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and key in err[0]
+
+
+def test_margins_and_the_clipped_share_bound_judge_each_run():
+    """1 - v/b inside a bound, -ln(v/b) beyond it, -10 for a run that stopped; the share of a run clipped
+    (the transient too) is a bound of its own in the sweep's success and in the margins."""
+    import numpy as np
+    import pandas as pd
+
+    from wmr_codegen.sim.sweep.judge import success
+    from wmr_codegen.sim.sweep.spec import Spec
+    from wmr_codegen.tune import bounds as bnd
+
+    df = pd.DataFrame({"status": ["ok", "ok", "stopped"], "steady_state_max_abs_e_1": [0.0125, 0.05, 0.01],
+                       "steady_state_max_abs_e_2": [0.0065, 0.0065, 0.01], "steady_state_peak_abs_tau_R": [1.0, 1.0, 1.0],
+                       "steady_state_peak_abs_tau_L": [2.5, 1.0, 1.0], "tau_variation_R": [0.01, 0.01, 0.01],
+                       "tau_variation_L": [0.01, 0.01, 0.01], "steady_state_saturated_fraction": [0.0, 0.0, 0.0],
+                       "clipped_fraction": [0.0, 0.05, 0.0]})
+    b = {**bnd.ROWS["lab"], "max_clipped_fraction": 0.01}
+    m = bnd.margins(df, b)
+    assert m["max_abs_e"][0] == pytest.approx(0.5) and m["max_abs_tau"][0] == pytest.approx(0.5)
+    assert m["max_abs_e"][1] == pytest.approx(-np.log(2.0))
+    assert m["max_clipped_fraction"][1] == pytest.approx(-np.log(5.0)) and m["max_clipped_fraction"][0] == 1.0
+    assert all(v[2] == bnd.FLOOR for v in m.values())
+    spec = Spec("t", "t", "example1", 3, 0, (), {}, {k: v for k, v in b.items()})
+    assert list(success(df, spec)) == [True, False, False]
+    df.loc[1, "steady_state_max_abs_e_1"] = 0.01
+    assert list(success(df, spec)) == [True, False, False]  # clipped in 5 % of its samples
+    assert list(success(df, Spec("t", "t", "example1", 3, 0, (), {}, dict(bnd.ROWS["lab"])))) == [True, True, False]

@@ -51,6 +51,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, default=1000.0, help="control rate, Hz (default: 1000)")
     p.add_argument("--tau-max", type=float, metavar="N_M", help="torque limit per wheel (default: the robot's rated torque_limit)")
     p.add_argument("--bounds", default="lab", metavar="ideal|lab|field|FILE", help="the bounds to meet (default: lab)")
+    p.add_argument("--max-clipped", type=float, default=0.01, metavar="SHARE",
+                   help="and at most this share of a run's samples clipped, the transient too (default: 0.01; 1: no such bound)")
     p.add_argument("--start", metavar="FILE", help="the start configuration (default: the packaged default)")
     p.add_argument("--mass", default="0.7:1.3", metavar="LO:HI", help="factors on m_c and m_w (default: 0.7:1.3)")
     p.add_argument("--inertia", default="0.7:1.3", metavar="LO:HI", help="factors on I_c and I_w (default: 0.7:1.3)")
@@ -87,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
             raise InputError("command line", f"--{name}", f"must be at least 1 (got {v})")
     if args.certificate_runs < 500:
         raise InputError("command line", "--certificate-runs", f"a certificate has at least 500 runs (got {args.certificate_runs})")
+    if not 0 <= args.max_clipped <= 1:
+        raise InputError("command line", "--max-clipped", f"must be from 0 to 1 (got {args.max_clipped})")
     if not 0 < args.target < 1:
         raise InputError("command line", "--target", f"must be between 0 and 1 (got {args.target})")
     if args.timeout is not None and not args.timeout > 0:
@@ -107,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
                   points=args.points, seed=args.seed, trials=args.trials, timeout_min=args.timeout, sampler=args.sampler,
                   certificate_runs=args.certificate_runs, certificate_seed=args.certificate_seed,
                   knobs=tuple(args.knobs.split(",")) if args.knobs else None, compare=tuple(compare), duration=args.duration, objective=args.objective,
-                  target=args.target)
+                  target=args.target, max_clipped=None if args.max_clipped >= 1 else args.max_clipped)
     facts = tune(req, args.out, resume=args.resume, progress=not args.no_progress, threads=args.threads, workers=args.workers,
                  scheduler=args.scheduler)
     c = facts["certificate"]["tuned"]

@@ -7,8 +7,11 @@ The rows are those of the packaged sweep specs and docs/DECISIONS.md (the sensor
   lab    max|e| <= [0.025, 0.013] m, peak <= 5 N m, variation <= 0.05 (the `robustness` spec's)
   field  max|e| <= 0.05 m, peak <= 10 N m, variation <= 0.1
 
-and every row asks for no steady-state sample at the actuator limit. A bounds TOML has the keys of a
-sweep spec's [success] table. The margin of a figure v to its bound b is 1 - v/b within the bound
+and every row asks for no steady-state sample at the actuator limit. `tune` adds, unless told
+otherwise, that at most 1 % of a run's samples are clipped, the transient included
+(max_clipped_fraction): without it a search on the 128 kg AGV found gains that meet the lab row in
+the steady state and sit at the limit for 11 % of Example 2. A bounds TOML has the keys of a sweep
+spec's [success] table. The margin of a figure v to its bound b is 1 - v/b within the bound
 (1 a perfect run, 0 the bound) and -ln(v/b) beyond it (the same value and slope at the bound, and a
 miss by a factor of 20 is -3, not -19, so that one bad run does not flatten every other difference);
 a run that diverged gets FLOOR on every bound, and a sample at the limit (against a bound of none)
@@ -31,7 +34,8 @@ FLOOR = -10.0  # the margin of a run that diverged; every margin is clipped to [
 # The figures a margin is taken on: (bound key, label, unit).
 BOUNDS = (("max_abs_e", "steady-state max|e_1|", "m"), ("max_abs_e_2", "steady-state max|e_2|", "m"),
           ("max_abs_tau", "steady-state peak |tau|", "N m"), ("max_tau_variation", "tau variation", "N m/sample"),
-          ("max_saturated_fraction", "steady-state share at the limit", ""))
+          ("max_saturated_fraction", "steady-state share at the limit", ""),
+          ("max_clipped_fraction", "share of the run clipped", ""))
 
 
 def load_bounds(text: str) -> tuple[str, dict[str, float]]:
@@ -45,7 +49,7 @@ def load_bounds(text: str) -> tuple[str, dict[str, float]]:
 
     t = read_toml(path)
     f = str(path)
-    keys = ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation")
+    keys = ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation", "max_clipped_fraction")
     check_keys(t, keys, f, required=("max_abs_e", "max_abs_tau"))
     out: dict[str, float] = {}
     e = t["max_abs_e"]
@@ -57,7 +61,7 @@ def load_bounds(text: str) -> tuple[str, dict[str, float]]:
         out["max_abs_e"] = number(e, f, "max_abs_e", positive=True)
     for k in keys[1:]:
         if k in t:
-            out[k] = number(t[k], f, k, nonnegative=True, positive=k != "max_saturated_fraction")
+            out[k] = number(t[k], f, k, nonnegative=True, positive=k not in ("max_saturated_fraction", "max_clipped_fraction"))
     return path.stem, out
 
 
@@ -73,6 +77,7 @@ def figures(df) -> dict[str, np.ndarray]:
         "max_abs_tau": np.maximum(df["steady_state_peak_abs_tau_R"], df["steady_state_peak_abs_tau_L"]).to_numpy(float),
         "max_tau_variation": np.maximum(df["tau_variation_R"], df["tau_variation_L"]).to_numpy(float),
         "max_saturated_fraction": df["steady_state_saturated_fraction"].astype(float).fillna(0.0).to_numpy(float),
+        "max_clipped_fraction": df["clipped_fraction"].astype(float).fillna(0.0).to_numpy(float),
     }
 
 
@@ -86,7 +91,7 @@ def margins(df, bounds: dict) -> dict[str, np.ndarray]:
             continue
         b = e2_bound(bounds) if key == "max_abs_e_2" else bounds[key]
         v = fig[key]
-        if key == "max_saturated_fraction" and b == 0:
+        if key in ("max_saturated_fraction", "max_clipped_fraction") and b == 0:
             m = np.where(v > 0, FLOOR / 10 - v, 1.0)
         else:
             ratio = v / b
@@ -125,5 +130,7 @@ def describe(bounds: dict) -> str:
         parts.append(f"tau variation <= {bounds['max_tau_variation']:g} N m a sample")
     if "max_saturated_fraction" in bounds:
         sat = bounds["max_saturated_fraction"]
-        parts.append("never at the limit" if sat == 0 else f"share at the limit <= {sat:g}")
+        parts.append("never at the limit in the steady state" if sat == 0 else f"steady-state share at the limit <= {sat:g}")
+    if "max_clipped_fraction" in bounds:
+        parts.append(f"at most {100 * bounds['max_clipped_fraction']:g} % of a run's samples clipped, the transient too")
     return ", ".join(parts)

@@ -63,7 +63,7 @@ def spec_text(p: Problem, *, seed: int, points: int, controllers: list[tuple[str
               f"m_c = {_range(p.mass)}", f"m_w = {_range(p.mass)}", f"I_c = {_range(p.inertia)}", f"I_w = {_range(p.inertia)}",
               "", f"[success]                      # the {p.bounds_name} bounds", f"max_abs_e = {e}",
               f"max_abs_tau = {b['max_abs_tau']!r}"]
-    for k in ("max_saturated_fraction", "max_tau_variation"):
+    for k in ("max_saturated_fraction", "max_tau_variation", "max_clipped_fraction"):
         if k in b:
             lines.append(f"{k} = {b[k]!r}")
     return "\n".join(lines) + "\n"

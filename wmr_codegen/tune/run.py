@@ -60,6 +60,7 @@ class Request:
     duration: float | None = None
     objective: str = "clipped"  # problem.score: the mean of the runs' margins clipped to [-1, target], or the worst
     target: float = 0.1  # the margin inside every bound a run is to have (the clipped objective's top)
+    max_clipped: float | None = 0.01  # beyond the row: the share of a run's samples at the limit, transient too
 
     def to_json(self) -> dict:
         return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
@@ -133,6 +134,8 @@ def tune(req: Request, out: Path, *, resume: bool = False, progress: bool = True
         raise InputError("command line", "--estimator", "the search runs the firmware's EKF (the sweep's estimator); got "
                          f"{req.estimator!r}")
     bounds_name, b = bnd.load_bounds(req.bounds)
+    if req.max_clipped is not None and "max_clipped_fraction" not in b:
+        b["max_clipped_fraction"] = float(req.max_clipped)
     start = load_config(req.start)  # checked before anything is written
     dims = space.dimensions(req.knobs)
     sensors = req.sensors if req.sensors in BUILTIN else str(Path(req.sensors).resolve())

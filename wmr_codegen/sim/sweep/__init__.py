@@ -28,7 +28,7 @@ def sweep(spec: str | Path | Spec, out: str | Path | None = None, *, runs: int |
     finishes a sweep in `out` that was interrupted, computing nothing twice.
     """
     from wmr_codegen.fsutil import write_file_atomically
-    from wmr_codegen.model import Model
+    from wmr_codegen.sim.sweep.judge import load_model
     from wmr_codegen.sim.sweep.report import write_report
     from wmr_codegen.sim.sweep.run import RESULTS, execute, resolve_spec, success
 
@@ -47,5 +47,5 @@ def sweep(spec: str | Path | Spec, out: str | Path | None = None, *, runs: int |
         df.to_parquet(buf, index=False)
         write_file_atomically(out / RESULTS, buf.getvalue())
         if report:
-            write_report(df, sp, out, Model.load(sp.model).params, wall, computed)
+            write_report(df, sp, out, load_model(sp.model).params, wall, computed)
     return df

@@ -19,6 +19,8 @@ def success(df, spec: Spec):
         ok &= sat <= s["max_saturated_fraction"]
     if "max_tau_variation" in s:
         ok &= np.maximum(df["tau_variation_R"], df["tau_variation_L"]) <= s["max_tau_variation"]
+    if "max_clipped_fraction" in s:  # the whole run, the transient too
+        ok &= df["clipped_fraction"].astype(float).fillna(0.0) <= s["max_clipped_fraction"]
     return ok
 
 
@@ -60,12 +62,32 @@ def feasibility_columns(model, ctl, sc, runs) -> list[dict]:
     return out
 
 
+def load_model(path: str | None):
+    """Model.load, once per directory and version of its model: a sweep sets up each controller, and a
+    search each trial, on the same model."""
+    from pathlib import Path
+
+    from wmr_codegen.model import Model, packaged_generated_dir
+    from wmr_codegen.sim.plant import MODULE
+
+    d = Path(path) if path is not None else packaged_generated_dir()
+    try:
+        stamp = (str(d.resolve()), *((st.st_mtime_ns, st.st_size, st.st_ino) for st in ((d / MODULE).stat(), (d / "manifest.json").stat())))
+    except OSError:
+        return Model.load(path)  # its own error
+    if stamp not in _MODELS:
+        _MODELS.clear()
+        _MODELS[stamp] = Model.load(path)
+    return _MODELS[stamp]
+
+
+_MODELS: dict = {}
+
+
 def resolve_spec(spec, runs: int | None = None) -> Spec:
     """A Spec from a name, path or Spec, checked against the model's parameter keys."""
-    from wmr_codegen.model import Model
-
     sp = spec if isinstance(spec, Spec) else load_spec(spec)
-    keys = tuple(Model.load(sp.model).params)
+    keys = tuple(load_model(sp.model).params)
     if not isinstance(spec, Spec):
         sp = load_spec(spec, param_keys=keys)
     if runs is not None:

@@ -238,6 +238,8 @@ def write_report(df, spec: Spec, out: Path, model_params: dict, wall_s: float, c
         crit.append(f"steady-state share of clipped samples <= {s['max_saturated_fraction']:g}")
     if "max_tau_variation" in s:
         crit.append(f"steady-state tau variation <= {s['max_tau_variation']:g} N m per sample")
+    if "max_clipped_fraction" in s:
+        crit.append(f"share of all samples clipped (the transient too) <= {s['max_clipped_fraction']:g}")
     lines = [f"# Sweep `{spec.name}`", "",
              f"{len(df)} closed loops: {spec.points} design points x {len(spec.controllers)} controllers"
              f"{f' x {len(spec.scenarios)} scenarios' if spec.scenarios else ''}, scenario "

@@ -26,7 +26,7 @@ from wmr_codegen.fsutil import check_output_dir, missing_parents, write_file_ato
 from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
 from wmr_codegen.sim.sweep.checks import check_saved_chunks
-from wmr_codegen.sim.sweep.judge import feasibility_columns, resolve_spec, success  # noqa: F401 (this module's API)
+from wmr_codegen.sim.sweep.judge import feasibility_columns, load_model, resolve_spec, success  # noqa: F401 (this module's API)
 from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, row_sensors
 
 CHUNKS = "chunks"
@@ -70,24 +70,6 @@ _KNOB_LOOPS: dict = {}  # (structure, spec, scenario) -> the loop of a spec with
 _MAX_SETUPS = 256
 
 
-def _model(path):
-    """Model.load, once per directory and version of its model (a search sets up a controller per trial)."""
-    from wmr_codegen.model import Model, packaged_generated_dir
-    from wmr_codegen.sim.plant import MODULE
-
-    d = Path(path) if path is not None else packaged_generated_dir()
-    try:
-        st = (d / MODULE).stat()
-        stamp = (str(d.resolve()), st.st_mtime_ns, st.st_size)
-    except OSError:
-        return Model.load(path)  # its own error
-    if stamp not in _MODELS:
-        _MODELS.clear()
-        _MODELS[stamp] = Model.load(path)
-    return _MODELS[stamp]
-
-
-_MODELS: dict = {}
 
 
 def knobs_structure(cfg, knobs):
@@ -119,7 +101,7 @@ def _setup(spec: dict, controller: int, scenario: int = 0):
     if len(_SETUP) > _MAX_SETUPS:  # a search makes a controller per trial; the loops stay cached (closed_loop)
         _SETUP.clear()
     if key not in _SETUP:
-        model = _model(spec["model"])
+        model = load_model(spec["model"])
         c = spec["controllers"][controller]
         cfg = load_config(c["config"])
         if c.get("law"):

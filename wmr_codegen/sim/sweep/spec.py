@@ -36,6 +36,7 @@
     max_abs_e = 0.05               # m: steady-state max|e| of both components at most this ([e_1, e_2]: each its own)
     max_abs_tau = 30.0             # N m: steady-state peak |tau| (applied) at most this
     max_saturated_fraction = 0.5   # optional: steady-state share of clipped samples at most this (0 allowed)
+    max_clipped_fraction = 0.01    # optional: share of all the run's samples clipped (the transient too) at most this
     max_tau_variation = 0.05       # optional: N m per sample, steady-state mean |tau_k - tau_k-1| at most this
 """
 from __future__ import annotations
@@ -346,8 +347,9 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     factors.update(_unmodeled(vary, f))
     sensors = _sensors(t, base, f, vary)
     factors.update(_vary_sensors(vary, f, sensors))
-    success = table(t.get("success", {}), f, "success", ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation"))
-    check_keys(success, ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation"), f,
+    success_keys = ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation", "max_clipped_fraction")
+    success = table(t.get("success", {}), f, "success", success_keys)
+    check_keys(success, success_keys, f,
                prefix="success.", required=("max_abs_e", "max_abs_tau"))
     # a share of clipped samples may be required to be exactly 0; the other bounds must be positive
     pair = success.get("max_abs_e")
@@ -355,7 +357,8 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
         if len(pair) != 2:
             raise InputError(f, "success.max_abs_e", f"is a bound or [e_1, e_2] (got {pair!r})")
         success = {**success, "max_abs_e": pair[0], "max_abs_e_2": pair[1]}
-    success = {k: number(v, f, f"success.{k}", positive=k != "max_saturated_fraction", nonnegative=True, bound=MAX_MAGNITUDE)
+    success = {k: number(v, f, f"success.{k}", positive=k not in ("max_saturated_fraction", "max_clipped_fraction"), nonnegative=True,
+                         bound=MAX_MAGNITUDE)
                for k, v in success.items()}
     duration = number(t["duration"], f, "duration", positive=True) if "duration" in t else None
     rate = number(t.get("rate", 1000.0), f, "rate", positive=True)
