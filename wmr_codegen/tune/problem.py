@@ -45,8 +45,9 @@ def _range(r: tuple[float, float]) -> str:
 
 
 def spec_text(p: Problem, *, seed: int, points: int, controllers: list[tuple[str, str]], knobs: tuple[str, ...] = (),
-              title: str) -> str:
-    """A sweep spec of the problem: `points` design points in each scenario for each controller."""
+              title: str, nominal: bool = False) -> str:
+    """A sweep spec of the problem: `points` design points in each scenario for each controller
+    (nominal: the one point of the robot as its table says and the slips of (31) as printed)."""
     runs = points * len(p.scenarios) * len(controllers)
     scen = "[" + ", ".join(f'"{s}"' for s in p.scenarios) + "]" if len(p.scenarios) > 1 else f'"{p.scenarios[0]}"'
     lines = [f"# {title}", f"# Rerun: wmr-codegen sweep --spec THIS_FILE --out DIR", f"scenario = {scen}", f"runs = {runs}",
@@ -59,8 +60,9 @@ def spec_text(p: Problem, *, seed: int, points: int, controllers: list[tuple[str
         lines += ["", "[[controller]]", f'name = "{name}"', f'config = "{path}"']
     b = p.bounds
     e = f"[{b['max_abs_e']!r}, {b['max_abs_e_2']!r}]" if "max_abs_e_2" in b else repr(b["max_abs_e"])
-    lines += ["", "[vary]", f"slip_scale = {_range(p.slip)}", f"tau_max = {float(p.tau_max)!r}", "", "[vary.params]",
-              f"m_c = {_range(p.mass)}", f"m_w = {_range(p.mass)}", f"I_c = {_range(p.inertia)}", f"I_w = {_range(p.inertia)}",
+    mass, inertia, slip = ((1.0, 1.0),) * 3 if nominal else (p.mass, p.inertia, p.slip)
+    lines += ["", "[vary]", f"slip_scale = {_range(slip)}", f"tau_max = {float(p.tau_max)!r}", "", "[vary.params]",
+              f"m_c = {_range(mass)}", f"m_w = {_range(mass)}", f"I_c = {_range(inertia)}", f"I_w = {_range(inertia)}",
               "", f"[success]                      # the {p.bounds_name} bounds", f"max_abs_e = {e}",
               f"max_abs_tau = {b['max_abs_tau']!r}"]
     for k in ("max_saturated_fraction", "max_tau_variation", "max_clipped_fraction"):
@@ -105,28 +107,39 @@ def score(df, b: dict, objective: str = "clipped", target: float = 0.1) -> dict:
 
 
 class Evaluator:
-    """Runs a configuration file over the search's sweep spec (local threads or a Dask client)."""
+    """Runs a configuration file over the search's sweep specs (local threads or a Dask client): the
+    robustness set, and the nominal runs (each scenario as printed, on the robot as its table says),
+    which a Sobol design does not contain and which a tuned file must meet too."""
 
-    def __init__(self, spec_path: Path, b: dict, threads: int | None = None, client=None, objective: str = "clipped",
+    def __init__(self, spec_paths, b: dict, threads: int | None = None, client=None, objective: str = "clipped",
                  target: float = 0.1):
-        from wmr_codegen.model import Model
+        from wmr_codegen.sim.sweep.judge import load_model
         from wmr_codegen.sim.sweep.spec import load_spec
 
-        self.spec_path, self.bounds, self.threads, self.client = Path(spec_path), b, threads, client
+        paths = [Path(spec_paths)] if isinstance(spec_paths, (str, Path)) else [Path(p) for p in spec_paths]
+        self.bounds, self.threads, self.client = b, threads, client
         self.objective, self.target = objective, target
-        self.spec = load_spec(self.spec_path)
-        self.spec = load_spec(self.spec_path, param_keys=tuple(Model.load(self.spec.model).params))
+        self.specs = []
+        for path in paths:
+            sp = load_spec(path)
+            self.specs.append(load_spec(path, param_keys=tuple(load_model(sp.model).params)))
+        self.spec = self.specs[0]
 
     def run(self, name: str, config: Path, knobs: bool = True):
-        """The sweep's rows for one configuration (knobs=False: its own compiled loop, the plain sweep's)."""
+        """The sweeps' rows for one configuration (knobs=False: its own compiled loop, the plain sweep's)."""
+        import pandas as pd
+
         from wmr_codegen.sim.sweep.run import execute, success
         from wmr_codegen.sim.sweep.spec import ControllerSpec
 
-        sp = dataclasses.replace(self.spec, controllers=(ControllerSpec(name, str(Path(config).resolve())),),
-                                 knobs=self.spec.knobs if knobs else ())
-        df, _ = execute(sp, None, threads=self.threads, progress=False, client=self.client)
-        df["success"] = success(df, sp)
-        return df
+        frames = []
+        for i, spec in enumerate(self.specs):
+            sp = dataclasses.replace(spec, controllers=(ControllerSpec(name, str(Path(config).resolve())),),
+                                     knobs=spec.knobs if knobs else ())
+            df, _ = execute(sp, None, threads=self.threads, progress=False, client=self.client)
+            df["success"] = success(df, sp)
+            frames.append(df.assign(set=i))
+        return pd.concat(frames, ignore_index=True)
 
     def evaluate(self, name: str, config: Path, knobs: bool = True) -> dict:
         return score(self.run(name, config, knobs), self.bounds, self.objective, self.target)

@@ -83,7 +83,8 @@ def write(out: Path, req, problem, rows, best, start_score, df, cert_spec, dims,
              f"{', '.join(f'`{Path(s).stem}`' for s in problem.scenarios)}; {problem.rate:g} Hz; torque limit {problem.tau_max:g} N m.",
              f"Bounds `{problem.bounds_name}`: {bnd.describe(b)}.",
              f"Robustness set of the search: {req.points} design points a scenario (scrambled Sobol, seed {req.seed}): masses "
-             f"x{list(problem.mass)}, inertias x{list(problem.inertia)}, slip x{list(problem.slip)}, the sensors' noise drawn per point.",
+             f"x{list(problem.mass)}, inertias x{list(problem.inertia)}, slip x{list(problem.slip)}, the sensors' noise drawn per point; "
+             "and each scenario as printed on the robot as its table says.",
              f"Search: Optuna {req.sampler}, seed {req.seed}, {len(rows)} trials ({ran} in this call), {t_search:.0f} s; the knobs "
              "are run-time inputs of one compiled loop. Each feasible run's margin is its worst over the bounds of 1 - figure/bound "
              "(-ln(figure/bound) beyond the bound); the objective is " + (

@@ -4,7 +4,8 @@ Output directory (every file written through a temporary file and renamed):
 
   manifest.json        what was asked (a --resume with other inputs is refused)
   model/               the robot's model, when it was given as a table (`generate` wrote it)
-  search/spec.toml     the search's robustness set as a sweep spec (the knobs at run time)
+  search/spec.toml     the search's robustness set as a sweep spec (the knobs at run time);
+                       search/nominal.toml the scenarios as printed on the robot as its table says
   search/start.toml    the start configuration as given; start.json its figures on the search's set
   study.journal        the Optuna study (every trial told); trials/trial-NNNN.toml each trial's file
   trials.csv           every trial: its knobs, objective and margins per bound
@@ -158,13 +159,16 @@ def tune(req: Request, out: Path, *, resume: bool = False, progress: bool = True
     spec_file = out / "search" / "spec.toml"
     _write(spec_file, spec_text(problem, seed=req.seed, points=req.points, controllers=[("trial", str(start_file.resolve()))],
                                 knobs=knob_names, title="the search's robustness set (tune); the knobs are run-time inputs"))
+    nominal_file = out / "search" / "nominal.toml"
+    _write(nominal_file, spec_text(problem, seed=req.seed, points=1, controllers=[("trial", str(start_file.resolve()))],
+                                   knobs=knob_names, title="the nominal runs of the search (tune)", nominal=True))
     with contextlib.ExitStack() as stack:
         client = None
         if workers is not None or scheduler is not None:
             from wmr_codegen.sim.sweep.run import _dask_client
 
             client = stack.enter_context(_dask_client(workers, scheduler))
-        ev = Evaluator(spec_file, b, threads=threads, client=client, objective=req.objective, target=req.target)
+        ev = Evaluator([spec_file, nominal_file], b, threads=threads, client=client, objective=req.objective, target=req.target)
         start_json = out / "search" / "start.json"
         if start_json.exists():
             start_score = json.loads(start_json.read_text())
