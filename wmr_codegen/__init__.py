@@ -11,8 +11,8 @@ from wmr_codegen.version import __version__
 
 
 def simulate(*args, **kwargs):
-    """One closed loop on the compiled parametric loop; see wmr_codegen.sim.compiled.simulate."""
-    from wmr_codegen.sim.compiled import simulate as _simulate
+    """One closed loop on the compiled parametric loop; see wmr_codegen.sim.api.simulate."""
+    from wmr_codegen.sim.api import simulate as _simulate
 
     return _simulate(*args, **kwargs)
 

@@ -33,8 +33,8 @@ from wmr_codegen.sim.loop import accumulator, executors
 from wmr_codegen.sim.loop.definition import IDEAL, NOISE_ROWS, LoopDefinition, initial_state
 from wmr_codegen.sensors import stage as sensor_stage
 from wmr_codegen.sensors.suite import SensorSuite
+from wmr_codegen.sim.draws import DRAWS as _DRAWS
 from wmr_codegen.sim.loop.library import LaneLibrary, cache_dir  # noqa: F401 (cache_dir is part of this API)
-from wmr_codegen.errors import InputError
 from wmr_codegen.model import Model
 from wmr_codegen.cbuild import find_compiler
 from wmr_codegen.sim.series import SimResult, _sampled_result
@@ -82,41 +82,6 @@ class RunInputs:
     # run-time knobs: its knob values and initial memory; it must have the loop's structure
     # (controller.knobs.structure_key). None = the loop's controller.
     controller: ControllerConfig | None = None
-
-
-class _DrawCache:
-    """The standard normal draws of recent seeds, up to a byte budget (oldest out first), thread-safe."""
-
-    def __init__(self, budget_bytes: int):
-        import threading
-        from collections import OrderedDict
-
-        self.budget, self.used, self._lock, self._items = budget_bytes, 0, threading.Lock(), OrderedDict()
-
-    def get(self, key):
-        with self._lock:
-            hit = self._items.get(key)
-            if hit is not None:
-                self._items.move_to_end(key)
-            return hit
-
-    def put(self, key, value: np.ndarray) -> None:
-        if value.nbytes > self.budget // 4:
-            return
-        copy = value.copy()
-        with self._lock:
-            if key in self._items:
-                return
-            self._items[key] = copy
-            self.used += copy.nbytes
-            while self.used > self.budget:
-                _, old = self._items.popitem(last=False)
-                self.used -= old.nbytes
-
-
-# 256 MB: the draws of a sweep's chunk of 64 lab-suite runs of 40 s (64 x 40 000 x 6 doubles, 123 MB)
-# while the next controllers run the same points, or of a search's whole design.
-_DRAWS = _DrawCache(256 << 20)
 
 
 def noise_matrix(noise: tuple[float, float, float], seed: int, n: int) -> np.ndarray:
@@ -403,93 +368,3 @@ def run_one(model: Model, controller: Controller, scenario: Scenario, run: RunIn
                      "noise_heading": run.noise[1], "noise_wheel_speed": run.noise[2], "c": model.params["c"],
                      "sensors": sensors.name, "estimator": loop.firmware if not sensors.ideal else "none"})
     return Run(res, summarize(res, sc), sc, run, loop)
-
-
-def _api_number(value, key: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-    """A keyword of the Python API: a finite real, positive or non-negative if asked."""
-    from wmr_codegen.tomlio import number
-
-    if isinstance(value, np.generic):  # numpy scalars are welcome
-        value = value.item()
-    return number(value, "wmr_codegen.simulate", key, positive=positive, nonnegative=nonnegative)
-
-
-def simulate(
-    scenario: str | Path | Scenario = "example1",
-    *,
-    controller: str | None = None,
-    config: str | Path | ControllerConfig | None = None,
-    model: str | Path | Model | None = None,
-    params: dict[str, float] | str | Path | None = None,
-    slip_scale: float = 1.0,
-    noise: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    seed: int = 0,
-    tau_max: float | None = None,
-    tau_dist: tuple[float, float] | None = None,
-    initial_pose: tuple[float, float, float] | None = None,
-    duration: float | None = None,
-    rate: float = 1000.0,
-    backend: str = "auto",
-    sensors: str | Path | SensorSuite | None = None,
-    estimator: str = "ekf",
-) -> Run:
-    """The Python twin of `wmr-codegen simulate` (sampled mode): one closed loop, every sample.
-
-    scenario: example1, example2, a scenario TOML or a Scenario. config: a controller TOML or a
-    ControllerConfig (None: the default); controller overrides its law. model: a directory `generate` wrote (the
-    plant and the controller then both come from it). params: the plant's
-    parameter table (a dict of Table 1 keys, or a TOML file); the controller
-    keeps the model's. slip_scale multiplies the slips of (31); noise is the
-    standard deviation of the measurement noise on position (m), heading (rad)
-    and wheel speeds (rad/s), drawn from `seed`; sensors: ideal (default), lab, field
-    or a sensors TOML (their draws come from `seed` too); estimator: what the firmware makes
-    of raw sensors, "ekf" (the derived EKF and a wheel-speed observer), "cv" (the generic
-    constant-velocity EKF instead) or "hold" (the last fix and differenced encoders).
-    Returns a Run: `.result` (every sample) and `.summary` (the figures of summary.json).
-    """
-    from wmr_codegen.controller.config import load_config
-    from wmr_codegen.controller.core import build_controller
-    from wmr_codegen.sim import limits
-    from wmr_codegen.sim.plant import plant_params
-    from wmr_codegen.sim.scenario import check_reachable, load_scenario
-
-    # The same checks as the command line, naming the keyword.
-    _api_number(slip_scale, "slip_scale", nonnegative=True)
-    _api_number(rate, "rate", positive=True)
-    for name, value in (("tau_max", tau_max), ("duration", duration)):
-        if value is not None:
-            _api_number(value, name, positive=name == "duration", nonnegative=True)
-    for v in noise:
-        _api_number(v, "noise", nonnegative=True)
-    for name, vec in (("tau_dist", tau_dist), ("initial_pose", initial_pose)):
-        for v in vec or ():
-            _api_number(v, name)
-    seed = limits.seed_option(seed, "wmr_codegen.simulate", "seed")
-    m = model if isinstance(model, Model) else Model.load(model)
-    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    if duration is not None:
-        sc = sc.replace(duration=float(duration), steady_state_from=min(sc.steady_state_from, float(duration) / 2))
-    cfg = config if isinstance(config, ControllerConfig) else load_config(config)
-    if controller:
-        cfg = cfg.replace(law=controller)
-    # The checks generate makes, M of (5) included, naming the keyword (or the file).
-    plant = None if params is None else plant_params(params, m, "wmr_codegen.simulate(params=...)")
-    from wmr_codegen.sim.plant import plant_unmodeled
-    from wmr_codegen.controller.robot import for_robot
-
-    unmodeled = None if params is None else plant_unmodeled(params, "wmr_codegen.simulate(params=...)")
-    cfg = for_robot(cfg, m, unmodeled=unmodeled)  # normalized keys in the robot's units (its ratings, its M)
-    if tau_max is None and not sc.tau_max:  # the robot's rated torque limit, when the scenario sets none
-        sc = sc.replace(tau_max=m.ratings.plant_torque_limit)
-    check_reachable(sc, m.params, cfg, rate)
-    run = RunInputs(params=dict(plant) if plant else None, unmodeled=unmodeled, slip_scale=float(slip_scale), noise=tuple(float(v) for v in noise),
-                    seed=int(seed), tau_max=tau_max, initial_pose=None if initial_pose is None else tuple(initial_pose),
-                    tau_dist=None if tau_dist is None else tuple(tau_dist))
-    from wmr_codegen.sensors.suite import load_suite
-
-    suite = sensors if isinstance(sensors, SensorSuite) else load_suite(sensors)
-    if any(noise) and not suite.ideal:
-        raise InputError("wmr_codegen.simulate", "noise", f"white noise applies to the ideal sensors only; {suite.name!r} models its own")
-    if estimator not in ("ekf", "cv", "hold"):
-        raise InputError("wmr_codegen.simulate", "estimator", f"must be 'ekf', 'cv' or 'hold' (got {estimator!r})")
-    return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator)

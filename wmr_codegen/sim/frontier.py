@@ -50,7 +50,7 @@ def meets(fig: dict, bounds: dict) -> bool:
 
 def noise_frontier(say: Callable[[str], None], scenario: str = "example1", seed: int = 1) -> list[dict]:
     """One row per (law, fix position deviation) on the lab suite."""
-    from wmr_codegen.sim.compiled import simulate
+    from wmr_codegen.sim.api import simulate
     from wmr_codegen.sensors.suite import load_suite
 
     lab = load_suite("lab")
@@ -67,7 +67,7 @@ def noise_frontier(say: Callable[[str], None], scenario: str = "example1", seed:
 def design_frontier(say: Callable[[str], None], scenario: str = "example1", seed: int = 1) -> list[dict]:
     """One row per (sample_gain, torque_filter): the default otherwise (no layer_gain_max), ideal and lab."""
     from wmr_codegen.controller.config import load_config
-    from wmr_codegen.sim.compiled import simulate
+    from wmr_codegen.sim.api import simulate
 
     base = load_config(None)
     rows = []

@@ -50,7 +50,7 @@ def spec_text(p: Problem, *, seed: int, points: int, controllers: list[tuple[str
     (nominal: the one point of the robot as its table says and the slips of (31) as printed)."""
     runs = points * len(p.scenarios) * len(controllers)
     scen = "[" + ", ".join(f'"{s}"' for s in p.scenarios) + "]" if len(p.scenarios) > 1 else f'"{p.scenarios[0]}"'
-    lines = [f"# {title}", f"# Rerun: wmr-codegen sweep --spec THIS_FILE --out DIR", f"scenario = {scen}", f"runs = {runs}",
+    lines = [f"# {title}", "# Rerun: wmr-codegen sweep --spec THIS_FILE --out DIR", f"scenario = {scen}", f"runs = {runs}",
              f"seed = {int(seed)}", f'model = "{p.model}"', f"rate = {float(p.rate)!r}", "chunk = 64", f'sensors = "{p.sensors}"']
     if p.duration:
         lines.append(f"duration = {float(p.duration)!r}")

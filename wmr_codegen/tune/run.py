@@ -108,12 +108,15 @@ def _model_dir(req: Request, out: Path) -> Path:
             raise InputError(str(p), None, "is not a directory written by 'wmr-codegen generate'")
         return p.resolve()
     target = out / "model"
-    if not (target / "model_functions.py").is_file():
-        import argparse
+    if not (target / "model_functions.py").is_file():  # what `wmr-codegen generate --params TABLE` writes
+        from wmr_codegen.controller.config import load_config
+        from wmr_codegen.fsutil import GENERATE_KIND, check_output_dir
+        from wmr_codegen.generate import render_all, write_rendered
+        from wmr_codegen.params import load_params, load_ratings, load_unmodeled
 
-        from wmr_codegen.cli import generate
-
-        generate.run(argparse.Namespace(params=p, config=None, out=target, check=False, quiet=True))
+        params, unmodeled, ratings = load_params(p), load_unmodeled(p), load_ratings(p)
+        check_output_dir(target, GENERATE_KIND)
+        write_rendered(render_all(params, load_config(None), source=str(p), unmodeled=unmodeled, ratings=ratings), target)
     return target.resolve()
 
 
@@ -165,7 +168,7 @@ def tune(req: Request, out: Path, *, resume: bool = False, progress: bool = True
     with contextlib.ExitStack() as stack:
         client = None
         if workers is not None or scheduler is not None:
-            from wmr_codegen.sim.sweep.run import _dask_client
+            from wmr_codegen.sim.sweep.cluster import _dask_client
 
             client = stack.enter_context(_dask_client(workers, scheduler))
         ev = Evaluator([spec_file, nominal_file], b, threads=threads, client=client, objective=req.objective, target=req.target)

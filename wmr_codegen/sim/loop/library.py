@@ -36,7 +36,7 @@ FORMAT = 1
 COMMON_FLAGS = ["-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-math-errno"]
 ISA_FLAGS = {"native": ["-march=native"], "portable": []}
 # The package sources whose text shapes the loop's graph: a change to any of them is a new key.
-_CODE = ("controller/config.py", "controller/core.py", "controller/laws.py", "sim/loop/accumulator.py", "sim/loop/definition.py",
+_CODE = ("controller/config.py", "controller/core.py", "controller/knobs.py", "controller/laws.py", "sim/loop/accumulator.py", "sim/loop/definition.py",
          "sim/loop/lanes_c.py", "sensors/stage.py", "estimator/filter.py", "estimator/firmware.py", "sim/plant.py", "sim/scenario.py", "templates/loop_driver.c",
          "templates/sil_driver.c")
 
