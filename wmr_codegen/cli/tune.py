@@ -61,8 +61,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="of the search's design and of the sampler (default: 0)")
     p.add_argument("--trials", type=int, default=150, metavar="N", help="the budget in trials (default: 150)")
     p.add_argument("--timeout", type=float, metavar="MIN", help="and at most this many minutes of search")
-    p.add_argument("--objective", default="clipped", choices=("clipped", "worst"),
-                   help="clipped (default): the mean of the runs' margins clipped to [-1, --target]; worst: the worst run's margin")
+    p.add_argument("--objective", default="clipped", choices=("clipped", "bounds", "worst"),
+                   help="clipped (default): the mean of the runs' margins clipped to [-1, --target]; bounds: the mean over the "
+                   "runs and every bound, clipped to [-3, --target] (for bounds out of reach); worst: the worst run's margin")
     p.add_argument("--target", type=float, default=0.1, metavar="MARGIN",
                    help="the margin inside every bound a run is to have, the clipped objective's top (default: 0.1)")
     p.add_argument("--sampler", default="cmaes", choices=("cmaes", "tpe"), help="Optuna's sampler (default: cmaes)")

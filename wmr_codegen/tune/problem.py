@@ -71,7 +71,7 @@ def spec_text(p: Problem, *, seed: int, points: int, controllers: list[tuple[str
     return "\n".join(lines) + "\n"
 
 
-OBJECTIVES = ("clipped", "worst")
+OBJECTIVES = ("clipped", "bounds", "worst")
 CLIP_LOW = -1.0  # a run's margin counts at most this far below the bound in the clipped objective
 
 
@@ -84,6 +84,9 @@ def score(df, b: dict, objective: str = "clipped", target: float = 0.1) -> dict:
       one), and a run with the target margin inside every bound gains nothing more, so the search
       does not trade the many runs' margins for the few hardest ones, nor the reverse; its maximum,
       `target`, is every run `target` inside every bound;
+    - "bounds": the mean over the runs and over the bounds of each margin clipped to [3 CLIP_LOW,
+      target], for bounds out of reach: where one bound is missed in every run (the field row's
+      error) a run's worst margin is that bound's alone, and the others would not count at all;
     - "worst": the worst run's margin, plus a hundredth of the runs' mean (a tie-break on plateaus).
 
     Also: the worst margin, the worst per bound, success among the attainable runs, and the worst
@@ -100,7 +103,8 @@ def score(df, b: dict, objective: str = "clipped", target: float = 0.1) -> dict:
     clipped = float(np.mean(np.clip(per_run, CLIP_LOW, target)))
     ok = (df["status"] == "ok").to_numpy()[feasible]
     worst_fig = {k: (float(np.nanmax(v[feasible])) if ok.all() else float("inf")) for k, v in fig.items()}
-    value = clipped if objective == "clipped" else worst + 0.01 * float(np.mean(per_run))
+    every = float(np.mean(np.clip(np.vstack(list(m.values()))[:, feasible], 3 * CLIP_LOW, target)))
+    value = {"clipped": clipped, "bounds": every}.get(objective, worst + 0.01 * float(np.mean(per_run)))
     return {"objective": value, "worst": worst, "clipped_mean": clipped, "per_bound": per_bound, "mean_run_worst": float(np.mean(per_run)),
             "feasible": int(feasible.sum()), "runs": int(len(df)), "success_feasible": float(np.mean(per_run >= 0)),
             "worst_figures": worst_fig}

@@ -87,9 +87,10 @@ def write(out: Path, req, problem, rows, best, start_score, df, cert_spec, dims,
              "and each scenario as printed on the robot as its table says.",
              f"Search: Optuna {req.sampler}, seed {req.seed}, {len(rows)} trials ({ran} in this call), {t_search:.0f} s; the knobs "
              "are run-time inputs of one compiled loop. Each feasible run's margin is its worst over the bounds of 1 - figure/bound "
-             "(-ln(figure/bound) beyond the bound); the objective is " + (
-                 f"the mean of the attainable runs' margins clipped to [-1, {req.target:g}]" if req.objective == "clipped" else
-                 "the worst attainable run's margin, plus a hundredth of their mean as a tie-break") + ".", "",
+             "(-ln(figure/bound) beyond the bound); the objective is " + {
+                 "clipped": f"the mean of the attainable runs' margins clipped to [-1, {req.target:g}]",
+                 "bounds": f"the mean over the attainable runs and every bound of the margins clipped to [-3, {req.target:g}]"}.get(
+                 req.objective, "the worst attainable run's margin, plus a hundredth of their mean as a tie-break") + ".", "",
              "## Convergence", "", "![convergence](convergence.png)", "",
              "## Margins per bound on the search's set (worst over the attainable runs)", "",
              "| bound | limit | start | tuned (trial %d) |" % best["number"], "| --- | ---: | ---: | ---: |"]

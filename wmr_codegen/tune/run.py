@@ -194,7 +194,7 @@ def tune(req: Request, out: Path, *, resume: bool = False, progress: bool = True
         study = search.open_study(out / "study.journal", search.make_sampler(req.sampler, req.seed, x0), resume)
         timeout = None if req.timeout_min is None else 60.0 * req.timeout_min
         # The clipped objective's top is every attainable run `target` inside every bound: nothing to gain past it.
-        top = req.target - 1e-12 if req.objective == "clipped" else None
+        top = req.target - 1e-12 if req.objective in ("clipped", "bounds") else None
         ran = search.run(study, dims, evaluate, req.trials, timeout, x0, progress=progress, stop_at=top)
         rows = search.trial_rows(study)
         if not rows:
