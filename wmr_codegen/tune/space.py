@@ -41,7 +41,7 @@ class Dimension:
         return min(max(value, self.low), self.high)
 
 
-# The ranges: about a decade around the values that worked on Table 1 (docs/DECISIONS.md S6-S7 and
+# The ranges: about a decade around the values that worked on Table 1 (docs/DECISIONS.md, the smooth configuration, and
 # "Any robot"), wide enough for the paper's printed values and for the heavy robots.
 SPACE: tuple[Dimension, ...] = (
     Dimension("Lambda", 0.5, 40.0, False),  # 1/s
