@@ -33,6 +33,7 @@ from wmr_codegen.sim.loop import accumulator, executors
 from wmr_codegen.sim.loop.definition import IDEAL, NOISE_ROWS, LoopDefinition, initial_state
 from wmr_codegen.sensors import stage as sensor_stage
 from wmr_codegen.sensors.suite import SensorSuite
+from wmr_codegen.sim.draws import DRAWS as _DRAWS
 from wmr_codegen.sim.loop.library import LaneLibrary, cache_dir, default_vmath, native_lanes  # noqa: F401 (part of this API)
 from wmr_codegen.model import Model
 from wmr_codegen.cbuild import find_compiler
@@ -64,6 +65,10 @@ class RunInputs:
     # The run's own sensor numbers (a sweep's [vary.sensors]): a suite with the loop's structure
     # (SensorSuite.structure, the latency in samples); None = the loop's suite.
     sensors: SensorSuite | None = None
+    # The run's own controller configuration (absolute), on a loop whose controller was built with
+    # run-time knobs: its knob values and initial memory; it must have the loop's structure
+    # (controller.knobs.structure_key). None = the loop's controller.
+    controller: ControllerConfig | None = None
 
 
 def noise_matrix(noise: tuple[float, float, float], seed: int, n: int) -> np.ndarray:
@@ -95,6 +100,7 @@ class ClosedLoop:
         self.lanes = native_lanes() if lanes is None else int(lanes)
         self.isa, self.vmath = isa, default_vmath() if vmath is None else vmath
         self.compile_s = 0.0
+        self._run_configs: dict = {}  # the runs' own configurations checked (knobs): their knob values and mem(0)
         self.library: Path | None = None
         self.backend = "sx"
         self._definition: LoopDefinition | None = None
@@ -138,6 +144,10 @@ class ClosedLoop:
                                           firmware=self.firmware)
             if self.unmodeled:
                 inputs["unmodeled"] = list(um.KEYS)  # the variant (absent from the plain loop's key)
+            if self.controller.knobs:  # the knobs' values are run-time inputs: only the structure is compiled in
+                from wmr_codegen.controller.knobs import structure_key
+
+                inputs["config"] = structure_key(self.controller.config, self.controller.knobs)
             entry = executors.compiled_entry(inputs, self._cc, lambda: self.definition, self.scenario.name)
             from wmr_codegen.sim.loop.definition import Layout
 
@@ -177,7 +187,39 @@ class ClosedLoop:
         elif run.unmodeled and any(run.unmodeled.values()):
             raise ValueError("unmodeled dynamics need the unmodeled variant of the loop (closed_loop(..., unmodeled=True))")
         return np.array([*(params[k] for k in self.param_keys), run.slip_scale, *dist, tau_max, sc.steady_state_from, *stage,
-                         *extra], dtype=float)
+                         *extra, *self.knob_values(run)], dtype=float)
+
+    def config_of(self, run: RunInputs) -> ControllerConfig:
+        """The run's controller configuration: its own (on a loop with knobs, of the loop's structure) or the loop's."""
+        cfg = self.controller.config if run.controller is None else run.controller
+        if run.controller is not None and run.controller is not self.controller.config and cfg not in self._run_configs:
+            from wmr_codegen.controller import knobs
+
+            if not self.controller.knobs:
+                raise ValueError("a run's own controller configuration needs a loop whose controller has run-time knobs")
+            if cfg.is_relative:
+                raise ValueError("a run's controller configuration must be resolved on the robot (controller.robot.for_robot)")
+            if not knobs.same_structure(cfg, self.controller.config, self.controller.knobs):
+                raise ValueError("the run's controller configuration differs from the loop's in more than its knobs' values "
+                                 f"({', '.join(self.controller.knobs)}), or turns a term off")
+            from wmr_codegen.controller.core import initial_memory
+
+            if len(self._run_configs) > 64:
+                self._run_configs.clear()
+            # checked once: its knob values and initial memory, for every run that has it
+            self._run_configs[cfg] = (knobs.values(cfg, self.controller.knobs), initial_memory(cfg))
+        return cfg
+
+    def knob_values(self, run: RunInputs) -> np.ndarray:
+        """The end of theta: the values of the controller's run-time knobs (none without knobs)."""
+        if not self.controller.knobs:
+            return np.zeros(0)
+        cfg = self.config_of(run)
+        if cfg in self._run_configs:
+            return self._run_configs[cfg][0]
+        from wmr_codegen.controller import knobs
+
+        return knobs.values(cfg, self.controller.knobs)
 
     def suite_of(self, run: RunInputs) -> SensorSuite:
         """The run's sensor numbers: its own suite, which must compile to this loop, or the loop's."""
@@ -190,7 +232,11 @@ class ClosedLoop:
     def state0(self, run: RunInputs) -> np.ndarray:
         """The lane state at k = 0: pose, wheel speeds, the controller's memory, fresh figures."""
         pose = self.scenario.initial_pose if run.initial_pose is None else run.initial_pose
-        return initial_state(pose, self.scenario, self.controller.mem0, self.suite_of(run), self.rate, self.firmware,
+        mem0 = self.controller.mem0
+        if run.controller is not None and self.controller.knobs:
+            cfg = self.config_of(run)  # the initial values are knobs of the state
+            mem0 = self._run_configs[cfg][1] if cfg in self._run_configs else mem0
+        return initial_state(pose, self.scenario, mem0, self.suite_of(run), self.rate, self.firmware,
                              getattr(self.layout, "n_act", 0))
 
     def noise(self, run: RunInputs) -> np.ndarray:
@@ -207,8 +253,16 @@ class ClosedLoop:
             rows = self.layout.n_noise
 
             def draws(j: int, out: np.ndarray) -> None:
-                """Run j's standard normal draws, (n, rows) in row order; theta scales them."""
+                """Run j's standard normal draws, (n, rows) in row order; theta scales them. The draws of a
+                seed are kept a while: every controller of a sweep's design point, and every trial of a
+                search, draws the same ones."""
+                key = (int(runs[j].seed), self.n, rows)
+                kept = _DRAWS.get(key)
+                if kept is not None:
+                    np.copyto(out, kept)
+                    return
                 np.random.default_rng(runs[j].seed).standard_normal((self.n, rows), out=out)
+                _DRAWS.put(key, out)
         return TH, ex.run(TH, S, self.n, self.reference, draws, record=record, threads=threads)
 
     def run_full(self, run: RunInputs = RunInputs()) -> SimResult:
@@ -276,7 +330,12 @@ def closed_loop(model: Model, controller: Controller, scenario: Scenario, rate: 
     unmodeled: the variant with the motor, friction and a payload as run-time inputs (issue 15)."""
     import json
 
-    key = (str(model.source), tuple(sorted(model.params.items())), json.dumps(controller.config.to_dict(), sort_keys=True),
+    cfg_key = controller.config.to_dict()
+    if controller.knobs:  # one loop serves every configuration of this structure (RunInputs.controller)
+        from wmr_codegen.controller.knobs import structure_key
+
+        cfg_key = structure_key(controller.config, controller.knobs)
+    key = (str(model.source), tuple(sorted(model.params.items())), json.dumps(cfg_key, sort_keys=True),
            _neutral(scenario), scenario.tracking_bound, float(rate), backend, sensors, firmware, bool(unmodeled))
     if key not in _LOOPS:
         _LOOPS[key] = ClosedLoop(model, controller, _neutral(scenario), rate=rate, backend=backend, sensors=sensors, firmware=firmware,

@@ -8,12 +8,12 @@ written through a temporary file and renamed, so that an interrupt never leaves 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
 import sys
 import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,14 +24,13 @@ from wmr_codegen.fsutil import check_output_dir, missing_parents, write_file_ato
 from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
 from wmr_codegen.sim.sweep.checks import check_design_rows, check_saved_chunks
-from wmr_codegen.sim.sweep.judge import feasibility_columns, resolve_spec, status_bound, success  # noqa: F401 (this module's API)
+from wmr_codegen.sim.sweep.cluster import CONNECT_TIMEOUT_S, _dask_client, _run_dask  # noqa: F401 (CONNECT_TIMEOUT_S: this module's API)
+from wmr_codegen.sim.sweep.judge import feasibility_columns, load_model, resolve_spec, status_bound, success  # noqa: F401 (this module's API)
 from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, row_sensors, timing_tau_max
 
 CHUNKS = "chunks"
 RESULTS = "results.parquet"
 MANIFEST = "manifest.json"
-# How long --scheduler may take to answer (Dask's default 30 s); one that is up answers in milliseconds.
-CONNECT_TIMEOUT_S = 5.0
 # Run-samples a thread computes between two checks for a signal within a chunk: about a second
 # (0.14 us each on the 2-core machine of DECISIONS section 10), and so many that the fixed cost
 # of a call (about 3 runs' worth) is 1 %. The packaged specs' chunks take one call.
@@ -63,6 +62,16 @@ class ChunkTask:
 
 
 _SETUP: dict = {}
+_KNOB_LOOPS: dict = {}  # (structure, spec, scenario) -> the loop of a spec with knobs
+_MAX_SETUPS = 256
+
+
+
+
+def knobs_structure(cfg, knobs):
+    from wmr_codegen.controller.knobs import structure_key
+
+    return structure_key(cfg, knobs)
 
 
 def scenario_of(spec: dict, index: int) -> str:
@@ -79,15 +88,16 @@ def _setup(spec: dict, controller: int, scenario: int = 0):
     from wmr_codegen import unmodeled as um
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import build_controller
-    from wmr_codegen.model import Model
     from wmr_codegen.sim.compiled import closed_loop
     from wmr_codegen.sim.scenario import load_scenario
 
     key = (json.dumps({k: spec.get(k) for k in ("scenario", "model", "duration", "rate", "sensors", "factors", "success",
-                                                "tracking_bound")}, sort_keys=True),
+                                                "tracking_bound", "knobs")}, sort_keys=True),
            json.dumps(spec["controllers"][controller], sort_keys=True), scenario_of(spec, scenario))
+    if len(_SETUP) > _MAX_SETUPS:  # a search makes a controller per trial; the loops stay cached (closed_loop)
+        _SETUP.clear()
     if key not in _SETUP:
-        model = Model.load(spec["model"])
+        model = load_model(spec["model"])
         c = spec["controllers"][controller]
         cfg = load_config(c["config"])
         if c.get("law"):
@@ -97,7 +107,6 @@ def _setup(spec: dict, controller: int, scenario: int = 0):
         from wmr_codegen.controller.robot import for_robot
 
         cfg = for_robot(cfg, model, unmodeled=nominal)  # normalized keys in the robot's units
-        ctl = build_controller(model, cfg)
         sc = load_scenario(scenario_of(spec, scenario)).replace(tracking_bound=status_bound(spec))
         if spec.get("duration"):
             sc = sc.replace(duration=spec["duration"], steady_state_from=min(sc.steady_state_from, spec["duration"] / 2))
@@ -107,8 +116,16 @@ def _setup(spec: dict, controller: int, scenario: int = 0):
         from wmr_codegen.sim.scenario import time_scenario
 
         sc = time_scenario(sc.replace(tau_max=timing_tau_max(spec, sc.tau_max)), model, cfg)
-        _SETUP[key] = (model, ctl, sc, closed_loop(model, ctl, sc, rate=spec["rate"], sensors=suite,
-                                                   unmodeled=bool(swept or model.unmodeled)))
+        knobs = tuple(spec.get("knobs", ()))
+        loop_key = (json.dumps(knobs_structure(cfg, knobs), sort_keys=True) if knobs else None, key[0], key[2])
+        if knobs and loop_key in _KNOB_LOOPS:  # this structure's loop is built: only the numbers differ
+            ctl = dataclasses.replace(_KNOB_LOOPS[loop_key].controller, config=cfg)
+        else:
+            ctl = build_controller(model, cfg, knobs)
+        loop = closed_loop(model, ctl, sc, rate=spec["rate"], sensors=suite, unmodeled=bool(swept or model.unmodeled))
+        if knobs:
+            _KNOB_LOOPS[loop_key] = loop
+        _SETUP[key] = (model, ctl, sc, loop)
     return _SETUP[key]
 
 
@@ -156,6 +173,8 @@ def run_chunk(task: ChunkTask, threads: int = 1):
     n = task.size
     rows = [{k: task.rows[k][i] for k in task.rows} for i in range(n)]
     runs = [run_inputs(model, sc, r, loop.sensors) for r in rows]
+    if task.spec.get("knobs"):  # the controller's numbers go in at run time (one loop for the structure)
+        runs = [dataclasses.replace(r, controller=ctl.config) for r in runs]
     # A long chunk runs in several calls, each a safe point for a signal; a lane's result does not
     # depend on its neighbours, so the figures are the same.
     # Each row is judged as simulate judges a run (sim.verdict): the spec's tracking bound, the
@@ -193,13 +212,15 @@ def run_chunk(task: ChunkTask, threads: int = 1):
 
 
 def tasks(spec: Spec) -> list[ChunkTask]:
+    """The chunks, the controllers of the same points one after the other: they draw the same sensor
+    noise (a paired comparison), which the loop then draws once (compiled._DRAWS)."""
     cols = design(spec)
     sj = spec.to_json()
     out = []
-    for c in range(len(spec.controllers)):
+    for start in range(0, spec.points, spec.chunk):
+        stop = min(start + spec.chunk, spec.points)
         for s in range(max(1, len(spec.scenarios))):  # every point in every scenario: the same robots in each
-            for start in range(0, spec.points, spec.chunk):
-                stop = min(start + spec.chunk, spec.points)
+            for c in range(len(spec.controllers)):
                 out.append(ChunkTask(sj, c, start, stop, {k: v[start:stop].tolist() for k, v in cols.items()}, s))
     return out
 
@@ -261,8 +282,10 @@ def _prepare_out(out: Path, spec: Spec) -> None:
 
 
 def execute(spec: Spec, out: Path | None, *, workers: int | None = None, scheduler: str | None = None,
-            threads: int | None = None, resume: bool = False, progress: bool = True, on_chunk=None):
+            threads: int | None = None, resume: bool = False, progress: bool = True, on_chunk=None, client=None):
     """Run every chunk not yet saved; return (results DataFrame, number of chunks computed now).
+
+    client: a Dask Client to send the chunks to (a caller that runs many sweeps keeps one open).
 
     Every check comes first (--out, then the Dask scheduler), so that a refusal writes nothing.
     Between chunks, and every few runs within one, a signal whose exception was lost is acted on.
@@ -273,13 +296,10 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
     if out is not None:
         out = Path(out)
         _check_out(out, spec, resume)
-    from wmr_codegen.model import Model
-
-    check_design_rows(spec, Model.load(spec.model), design(spec))  # every robot drawn, M + dM usable
+    check_design_rows(spec, load_model(spec.model), design(spec))  # every robot drawn, M + dM usable
     all_tasks = tasks(spec)
     with contextlib.ExitStack() as stack:
-        client = None
-        if scheduler is not None or workers is not None:
+        if client is None and (scheduler is not None or workers is not None):
             client = stack.enter_context(_dask_client(workers, scheduler))
         if out is not None:
             _prepare_out(out, spec)
@@ -318,83 +338,3 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
         parts = [frames[t.name] for t in all_tasks]
     df = pd.concat(parts, ignore_index=True).sort_values("run_id", kind="stable").reset_index(drop=True)
     return df, len(pending)
-
-
-def _require_dask() -> None:
-    try:
-        import dask.distributed  # noqa: F401
-    except ImportError:
-        raise InputError("command line", "--workers/--scheduler", 'needs dask.distributed: pip install "wmr-codegen[cluster]"') from None
-
-
-@contextlib.contextmanager
-def _dask_client(workers: int | None, scheduler: str | None) -> Iterator:
-    """A Client of the cluster at `scheduler`, or of a new LocalCluster of `workers` processes."""
-    _require_dask()
-    from dask.distributed import Client, LocalCluster
-
-    cluster, scratch = None, None
-    if scheduler is None:  # the workers' scratch in a directory of ours, removed with the cluster (Dask's stays)
-        import dask
-
-        scratch = tempfile.TemporaryDirectory(prefix="wmr-dask-")
-        with dask.config.set({"temporary-directory": scratch.name}):
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   local_directory=scratch.name)
-            client = Client(cluster)
-    else:
-        client = _connect(scheduler)
-    try:
-        yield client
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-        if scratch is not None:
-            scratch.cleanup()
-
-
-def _connect(address: str):
-    """A Client of the scheduler at `address`, or one line naming --scheduler within CONNECT_TIMEOUT_S."""
-    from dask.distributed import Client
-    from distributed.comm import parse_address, parse_host_port
-    from distributed.comm.registry import get_backend
-
-    def refused(why: str) -> InputError:
-        return InputError("command line", "--scheduler", why)
-
-    try:  # Dask's own parsing, so that what it accepts is accepted ("HOST:PORT" means tcp)
-        scheme, loc = parse_address(address, strict=False)
-        get_backend(scheme)
-        if scheme in ("tcp", "tls", "ws", "wss"):
-            host, port = parse_host_port(loc)
-            if not host or not 0 < port < 65536:
-                raise ValueError("no host" if not host else f"port {port} is not in 1 ... 65535")
-    except (ValueError, TypeError) as exc:
-        raise refused(f"{address!r} is not a Dask scheduler address ({exc}); give tcp://HOST:PORT") from None
-    try:
-        return Client(address, timeout=CONNECT_TIMEOUT_S)
-    except OSError:  # a timeout, and a host name that does not resolve
-        raise refused(f"no Dask scheduler answered at {address} within {CONNECT_TIMEOUT_S:g} s; is it running?") from None
-    except (ValueError, TypeError) as exc:  # a scheme that needs what is not configured (tls without a context)
-        raise refused(f"cannot connect to {address} ({exc})") from None
-
-
-def _run_dask(pending: list[ChunkTask], finished, client) -> None:
-    """Chunks as Dask tasks on `client`'s cluster, each saved as soon as it is done."""
-    from dask.distributed import as_completed
-
-    by_key, futures = {}, []
-    try:
-        for t in pending:
-            f = client.submit(run_chunk, t, pure=False)
-            by_key[f.key] = t
-            futures.append(f)
-        for f in as_completed(futures):
-            result = f.result()
-            futures.remove(f)
-            f.release()  # the cluster forgets it: a worker lost later must not make it compute this chunk again
-            finished(by_key[f.key], result)
-    except BaseException:
-        client.cancel(futures)  # an interrupt: what is saved stays saved, the rest is not run
-        raise

@@ -10,6 +10,9 @@
     chunk = 50                     # runs per chunk (a chunk file, a Dask task)
     tracking_bound = [0.025, 0.013]  # optional: m, within it a row's status is ok (sim.verdict); default the
                                    # [success] max_abs_e (a number, or [e_1, e_2] for each component)
+    knobs = ["Lambda", "damping"]  # optional: controller numbers that are run-time inputs of the loop
+                                   # (wmr_codegen.controller.knobs): controllers that differ only in them
+                                   # share one compiled loop (what `tune` uses)
 
     [[controller]]                 # one or more
     name = "proposed"              # a label for the report
@@ -35,6 +38,7 @@
     max_abs_e = 0.05               # m: steady-state max|e| of both components at most this ([e_1, e_2]: each its own)
     max_abs_tau = 30.0             # N m: steady-state peak |tau| (applied) at most this
     max_saturated_fraction = 0.5   # optional: steady-state share of clipped samples at most this (0 allowed)
+    max_clipped_fraction = 0.01    # optional: share of all the run's samples clipped (the transient too) at most this
     max_tau_variation = 0.05       # optional: N m per sample, steady-state mean |tau_k - tau_k-1| at most this
 """
 from __future__ import annotations
@@ -88,6 +92,7 @@ class Spec:
     sensors: str | None = None  # packaged suite name or absolute path; None is ideal
     scenarios: tuple[str, ...] = ()  # when the spec names several: every point runs in each
     tracking_bound: tuple[float, float] | None = None  # m; None: the [success] max_abs_e
+    knobs: tuple[str, ...] = ()  # controller numbers given to the compiled loop at run time
 
     @property
     def points(self) -> int:
@@ -106,6 +111,7 @@ class Spec:
             **({"sensors": self.sensors} if self.sensors is not None else {}),
             **({"scenarios": list(self.scenarios)} if len(self.scenarios) > 1 else {}),
             **({"tracking_bound": list(self.tracking_bound)} if self.tracking_bound is not None else {}),
+            **({"knobs": list(self.knobs)} if self.knobs else {}),
         }
 
     def status_bound(self) -> tuple[float, float]:
@@ -243,6 +249,18 @@ def _unmodeled(vary: dict, f: str) -> dict[str, Dist]:
     return out
 
 
+def _knobs(value: Any, f: str) -> tuple[str, ...]:
+    """`knobs`: names of wmr_codegen.controller.knobs.KNOBS, in that table's order."""
+    from wmr_codegen.controller.knobs import KNOBS, check_names
+
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value) or len(set(value)) != len(value):
+        raise InputError(f, "knobs", f"must be a list of different knob names (got {value!r})"[:200])
+    try:
+        return check_names(value)
+    except ValueError:
+        raise InputError(f, "knobs", f"unknown knob(s) {sorted(set(value) - set(KNOBS))}; known: {', '.join(KNOBS)}"[:300]) from None
+
+
 def spec_path(name_or_path: str | Path) -> Path:
     text = str(name_or_path)
     if text in PACKAGED:
@@ -259,7 +277,7 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     t = read_toml(path)
     base = path.resolve().parent
     check_keys(t, ("scenario", "runs", "seed", "model", "duration", "rate", "chunk", "sensors", "controller", "vary", "success",
-                   "tracking_bound"), f,
+                   "tracking_bound", "knobs"), f,
                required=("scenario", "runs", "controller"))
     runs = check_runs(t["runs"], f, "runs")
     seed = seed_option(t.get("seed", 0), f, "seed")
@@ -322,8 +340,9 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
     factors.update(_unmodeled(vary, f))
     sensors = _sensors(t, base, f, vary)
     factors.update(_vary_sensors(vary, f, sensors))
-    success = table(t.get("success", {}), f, "success", ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation"))
-    check_keys(success, ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation"), f,
+    success_keys = ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation", "max_clipped_fraction")
+    success = table(t.get("success", {}), f, "success", success_keys)
+    check_keys(success, success_keys, f,
                prefix="success.", required=("max_abs_e", "max_abs_tau"))
     # a share of clipped samples may be required to be exactly 0; the other bounds must be positive
     pair = success.get("max_abs_e")
@@ -331,7 +350,8 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
         if len(pair) != 2:
             raise InputError(f, "success.max_abs_e", f"is a bound or [e_1, e_2] (got {pair!r})")
         success = {**success, "max_abs_e": pair[0], "max_abs_e_2": pair[1]}
-    success = {k: number(v, f, f"success.{k}", positive=k != "max_saturated_fraction", nonnegative=True, bound=MAX_MAGNITUDE)
+    success = {k: number(v, f, f"success.{k}", positive=k not in ("max_saturated_fraction", "max_clipped_fraction"), nonnegative=True,
+                         bound=MAX_MAGNITUDE)
                for k, v in success.items()}
     duration = number(t["duration"], f, "duration", positive=True) if "duration" in t else None
     rate = number(t.get("rate", 1000.0), f, "rate", positive=True)
@@ -339,7 +359,8 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
 
     bound = tracking_bound(t["tracking_bound"], f, "tracking_bound") if "tracking_bound" in t else None
     spec = Spec(path.stem, f, scenario, runs, seed, tuple(controllers), factors, success, model, duration, rate, chunk,
-                sensors=sensors, scenarios=scenarios if len(scenarios) > 1 else (), tracking_bound=bound)
+                sensors=sensors, scenarios=scenarios if len(scenarios) > 1 else (), tracking_bound=bound,
+                knobs=_knobs(t.get("knobs", []), f))
     check_spec(spec, duration is not None, param_keys)
     return spec
 
