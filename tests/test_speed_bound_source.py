@@ -55,7 +55,7 @@ def test_the_api_names_the_params_keyword():
 
 
 def test_a_fast_target_without_a_motor_key_still_names_the_target(tmp_path):
-    from test_hardening_16 import fast_scenario
+    from test_seeds_outputs_and_duplicate_keys import fast_scenario
 
     sc = fast_scenario(tmp_path)
     code, _, err = cli("simulate", "--scenario", str(sc), "--no-plots", "--out", str(tmp_path / "run"))

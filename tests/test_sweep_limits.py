@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from _badinput import cli, one_error_line
-from test_hardening_16 import fast_scenario
+from test_seeds_outputs_and_duplicate_keys import fast_scenario
 
 BASE = {
     "scenario": '"example1"', "runs": "4", "duration": "1.0",

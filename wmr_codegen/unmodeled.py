@@ -1,4 +1,4 @@
-"""What the plant has and the controller's model does not (issue 15): optional keys of the robot's table.
+"""What the plant has and the controller's model does not: optional keys of the robot's table.
 
 Every key is optional; a missing key is today's ideal robot (the value 0, "none"). They are
 plant-only: the derivation (and so the controller's nominal M, B of (5)) never sees them. In the

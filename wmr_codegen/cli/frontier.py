@@ -1,4 +1,4 @@
-"""`wmr-codegen frontier`: the noise frontier and the design frontier of issue 14, figures and JSON."""
+"""`wmr-codegen frontier`: the noise frontier and the design frontier, figures and JSON."""
 from __future__ import annotations
 
 import argparse

@@ -40,10 +40,10 @@ class ControllerConfig:
     gamma_hat_0: float = 2.0
     kappa: float = 0.05
     sample_gain: float = 0.0  # rho: chord gains inside the layers <= rho lambda_min(M)/dt; 0 = off
-    layer_gain_max: float = 0.0  # N m s/rad: and <= this at any rate (S7); 0 = no such bound
-    damping: float = 0.0  # 1/s: -w_d M s added to (19), M the nominal inertia of (5) (S7); 0 = off
+    layer_gain_max: float = 0.0  # N m s/rad: and <= this at any rate (DECISIONS: gains for real sensors); 0 = no such bound
+    damping: float = 0.0  # 1/s: -w_d M s added to (19), M the nominal inertia of (5) (DECISIONS: gains for real sensors); 0 = off
     damping_max: float = 0.0  # N m: norm bound of that term; 0 = none
-    torque_filter: float = 0.0  # rad/s: tau_f' = w_tau (tau - tau_f), the torque sent (S7); 0 = off
+    torque_filter: float = 0.0  # rad/s: tau_f' = w_tau (tau - tau_f), the torque sent (DECISIONS: gains for real sensors); 0 = off
     # RBF network (6)-(10), (23)
     hidden: int = 20
     input_scale: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 20.0, 20.0)
@@ -87,7 +87,7 @@ class ControllerConfig:
 
     @property
     def filters_torque(self) -> bool:
-        """Whether the torque sent is (19) through a first-order low-pass (two more states, S7)."""
+        """Whether the torque sent is (19) through a first-order low-pass (two more states; DECISIONS: gains for real sensors)."""
         return self.torque_filter > 0
 
     @property

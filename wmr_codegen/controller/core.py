@@ -61,7 +61,7 @@ def _desired_velocity(model: Model, cfg: ControllerConfig, pose, p_D, pdot_D, Ga
     With h_at = "target", h of (12) is evaluated at zeta_d = (c, 0) instead of
     at the measured zeta: h(zeta) v = h(zeta_d) v + omega J e with J = [[0, 1], [-1, 0]],
     and e^T J e = 0, so V' of (24) keeps its form while h(zeta_d) is never
-    singular (docs/DECISIONS.md, S3).
+    singular (docs/DECISIONS.md, "h at zeta_d").
     """
     p = model.params
     Lambda = ca.diag(ca.DM(cfg.Lambda))
@@ -107,7 +107,7 @@ def _law_expressions(model: Model, cfg: ControllerConfig, meas, ref, ref_acc, ad
     if chi_hat is not None:
         # chi_hat' = slip_gain e while e is a measurement of slip: inside the boundary layer
         # of (36), with v_d not saturated by v_max and the wheels tracking it (|s| small).
-        # Conditional integration, the anti-windup of the estimate (docs/DECISIONS.md, S5).
+        # Conditional integration, the anti-windup of the estimate (docs/DECISIONS.md, "integral slip estimate").
         w = laws.conditional_integration_weight(e, cfg.psi, excess, v - v_d, 2 * cfg.kappa)
         extra_rates.append(w * cfg.slip_gain * e)
 
@@ -116,7 +116,7 @@ def _law_expressions(model: Model, cfg: ControllerConfig, meas, ref, ref_acc, ad
     pose_rate = model.functions["xdot"](meas, zero2, zero3, zero3, zero2)[:3]
     if chi_hat is not None:
         # ... plus the estimated slip: e = R(theta)(p_D - p_M) - zeta_d moves by chi_hat
-        # when p_M moves by -R(theta)^T chi_hat (docs/DECISIONS.md, S5).
+        # when p_M moves by -R(theta)^T chi_hat (docs/DECISIONS.md, "integral slip estimate").
         pose_rate = pose_rate + ca.vertcat(-ca.mtimes(laws.rotation(pose[2]).T, chi_hat), 0)
     args = ca.vertcat(pose, p_D, pdot_D, Gamma_hat, *([chi_hat] if chi_hat is not None else []))
     rates = ca.vertcat(pose_rate, pdot_D, ref_acc, Gamma_rate, *extra_rates)
@@ -133,7 +133,7 @@ def _law_expressions(model: Model, cfg: ControllerConfig, meas, ref, ref_acc, ad
         gain_cap = cfg.sample_gain * lambda_min_M(model) / ca.fmax(dt, 1e-9)
         if cfg.layer_gain_max > 0:
             # ... and at most layer_gain_max whatever the rate: what limits it on real sensors is
-            # the noise it amplifies, which does not shrink with dt (S7).
+            # the noise it amplifies, which does not shrink with dt (DECISIONS: gains for real sensors).
             gain_cap = ca.fmin(gain_cap, cfg.layer_gain_max)
     kappa = laws.sampled_layer(cfg.kappa, gamma_hat, gain_cap)
     tau = laws.dynamic_law(s, f_hat, gamma_hat, K, cfg.alpha, kappa, linear=cfg.law == "linear", gain_cap=gain_cap)
@@ -144,7 +144,7 @@ def _law_expressions(model: Model, cfg: ControllerConfig, meas, ref, ref_acc, ad
     W_rate = laws.weight_rate(sigma, s_adapt, cfg.Q, cfg.weight_law_sign)
     if cfg.filters_torque:
         # The torque sent is (19) through tau_f' = w_tau (tau - tau_f): the loops cross over
-        # below 10 Hz and the sensors' noise reaches (19) above 100 Hz (docs/DECISIONS.md, S7).
+        # below 10 Hz and the sensors' noise reaches (19) above 100 Hz (docs/DECISIONS.md, "gains for real sensors").
         tau_f = adapt[k : k + 2]
         extra_rates.append(cfg.torque_filter * (tau - tau_f))
         tau = tau_f

@@ -49,7 +49,7 @@ def sampled_layer(layer: float, gain: ca.SX, gain_cap: ca.SX | None) -> ca.SX:
 
     Inside the layer the robust term gamma_hat s/layer is linear with slope
     gamma_hat/layer; a zero-order-hold loop with that slope is stable only while
-    dt * slope / lambda_min(M) < 2 (docs/DECISIONS.md, S1). gain_cap = None keeps (37).
+    dt * slope / lambda_min(M) < 2 (docs/DECISIONS.md, "layers sized to the sample rate"). gain_cap = None keeps (37).
     """
     if gain_cap is None:
         return layer
@@ -98,7 +98,7 @@ def wheel_speed_excess(v_d: ca.SX, v_max: float) -> ca.SX:
 
 
 def conditional_integration_weight(e: ca.SX, psi: float, excess: ca.SX, s: ca.SX, s_layer: float) -> ca.SX:
-    """The weight of the slip estimate's integration, in [0, 1] (docs/DECISIONS.md, S5).
+    """The weight of the slip estimate's integration, in [0, 1] (docs/DECISIONS.md, "integral slip estimate").
 
     e measures the slip term chi only where (16) holds: with v_d as (14) asks
     (v_max not active) and the wheels following it (s small). Elsewhere e is the
@@ -120,7 +120,7 @@ def kinematic_law(
     """v_d of (14), with the boundary layer of (36) when psi > 0.
 
     chi_hat, when given, is an estimate of the slip term chi of (12) and is
-    cancelled like the reference velocity (docs/DECISIONS.md, S5).
+    cancelled like the reference velocity (docs/DECISIONS.md, "integral slip estimate").
     """
     u = -ca.mtimes(Lambda, e) - ca.mtimes(R, pdot_D) - Gamma_hat * robust_direction(e, psi)
     if chi_hat is not None:
@@ -129,7 +129,7 @@ def kinematic_law(
 
 
 def adaptation_norm(x: ca.SX, layer, dead_zone: bool) -> ca.SX:
-    """What (15) and (20) integrate: |x|, or with a dead zone its distance to the layer (S2)."""
+    """What (15) and (20) integrate: |x|, or with a dead zone its distance to the layer (DECISIONS: dead zone and projection)."""
     return dead_zone_norm(x, layer) if dead_zone else safe_norm(x)
 
 
@@ -156,7 +156,7 @@ def world_frame_law(pose: ca.SX, p_D: ca.SX, pdot_D: ca.SX, Lambda: ca.SX, c: fl
 
 
 def inertia_damping(s: ca.SX, M: ca.DM, rate: float, torque_max: float) -> ca.SX:
-    """-w_d M s, scaled down to norm torque_max when larger (S7); torque_max = 0: no bound.
+    """-w_d M s, scaled down to norm torque_max when larger (DECISIONS: gains for real sensors); torque_max = 0: no bound.
 
     With the nominal inertia M of (5) the dynamic loop gets the same bandwidth w_d in the
     light forward mode (lambda_min(M)) and the heavy turning mode (lambda_max(M)), where a
@@ -182,7 +182,7 @@ def fractional_feedback(s: ca.SX, K: ca.DM, alpha: float, gain_cap: ca.SX | None
     zero-order-hold loop cannot settle: it falls into a period-2 cycle of
     amplitude (K dt / (2 lambda_min(M)))^(1/(1-alpha)). Capping the chord gain
     makes the term linear, gain_cap * s_i, inside |s_i| < (K_i/gain_cap)^(1/(1-alpha)),
-    a boundary layer sized to the sample rate (docs/DECISIONS.md, S1).
+    a boundary layer sized to the sample rate (docs/DECISIONS.md, "layers sized to the sample rate").
     gain_cap = None keeps (19).
     """
     power = K * fractional_sign(s, alpha)

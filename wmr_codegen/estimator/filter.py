@@ -27,7 +27,7 @@ from wmr_codegen.estimator.settings import Q_BIAS, Q_LATERAL, Q_SLIP, Q_SLIP_RAT
 
 DEG = math.pi / 180.0
 LAB_CPR = 4096
-LAB_GYRO_DENSITY = 0.014 * DEG  # rad/s/sqrt(Hz), the lab suite of issue 14
+LAB_GYRO_DENSITY = 0.014 * DEG  # rad/s/sqrt(Hz), the packaged lab suite
 # robot_localization's default process_noise_covariance for x, y, yaw, vx, vyaw (per second).
 RL_PROCESS_NOISE = (0.05, 0.05, 0.06, 0.025, 0.02)
 # Initial standard deviations: position (m), heading (rad), b (rad/s), s and eta' (m/s);

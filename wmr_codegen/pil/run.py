@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 # The goals of the PIL issue, checked and reported (not enforced) in the summary.
 GOALS = {"max_rel_diff_vs_host_float": 1e-4, "instructions_per_step_mean": 2500,
          "controller_text_bytes": 8192, "stack_bytes_measured": 512}
-# With raw sensors, estimator and controller together (issue 14, item 6).
+# With raw sensors, estimator and controller together.
 GOALS_RAW = {"instructions_per_step_mean": 8000, "controller_text_bytes": 24576, "stack_bytes_measured": 1024,
              "max_abs_position_diff_vs_host_float": 1e-3}
 

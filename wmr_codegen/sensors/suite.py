@@ -1,4 +1,4 @@
-"""Sensor suites: what the robot's firmware measures, as a TOML file (issue 14, item 1).
+"""Sensor suites: what the robot's firmware measures, as a TOML file.
 
 kind = "ideal": the plant's state, exactly (the paper's assumption and the default).
 kind = "raw": what a robot has instead:

@@ -87,7 +87,7 @@ class ClosedLoop:
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS} (got {backend!r})")
         self.model, self.controller, self.scenario, self.sensors = model, controller, scenario, sensors
-        self.unmodeled = bool(unmodeled)  # the variant with the motor, friction and a payload (issue 15)
+        self.unmodeled = bool(unmodeled)  # the variant with the motor, friction and a payload (wmr_codegen.unmodeled)
         self.firmware = "hold" if sensors.ideal else firmware
         self.rate, self.dt, self.substeps = rate, 1.0 / rate, substeps
         self.n = int(round(scenario.duration * rate))
@@ -273,7 +273,7 @@ def _neutral(scenario: Scenario) -> Scenario:
 def closed_loop(model: Model, controller: Controller, scenario: Scenario, rate: float = 1000.0, backend: str = "auto",
                 sensors: SensorSuite = IDEAL, firmware: str = "ekf", unmodeled: bool = False) -> ClosedLoop:
     """A ClosedLoop for (model, controller configuration, scenario signals, rate), built once per process.
-    unmodeled: the variant with the motor, friction and a payload as run-time inputs (issue 15)."""
+    unmodeled: the variant with the motor, friction and a payload as run-time inputs (wmr_codegen.unmodeled)."""
     import json
 
     key = (str(model.source), tuple(sorted(model.params.items())), json.dumps(controller.config.to_dict(), sort_keys=True),

@@ -1,4 +1,4 @@
-"""Feasibility before a run (issue 15, item 3): can ANY controller bounded by the robot's limits track?
+"""Feasibility before a run: can ANY controller bounded by the robot's limits track?
 
 For perfect tracking the point P (c ahead of M) moves with the target: P' = p_D'. In body axes
 P' = [vartheta, eta' + c omega] (M's velocity plus omega x c), so with u = R(theta) p_D' (11),

@@ -1,4 +1,4 @@
-"""Frontiers of issue 14: what the loop gives as the sensors worsen, and over the design's knobs.
+"""The noise and design frontiers: what the loop gives as the sensors worsen, and over the design's knobs.
 
 Two sweeps of whole closed loops (compiled, every sample, the plant's true error), each point
 judged against the issue's bounds:
@@ -7,8 +7,8 @@ judged against the issue's bounds:
   deviation, encoders, gyro and latency as in the suite), the default controller and the linear
   law [11] with the same gains; Example 1, 30 N m, 1 kHz;
 - the design frontier: the default controller with the two knobs that set its high-frequency
-  gain (docs/DECISIONS.md S7) moved off the default: sample_gain (the layers' chord-gain cap of
-  S1) and the torque filter's bandwidth, on exact states and on lab sensors.
+  gain (docs/DECISIONS.md, "Gains for real sensors") moved off the default: sample_gain (the
+  layers' chord-gain cap, "Boundary layers sized to the sample rate") and the torque filter's bandwidth, on exact states and on lab sensors.
 
 The figures: noise_frontier.png (steady-state max|e| and tau variation against the deviation)
 and design_frontier.png (tau variation against the lateral error, one point per design, the

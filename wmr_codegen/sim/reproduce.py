@@ -92,7 +92,7 @@ def plan(c_compiler: bool = True) -> list[Run]:
         runs.append(Run(ex, COMPARISON[ex], "smooth", lim, smooth.replace(law=COMPARISON[ex])))
         runs.append(Run(ex, "proposed", "tuned", lim, tuned))
         runs.append(Run(ex, "proposed", "as-printed-30", lim, printed))
-        for suite in SUITES:  # the exported firmware on raw sensors (issue 14)
+        for suite in SUITES:  # the exported firmware on raw sensors
             runs.append(Run(ex, "proposed", "smooth", lim, smooth, "c-float" if c_compiler else "casadi", suite))
     return runs
 
@@ -325,7 +325,7 @@ def report_markdown(runs: list[Run], floors: dict, figures: dict, chatter: dict,
         f"integrates |s| of that cycle for ever (here to {t1['final_gamma_hat']:.3g} N m). Its mean torque is about 0,",
         f"its variation {_fmt(t1['tau_variation'])} N m per sample: a square wave at half the sample rate.",
         "",
-        "**What the smooth configuration changes** (docs/DECISIONS.md, S1-S6): the chord gains inside the layers",
+        "**What the smooth configuration changes** (docs/DECISIONS.md, section 7): the chord gains inside the layers",
         "are capped at 0.2 lambda_min(M)/dt; (15), (20), (23) adapt only outside the layers and are projected",
         "onto bounds; h of (12) is evaluated at zeta_d = (c, 0); and an integral estimate of the slip term chi",
         "takes the slowly varying slip off the robust term. It never clips: the peak commanded torque is",
@@ -355,7 +355,7 @@ def report_markdown(runs: list[Run], floors: dict, figures: dict, chatter: dict,
         "",
         "  The paper's Example 1 error [0.025, 0.013] m is below that floor, so no dynamic loop could reach it",
         "  with the printed Lambda, psi and Gamma_hat(0). The smooth configuration gets below it with the",
-        "  integral slip estimate (S5), which the perfect-tracking floor of the printed law does not have.",
+        "  integral slip estimate (docs/DECISIONS.md, section 7), which the perfect-tracking floor of the printed law does not have.",
         "",
     ]
     L += verdict_section(runs)

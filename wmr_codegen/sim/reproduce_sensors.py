@@ -1,4 +1,4 @@
-"""The sensors part of `reproduce`: the default configuration on the lab and field suites (issue 14).
+"""The sensors part of `reproduce`: the default configuration on the lab and field suites.
 
 Each example runs once per raw suite with the float32 C controller in the loop (the exported
 firmware) behind the EKF firmware, and the report judges it by the issue's table: the row of
@@ -50,10 +50,12 @@ def report_section(summaries: dict[tuple[str, str], dict]) -> list[str]:
     if not missed:
         L += ["", "Every row meets its suite's bounds.", ""]
     else:
-        # What the measurements say about each suite that misses (docs/DECISIONS.md, S7).
-        why = {"field": "the field suite has no heading fix, and the EKF's heading error (0.1-0.3 rad) alone "
-                        "moves the tracked point P, 0.5 m ahead of the axle, by 5-14 cm: out of this estimator's "
-                        "reach for any controller (DECISIONS, S7)",
-               "lab": "the lab row is met in DECISIONS S7's measurements; a miss here is a regression"}
-        L += [""] + [f"Not met on {suite} sensors: {why.get(suite, 'see DECISIONS, S7')}." for suite in missed] + [""]
+        # What the measurements say about each suite that misses.
+        why = {"field": "the field suite's fixes (1 cm of noise at 20 Hz, 50 ms late) leave the estimate's position about "
+                        "1 cm RMS off, the size of the examples' bound: the position, not the heading, is what "
+                        "misses (docs/DECISIONS.md, 'The field estimator: the slip's rate')",
+               "lab": "the lab row is met in the measurements of docs/DECISIONS.md, 'Gains for real sensors'; "
+                      "a miss here is a regression"}
+        default = "see docs/DECISIONS.md, 'Gains for real sensors'"
+        L += [""] + [f"Not met on {suite} sensors: {why.get(suite, default)}." for suite in missed] + [""]
     return L

@@ -94,7 +94,7 @@ def run_single(
     m = Model.load(model)
     # The actuator limit: the option, else the scenario's, else the robot's rated torque limit.
     sc = sc.replace(tau_max=tau_max if tau_max is not None else sc.tau_max or m.ratings.plant_torque_limit)
-    # The plant's unmodeled dynamics (issue 15): the --params table's optional keys, else the model's.
+    # The plant's unmodeled dynamics (wmr_codegen.unmodeled): the --params table's optional keys, else the model's.
     from wmr_codegen.sim.plant import plant_unmodeled
     from wmr_codegen.controller.robot import for_robot
     from wmr_codegen.unmodeled import run_top_speed_source

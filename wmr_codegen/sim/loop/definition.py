@@ -24,7 +24,7 @@ Signals of one sample k (t_k = k dt):
   act     the unmodeled variant's actuator state: the motor's torque (2), empty otherwise
 
 and the lane state s = [x, mem, sens, acc, act], with acc the in-loop figures of
-summary.json (loop.accumulator). The unmodeled variant (issue 15) puts the motor (lag, rate
+summary.json (loop.accumulator). The unmodeled variant (wmr_codegen.unmodeled) puts the motor (lag, rate
 limit, torque-speed curve) between the clip and the plant, and friction and a payload in
 the plant; with every one of them at 0 it computes what the plain loop computes. The recorded y is
 [x, tau, applied, e_true, diag[2:], mem[:n_w], meas, frame]: e_true is the tracking error
@@ -160,7 +160,7 @@ class LoopDefinition:
             if name not in fns:
                 from wmr_codegen.errors import InputError
 
-                raise InputError(str(self.model.source), None, f"its model_functions.py has no {name} (written before issue 15); "
+                raise InputError(str(self.model.source), None, f"its model_functions.py has no {name} (written before the unmodeled variant); "
                                  "regenerate it with 'wmr-codegen generate' for the unmodeled dynamics")
         u, act = th[self.u0 : self.u0 + n_u], ca.SX.sym("act", N_ACT)
         lag, rate, top, tau_max = u[8], u[9], u[10], th[n_par + 3]

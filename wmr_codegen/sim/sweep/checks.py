@@ -1,4 +1,4 @@
-"""The limits of a sweep spec, checked when it is loaded, before anything is written (issue 16).
+"""The limits of a sweep spec, checked when it is loaded, before anything is written.
 
 The same sample-count and memory checks as `simulate` (wmr_codegen.sim.limits),
 a bound on the number of runs, and the checks that need the model: every

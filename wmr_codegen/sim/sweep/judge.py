@@ -1,4 +1,4 @@
-"""What a sweep's rows mean: the stated success criterion, feasibility (issue 15), the spec resolved."""
+"""What a sweep's rows mean: the stated success criterion, feasibility (sim.feasibility), the spec resolved."""
 from __future__ import annotations
 
 import numpy as np

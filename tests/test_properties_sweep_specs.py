@@ -1,4 +1,4 @@
-"""Property-based tests (hypothesis) of issue 16: sweep specs and run-time inputs.
+"""Property-based tests (hypothesis): sweep specs and run-time inputs.
 
 Family 5, sweep specs: wrong types, values out of range, run counts, sample counts, factor
 ranges, unknown keys, nesting and sizes all end in exit status 2 with one line that names the

@@ -1,5 +1,5 @@
-"""Issue 16, "Found": the cases outside the sweep code. Each test fails on the code before the fix
-(commit e62118f): a traceback, an exit 0, a lost file or a line that names the wrong key."""
+"""Seeds, output directories, M's checks, the wheel-speed bound and keys defined twice, outside the
+sweep code. Each test fails on the code before its fix (commit e62118f): a traceback, an exit 0, a lost file or a line that names the wrong key."""
 from __future__ import annotations
 
 import itertools
