@@ -42,3 +42,38 @@ def box():
     b = Sandbox()
     yield b
     b.remove()
+
+
+# Ctrl-C stops the test run at once. The command line turns SIGINT into exit status 130, as a
+# shell expects, so a test calling `main` in-process would see a failed command and pytest would
+# go on to the next test. In-process calls therefore raise KeyboardInterrupt again on 130, except
+# in the tests of the signal handling itself (marked `interrupts`), which assert the 130.
+_EXPECTING_INTERRUPTS = [False]
+
+
+def _interruptible(main):
+    @functools.wraps(main)
+    def wrapper(*args, **kwargs):
+        code = main(*args, **kwargs)
+        if code == 130 and not _EXPECTING_INTERRUPTS[0]:
+            raise KeyboardInterrupt("SIGINT during an in-process wmr-codegen command")
+        return code
+
+    return wrapper
+
+
+def _patch_cli_main() -> None:
+    import wmr_codegen.cli as cli_pkg
+    import wmr_codegen.cli.app as cli_app
+
+    cli_pkg.main = cli_app.main = _interruptible(cli_app.main)
+
+
+_patch_cli_main()  # before the test modules import `main`
+
+
+@pytest.fixture(autouse=True)
+def _interrupts_expected(request):
+    _EXPECTING_INTERRUPTS[0] = request.node.get_closest_marker("interrupts") is not None
+    yield
+    _EXPECTING_INTERRUPTS[0] = False

@@ -17,6 +17,8 @@ import pytest
 
 from wmr_codegen.interrupt import Terminated, signals_blocked, terminate_as_interrupt
 
+pytestmark = pytest.mark.interrupts  # in-process signals: main's 130 is what they assert
+
 # A driver that runs the CLI with the directory fill slowed down after it is complete, so
 # that the signal lands while the temporary directory exists (generate fills it in ms).
 SLOW_FILL = r"""

@@ -23,6 +23,8 @@ from wmr_codegen.interrupt import Terminated
 from wmr_codegen.sim.compiled import ClosedLoop
 from wmr_codegen.sim.sweep.run import CHUNKS
 
+pytestmark = pytest.mark.interrupts  # in-process signals: main's 130 is what they assert
+
 SPEC = """
 scenario = "example1"
 duration = {duration}
