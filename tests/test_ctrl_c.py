@@ -12,7 +12,7 @@ HERE = Path(__file__).resolve().parent
 
 
 def test_sigint_during_an_in_process_command_stops_the_session_within_seconds():
-    proc = subprocess.Popen([sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", "-p", "no:xdist",
+    proc = subprocess.Popen([sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", "-o", "addopts=",
                              str(HERE / "_ctrl_c_probe.py")], cwd=HERE.parent, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
