@@ -192,6 +192,9 @@ def test_a_signal_between_chunks_is_one_line_keeps_the_chunks_and_resume_finishe
     pd.testing.assert_frame_equal(_figures(pd.read_parquet(out / "results.parquet")), _figures(reference), check_dtype=False)
 
 
+# Slow (a 1024-run chunk): the in-process test_a_lost_signal_inside_a_long_chunk_is_acted_on_before_the_chunk_ends
+# proves the same safe points within a call.
+@pytest.mark.slow
 def test_sigterm_inside_a_long_chunk_is_acted_on_within_a_call_not_at_the_chunk_end(tmp_path, start):
     # one chunk of 1024 runs of 50 s: about 7 s of one core here, in calls of 40 runs (0.3 s)
     spec, out = spec_file(tmp_path, 50.0, 1024, 1024), tmp_path / "sweep"
