@@ -6,6 +6,8 @@ enter only when the numeric stage emits code for a parameter file.
 """
 from __future__ import annotations
 
+import functools
+
 import time
 from dataclasses import dataclass, field
 
@@ -42,8 +44,10 @@ X = sp.Matrix([sp.Symbol("x_M", real=True), sp.Symbol("y_M", real=True), S.th, S
 TAU_DIST = sp.Matrix(sp.symbols("taudist_R taudist_L", real=True))
 
 
+@functools.lru_cache(maxsize=1)
 def derive_model() -> DerivedModel:
-    """Run the derivation and time each stage (the times are reported, not emitted)."""
+    """Run the derivation and time each stage (the times are reported, not emitted). It has no numbers
+    in it, so a process that generates several robots (a test run, a sweep of tables) derives once."""
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
     kin = solve_slip_kinematics()
