@@ -8,7 +8,7 @@ for the command-line values, bad values, types, shapes, sizes, nesting,
 encodings and paths must all end in exit status 2 with one line on stderr that
 names the file (and the key, where there is one), no traceback, and nothing
 written or changed. Everything fails before the 2 s derivation, so each example
-takes milliseconds. The default run takes the "default" profile (200 examples
+takes milliseconds. The default run takes the "default" profile (100 examples
 a test); HYPOTHESIS_PROFILE=slow runs thousands (see tests/conftest.py).
 """
 from __future__ import annotations

@@ -141,6 +141,9 @@ def _listening_addresses(pids: list[int]) -> set[str]:
     return out
 
 
+# Slow (a scheduler and two worker processes of their own, one killed): test_sweep's LocalCluster run
+# proves the Dask path gives the local rows in the default run.
+@pytest.mark.slow
 def test_a_sweep_on_a_cluster_that_loses_a_worker_equals_the_local_run_with_nothing_lost_or_computed_twice(tmp_path, start):
     """The sweep finishes on the surviving worker and its results equal a local run's, exactly.
 

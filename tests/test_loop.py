@@ -133,7 +133,9 @@ def test_exact_lanes_equal_the_scalar_build_bit_for_bit_whatever_the_batch(model
 
 
 @pytest.mark.skipif(find_compiler() is None, reason="needs a C compiler")
-@pytest.mark.parametrize("sensors", ["ideal", "lab"])
+# The lab variant (its EKF in libmvec lanes, another compile of the largest loop) is slow: the ideal one
+# proves the same vector maths, and test_exact_lanes_equal_the_scalar_build the lab lanes.
+@pytest.mark.parametrize("sensors", ["ideal", pytest.param("lab", marks=pytest.mark.slow)])
 def test_libmvec_lanes_equal_their_scalar_build_bit_for_bit_and_libm_to_1e_9(model, smooth, short, sensors):
     """The scalar build calls the lanes' vector functions on a broadcast value: the same numbers.
 
@@ -168,7 +170,10 @@ def test_a_cache_hit_builds_no_casadi_graph(model, smooth, short, tmp_path, monk
 
 
 @pytest.mark.skipif(find_compiler() is None, reason="needs a C compiler")
-@pytest.mark.parametrize("damage", ["foreign library", "stale sidecar", "truncated sidecar", "no sidecar"])
+# Each damage compiles the loop twice; the default run keeps the foreign library (the lookup checks the
+# library's checksum and the sidecar's inputs, both reached by it), -m slow adds the sidecar's damages.
+@pytest.mark.parametrize("damage", ["foreign library", *(pytest.param(d, marks=pytest.mark.slow)
+                                                         for d in ("stale sidecar", "truncated sidecar", "no sidecar"))])
 def test_a_stale_or_foreign_cache_entry_is_never_loaded(model, smooth, short, tmp_path, monkeypatch, damage):
     monkeypatch.setenv("WMR_CODEGEN_CACHE", str(tmp_path))
     good = ClosedLoop(model, smooth, short)

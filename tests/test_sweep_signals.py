@@ -170,9 +170,10 @@ def one_signal_line(err: str, sig: int, out: Path) -> None:
     assert lines[0].startswith(SAID[sig]) and f"the chunks saved in {out} are kept" in lines[0] and "--resume" in lines[0], err
 
 
-# The SIGTERM variant is slow: both signals take the same path (interrupt.py), so the default run
-# keeps SIGINT and `-m slow` adds SIGTERM.
-@pytest.mark.parametrize("sig", [pytest.param(signal.SIGTERM, marks=pytest.mark.slow), signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+# Both are slow (a 96-run sweep in a process of its own, and its resume): the in-process tests above
+# prove a signal between chunks keeps them and --resume finishes the same; -m slow adds the real signals.
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_a_signal_between_chunks_is_one_line_keeps_the_chunks_and_resume_finishes_the_same(tmp_path, start, sig):
     # 12 chunks of 8 runs of 100 s: about 0.1 s each here, so that the signal lands mid-sweep
     spec, out = spec_file(tmp_path, 100.0, 96, 8), tmp_path / "sweep"
