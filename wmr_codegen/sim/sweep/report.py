@@ -21,6 +21,12 @@ def _err(df):
     return np.maximum(df["steady_state_max_abs_e_1"], df["steady_state_max_abs_e_2"]).where(df["finished"].astype(bool), np.inf)
 
 
+def n_bins(runs: int, per_bin: int = 4) -> int:
+    """Bins for `runs` runs of one controller: about `per_bin` runs each, from 2 to N_BINS, so that a
+    rate per bin is a rate and not one run's 0 or 1."""
+    return int(np.clip(runs // per_bin, 2, N_BINS))
+
+
 def _bins(x: np.ndarray, n: int = N_BINS) -> np.ndarray:
     lo, hi = float(np.min(x)), float(np.max(x))
     return np.linspace(lo, hi if hi > lo else lo + 1.0, n + 1)
@@ -35,25 +41,37 @@ def plot_success_vs_factors(df, spec: Spec, path: Path, feasible_only: bool = Fa
     if not swept or (feasible_only and ("feasible" not in df or not df["feasible"].any())):
         return False
     infeasible = ~df["feasible"].astype(bool) if "feasible" in df else None
+    n_ctrl = df["controller"].nunique()
+    nb = n_bins(len(df) // max(1, n_ctrl))
     cols = min(3, len(swept))
     rows = -(-len(swept) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), squeeze=False)
     # Distinct markers and dashes, largest first, so that controllers with equal rates stay visible.
     styles = [("o", "-", 6), ("s", "--", 5), ("^", "-.", 4), ("v", ":", 3), ("D", "-", 2.5)]
     for ax, col in zip(axes.flat, swept):
-        edges = _bins(df[col].to_numpy())
+        edges = _bins(df[col].to_numpy(), nb)
         mid = 0.5 * (edges[1:] + edges[:-1])
+        width = float(edges[1] - edges[0])
         if infeasible is not None and infeasible.any():
+            # On an axis of its own (right, grey): a share of runs, not a success rate.
+            share_ax = ax.twinx()
             idx_all = np.clip(np.digitize(df[col].to_numpy(), edges) - 1, 0, len(mid) - 1)
             share = [infeasible.to_numpy()[idx_all == i].mean() if np.any(idx_all == i) else 0.0 for i in range(len(mid))]
-            ax.bar(mid, share, width=np.diff(edges), color="0.85", edgecolor="0.7", hatch="//", label="infeasible share", zorder=0)
+            share_ax.bar(mid, share, width=np.diff(edges), color="0.9", edgecolor="0.75", hatch="//", zorder=0)
+            share_ax.set_ylim(0.0, 1.0)
+            share_ax.set_ylabel("infeasible share (bars)", color="0.45", fontsize=8)
+            share_ax.tick_params(axis="y", colors="0.45", labelsize=7)
+            ax.set_zorder(share_ax.get_zorder() + 1)
+            ax.patch.set_visible(False)
         for k, (name, g) in enumerate(df.groupby("controller", sort=False)):
             if feasible_only:
                 g = g[g["feasible"].astype(bool)]
             idx = np.clip(np.digitize(g[col].to_numpy(), edges) - 1, 0, len(mid) - 1)
             rate = [g["success"].to_numpy()[idx == i].mean() if np.any(idx == i) else np.nan for i in range(len(mid))]
             marker, dash, size = styles[k % len(styles)]
-            ax.plot(mid, rate, marker=marker, ls=dash, label=name, ms=size, lw=1.2, mfc="none" if k % 2 else None)
+            # Each controller a little off the bin's centre, so that equal rates do not hide each other.
+            dodge = (k - (n_ctrl - 1) / 2) * 0.5 * width / max(n_ctrl, 1)
+            ax.plot(mid + dodge, rate, marker=marker, ls=dash, label=name, ms=size, lw=1.2, mfc="none" if k % 2 else None)
         ax.set(xlabel=_label(col), ylabel="success among feasible runs" if feasible_only else "success rate", ylim=(-0.05, 1.05))
         ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3))
         ax.locator_params(axis="x", nbins=5)
@@ -62,7 +80,9 @@ def plot_success_vs_factors(df, spec: Spec, path: Path, feasible_only: bool = Fa
         ax.axis("off")
     axes.flat[0].legend(fontsize=8)
     what = "success among feasible runs" if feasible_only else "success rate"
-    fig.suptitle(f"{spec.name}: {what} against each swept input ({N_BINS} bins; hatched grey: share of infeasible runs)")
+    per_bin = len(df) / max(1, n_ctrl) / nb
+    fig.suptitle(f"{spec.name}: {what} against each swept input ({nb} bins of about {per_bin:.0f} runs a controller"
+                 + ("; hatched grey bars, right axis: share of infeasible runs)" if infeasible is not None and infeasible.any() else ")"))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -79,19 +99,20 @@ def plot_heatmap(df, spec: Spec, path: Path) -> bool:
         return False
     ctrls = list(dict.fromkeys(df["controller"]))
     fig, axes = plt.subplots(1, len(ctrls), figsize=(4.6 * len(ctrls), 4.0), squeeze=False, layout="constrained")
-    ex, ey = _bins(df[mx].to_numpy()), _bins(df[sy].to_numpy())
+    nb = n_bins(int(np.sqrt(len(df) / max(1, len(ctrls)))), per_bin=1)  # about a run a cell or more
+    ex, ey = _bins(df[mx].to_numpy(), nb), _bins(df[sy].to_numpy(), nb)
     err = _err(df).clip(upper=1e3).to_numpy()
     finite = err[np.isfinite(err) & (err > 0)]
     vmin = max(float(finite.min()), 1e-4) if finite.size else 1e-4
     vmax = max(float(finite.max()), vmin * 10) if finite.size else 1.0
     for ax, name in zip(axes.flat, ctrls):
         g = df["controller"] == name
-        ix = np.clip(np.digitize(df.loc[g, mx], ex) - 1, 0, N_BINS - 1)
-        iy = np.clip(np.digitize(df.loc[g, sy], ey) - 1, 0, N_BINS - 1)
-        grid = np.full((N_BINS, N_BINS), np.nan)
+        ix = np.clip(np.digitize(df.loc[g, mx], ex) - 1, 0, nb - 1)
+        iy = np.clip(np.digitize(df.loc[g, sy], ey) - 1, 0, nb - 1)
+        grid = np.full((nb, nb), np.nan)
         e = err[g.to_numpy()]
-        for i in range(N_BINS):
-            for j in range(N_BINS):
+        for i in range(nb):
+            for j in range(nb):
                 sel = (ix == i) & (iy == j)
                 if sel.any():
                     grid[j, i] = np.median(e[sel])
@@ -101,8 +122,8 @@ def plot_heatmap(df, spec: Spec, path: Path) -> bool:
         im = ax.pcolormesh(ex, ey, np.ma.masked_invalid(grid), norm=LogNorm(vmin, vmax), cmap="viridis")
         if "feasible" in df:  # cells where most runs are infeasible: outlined in red
             inf = ~df.loc[g, "feasible"].astype(bool).to_numpy()
-            for i in range(N_BINS):
-                for j in range(N_BINS):
+            for i in range(nb):
+                for j in range(nb):
                     sel = (ix == i) & (iy == j)
                     if sel.any() and inf[sel].mean() > 0.5:
                         ax.add_patch(plt.Rectangle((ex[i], ey[j]), ex[i + 1] - ex[i], ey[j + 1] - ey[j], fill=False,
@@ -122,9 +143,12 @@ def plot_cdf(df, spec: Spec, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 3.8), layout="constrained")
     for name, g in df.groupby("controller", sort=False):
         e = np.sort(_err(g).to_numpy())
-        ax.step(np.where(np.isfinite(e), e, np.nan), np.arange(1, e.size + 1) / e.size, where="post", label=name)
+        # From share 0 at the smallest error: with few runs the first step would otherwise start the axis.
+        finite = e[np.isfinite(e)]
+        x = np.r_[finite[0] if finite.size else np.nan, np.where(np.isfinite(e), e, np.nan)]
+        ax.step(x, np.arange(0, e.size + 1) / e.size, where="post", label=f"{name} ({e.size} runs)")
     ax.axvline(spec.success["max_abs_e"], color="k", ls=":", lw=1, label="success bound")
-    ax.set(xscale="log", xlabel="steady-state max|e| (m)", ylabel="share of runs at or below",
+    ax.set(xscale="log", xlabel="steady-state max|e| (m)", ylabel="share of runs at or below", ylim=(0.0, 1.02),
            title=f"{spec.name}: error distribution per controller\n(diverged runs never reach the top)")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
