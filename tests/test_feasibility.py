@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from wmr_codegen import unmodeled as um
+
+from wmr_codegen.controller.robot import robot_config
 from wmr_codegen.controller.config import load_config
 from wmr_codegen.controller.core import build_controller
 from wmr_codegen.model import Model
@@ -28,7 +30,7 @@ def _assess(name, slip, tau_max, unmodeled):
     m = Model.load()
     sc = load_scenario(name)
     return F.assess(sc, m, [m.params], [slip], [sc.initial_pose[2]], [tau_max], [(0.0, 0.0)], [unmodeled],
-                    um.robot_config(load_config(None), {}).v_max)[0]
+                    robot_config(load_config(None), {}).v_max)[0]
 
 
 @pytest.mark.parametrize("point", range(len(POINTS)))
@@ -37,7 +39,7 @@ def test_feasibility_agrees_with_the_closed_loop(point):
     verdict = _assess(name, slip, tau_max, unmodeled)
     assert verdict.feasible is expected, verdict.reason
     m = Model.load()
-    cfg = um.robot_config(load_config(None), unmodeled)
+    cfg = robot_config(load_config(None), unmodeled)
     sc = load_scenario(name)
     loop = closed_loop(m, build_controller(m, cfg), sc, unmodeled=bool(unmodeled))
     fig = loop.run_metrics([RunInputs(slip_scale=slip, tau_max=tau_max, initial_pose=sc.initial_pose, tau_dist=(0.0, 0.0),

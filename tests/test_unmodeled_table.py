@@ -6,6 +6,8 @@ import json
 import pytest
 
 from wmr_codegen import unmodeled as um
+
+from wmr_codegen.controller.robot import robot_config
 from wmr_codegen.cli import main
 from wmr_codegen.controller.config import load_config
 from wmr_codegen.errors import InputError
@@ -49,9 +51,9 @@ def test_a_bad_optional_key_is_one_line_naming_file_key_and_reason_exit_2(line, 
 
 def test_v_max_derives_from_the_motor_top_speed_and_is_unchanged_without_it():
     cfg = load_config(None)
-    assert um.robot_config(cfg, {}).v_max == 15.0  # the normalized default on Table 1 (DECISIONS 16)
-    assert um.robot_config(cfg, {"friction_coulomb_R": 1.0}).v_max == 15.0
-    assert um.robot_config(cfg, {"motor_top_speed": 20.0}).v_max == pytest.approx(um.V_MAX_MARGIN * 20.0)
+    assert robot_config(cfg, {}).v_max == 15.0  # the normalized default on Table 1 (DECISIONS 16)
+    assert robot_config(cfg, {"friction_coulomb_R": 1.0}).v_max == 15.0
+    assert robot_config(cfg, {"motor_top_speed": 20.0}).v_max == pytest.approx(um.V_MAX_MARGIN * 20.0)
 
 
 def test_simulate_with_a_motor_in_the_plant_table_derives_v_max_and_runs_the_variant(tmp_path):

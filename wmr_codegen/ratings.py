@@ -20,9 +20,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from wmr_codegen.errors import InputError
 from wmr_codegen.tomlio import number
+
+if TYPE_CHECKING:
+    from wmr_codegen.controller.config import ControllerConfig
 
 # (key, unit, what it measures, upper bound of the magnitude)
 SPEC: tuple[tuple[str, str, str, float], ...] = (
@@ -92,3 +96,21 @@ def describe(r: Ratings) -> str:
     """One line: the ratings with their units, or that the robot has none."""
     items = [f"{k} = {v:g} {UNITS[k]}" for k, v in r.recorded().items()]
     return ", ".join(items) if items else "none (Table 1's scales)"
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The robot's limits a run is judged against: wheel speed (rad/s) and torque (N m), 0 = none."""
+
+    wheel_speed: float
+    torque: float
+
+
+def robot_limits(config: ControllerConfig, tau_max: float) -> Limits:
+    """The wheel-speed bound and the torque limit of a run: the controller configuration's
+    guard.v_max (which controller.robot.robot_config derives from the robot's motor_top_speed when the
+    table has one) and the plant's actuator limit (--tau-max, or the scenario's plant.tau_max).
+
+    The one place that says where the robot's ratings come from: the verdict, the in-loop share
+    of capped samples and the feasibility check before a run all take them from here."""
+    return Limits(float(config.v_max), float(tau_max))

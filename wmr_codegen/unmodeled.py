@@ -68,25 +68,8 @@ def derived_v_max(top_speed: float) -> float:
     return V_MAX_MARGIN * float(top_speed)
 
 
-def robot_config(config, values: Mapping[str, float] | None):
-    """The controller configuration with guard.v_max derived from the robot's motor_top_speed
-    when the table has one; otherwise the configuration as it is (today's behaviour).
-
-    A configuration with normalized keys is resolved on the packaged Table 1 robot with these
-    plant keys (controller.robot.for_robot does it on any robot)."""
-    if getattr(config, "is_relative", False):
-        from wmr_codegen.controller.robot import for_robot
-        from wmr_codegen.model import Model
-
-        return for_robot(config, Model.load(), unmodeled=dict(values or {}))
-    top = (values or {}).get("motor_top_speed", 0.0)
-    if not top:
-        return config
-    return config.replace(v_max=derived_v_max(top))
-
-
 def top_speed_source(values: Mapping[str, float] | None, file: str, key: str = "motor_top_speed") -> tuple[str, str] | None:
-    """(file, key) that the controller's v_max derives from (robot_config), or None when `values`
+    """(file, key) that the controller's v_max derives from (controller.robot.robot_config), or None when `values`
     has no motor_top_speed (v_max is the configuration's): for errors that blame the speed bound."""
     return (file, key) if (values or {}).get("motor_top_speed") else None
 

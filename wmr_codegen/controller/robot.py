@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from wmr_codegen.controller.config import ControllerConfig, validate
 from wmr_codegen.controller.scales import RobotScales, absolute_values, robot_scales
 from wmr_codegen.ratings import LEGACY_SPEED_MARGIN, Ratings
+from wmr_codegen.unmodeled import derived_v_max
 
 
 def scales_of(cfg: ControllerConfig, model, ratings: Ratings | None = None,
@@ -31,8 +32,6 @@ def scales_of(cfg: ControllerConfig, model, ratings: Ratings | None = None,
 def for_robot(cfg: ControllerConfig, model, ratings: Ratings | None = None,
               unmodeled: Mapping[str, float] | None = None) -> ControllerConfig:
     """The absolute configuration of cfg on `model` (its ratings, or these; its plant keys, or these)."""
-    from wmr_codegen.unmodeled import robot_config
-
     plant = model.unmodeled if unmodeled is None else unmodeled
     if not cfg.is_relative:
         return robot_config(cfg, plant)
@@ -41,3 +40,19 @@ def for_robot(cfg: ControllerConfig, model, ratings: Ratings | None = None,
     resolved = dataclasses.replace(cfg, relative=(), resolved_scales=(("speed_scale", scales.top_speed), ("torque_scale", scales.torque)),
                                    **values)
     return validate(resolved, "the controller configuration on this robot")
+
+
+def robot_config(config, values: Mapping[str, float] | None):
+    """The controller configuration with guard.v_max derived from the robot's motor_top_speed
+    when the table has one; otherwise the configuration as it is (today's behaviour).
+
+    A configuration with normalized keys is resolved on the packaged Table 1 robot with these
+    plant keys (controller.robot.for_robot does it on any robot)."""
+    if getattr(config, "is_relative", False):
+        from wmr_codegen.model import Model
+
+        return for_robot(config, Model.load(), unmodeled=dict(values or {}))
+    top = (values or {}).get("motor_top_speed", 0.0)
+    if not top:
+        return config
+    return config.replace(v_max=derived_v_max(top))

@@ -39,7 +39,7 @@ from wmr_codegen.model import Model
 from wmr_codegen.cbuild import find_compiler
 from wmr_codegen.sim.series import SimResult, _sampled_result
 from wmr_codegen.sim.scenario import Scenario, peak_target_speed
-from wmr_codegen.sim.verdict import Criteria, criteria_for
+from wmr_codegen.sim.verdict import Criteria, criteria_for, judge
 
 if TYPE_CHECKING:
     from wmr_codegen.sim.feasibility import Feasibility
@@ -293,8 +293,9 @@ class ClosedLoop:
 
     def figures(self, acc: np.ndarray, theta: np.ndarray, criteria: Criteria) -> dict:
         """The keys of results.summarize (and metrics.torque_metrics) from the accumulator, judged."""
-        return accumulator.figures(acc, self.times, self.scenario.duration, float(theta[self.n_par + 3]),
-                                   float(theta[self.n_par + 4]), criteria)
+        out = accumulator.figures(acc, self.times, self.scenario.duration, float(theta[self.n_par + 3]), float(theta[self.n_par + 4]),
+                                  criteria.limits.wheel_speed)
+        return {**out, **judge(out, criteria)}
 
     def criteria(self, run: RunInputs, feasibility: Feasibility | None = None) -> Criteria:
         """What a run of this loop is judged against: the scenario's tracking bound, the run's

@@ -241,9 +241,9 @@ def check_before_run(sc: Scenario, model: Model, config, *, params: Mapping[str,
                      sources: tuple[str, str] = ("guard.v_max", "tau_max"), option: str = "--allow-infeasible") -> Feasibility:
     """Assess one run before it runs (sc: the scenario as the run sees it: its tau_max, tau_dist and
     initial pose; config: the controller's configuration, its v_max derived from the robot's table;
-    params: the plant's table, default the model's) against the robot's limits (sim.verdict.robot_limits),
+    params: the plant's table, default the model's) against the robot's limits (ratings.robot_limits),
     and refuse it when it is infeasible (`refusal`), unless `allow`: the verdict then goes with the run."""
-    from wmr_codegen.sim.verdict import robot_limits
+    from wmr_codegen.ratings import robot_limits
 
     lim = robot_limits(config, sc.tau_max)
     verdict = assess_one(sc, model, {**model.params, **(params or {})}, slip_scale, lim.torque, sc.tau_dist, unmodeled,

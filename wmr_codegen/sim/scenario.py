@@ -267,7 +267,7 @@ def check_reachable(scenario: Scenario, params: dict[str, float], config, rate: 
     Without a bound (v_max = 0) there is nothing to compare with.
 
     top_speed_from: (file, key) of the robot's motor_top_speed when v_max derives from it
-    (wmr_codegen.unmodeled.robot_config): the error then names the robot's file and key, not
+    (wmr_codegen.controller.robot.robot_config): the error then names the robot's file and key, not
     the scenario's target, since it is the motor that is too slow for the scenario."""
     if config.v_max <= 0:
         return

@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from wmr_codegen.ratings import Limits, robot_limits  # noqa: F401 (part of this module's API)
 from wmr_codegen.sim.loop.accumulator import CAP_TOLERANCE  # v_d capped: the loop's own tolerance
 
 if TYPE_CHECKING:
@@ -51,24 +52,6 @@ STATUSES = ("ok", "estimator_diverged", "stopped", "no_steady_state", "infeasibl
 # ESTIMATOR_FLOOR (the lab row's estimator goal): docs/DECISIONS.md gives the measurements.
 ESTIMATOR_MARGIN = 3.0
 ESTIMATOR_FLOOR = 1e-3  # m
-
-
-@dataclass(frozen=True)
-class Limits:
-    """The robot's limits a run is judged against: wheel speed (rad/s) and torque (N m), 0 = none."""
-
-    wheel_speed: float
-    torque: float
-
-
-def robot_limits(config: ControllerConfig, tau_max: float) -> Limits:
-    """The wheel-speed bound and the torque limit of a run: the controller configuration's
-    guard.v_max (which unmodeled.robot_config derives from the robot's motor_top_speed when the
-    table has one) and the plant's actuator limit (--tau-max, or the scenario's plant.tau_max).
-
-    The one place that says where the robot's ratings come from: the verdict, the in-loop share
-    of capped samples and the feasibility check before a run all take them from here."""
-    return Limits(float(config.v_max), float(tau_max))
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ steady-state window t >= steady_state_from); `figures` turns the final
 accumulator back into their keys. `tests/test_compiled.py` shows them equal
 to `summarize` of the full series to 1e-9. It also counts the steady-state samples whose v_d the
 wheel-speed bound held, and records what went non-finite first where a run stopped, so that
-`figures` can give the run's verdict (sim.verdict) as `summarize` does.
+`figures` gives what sim.verdict judges, as `summarize` does.
 """
 from __future__ import annotations
 
@@ -110,11 +110,9 @@ def update(A: ca.SX, t: ca.SX, y_finite: ca.SX, tau: ca.SX, applied: ca.SX, e: c
     return ca.if_else(alive, A_new, dead)
 
 
-def figures(acc: np.ndarray, times: np.ndarray, duration: float, tau_max: float, ss_from: float, criteria) -> dict:
-    """The keys of results.summarize (and metrics.torque_metrics) from the final accumulator,
-    judged against `criteria` (sim.verdict.Criteria: status and message)."""
-    from wmr_codegen.sim.verdict import judge
-
+def figures(acc: np.ndarray, times: np.ndarray, duration: float, tau_max: float, ss_from: float, v_max: float) -> dict:
+    """The keys of results.summarize (and metrics.torque_metrics) from the final accumulator, before
+    the verdict (sim.verdict.judge adds status and message); v_max: the run's wheel-speed bound (0: none)."""
     a = {name: acc[s] for name, s in ACC.items()}
     t, n = times, times.size
     n_ok, n_ss = int(round(a["n_ok"][0])), int(round(a["n_ss"][0]))
@@ -141,7 +139,6 @@ def figures(acc: np.ndarray, times: np.ndarray, duration: float, tau_max: float,
     out["zeta1_min"] = float(a["zeta1_min"][0]) if has else None
     out["zeta1_crossed_zero"] = bool(a["n_zeta1_le0"][0] > 0) if has else None
     out["v_d_max_abs"] = float(a["vd_max"][0]) if has else None
-    v_max = criteria.limits.wheel_speed
     out["steady_state_vd_capped_fraction"] = float(a["ss_vd_capped"][0] / n_ss) if v_max > 0 and ss_has else None
     g = a["last_gains"]
     out["final_Gamma_hat"], out["final_gamma_hat"], out["final_W_hat_fro"] = (float(g[0]), float(g[1]), float(g[2])) if has else (None,) * 3
@@ -167,4 +164,4 @@ def figures(acc: np.ndarray, times: np.ndarray, duration: float, tau_max: float,
                 g0, g1 = float(g0), float(g1)
                 tm[key] = (g1 - g0) / abs(g0) if g0 != 0 else (0.0 if g1 == g0 else float("inf"))
     out.update(tm)
-    return {**out, **judge(out, criteria)}
+    return out

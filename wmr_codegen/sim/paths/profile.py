@@ -43,7 +43,7 @@ def robot_ratings(params: Mapping[str, float], config, tau_max: float) -> Rating
 
     Until the robot's table carries a top wheel speed and a torque limit of its own, they are the
     controller configuration's wheel-speed bound guard.v_max (0.9 x motor_top_speed when the table
-    has one: wmr_codegen.unmodeled.robot_config) and the run's actuator limit tau_max."""
+    has one: wmr_codegen.controller.robot.robot_config) and the run's actuator limit tau_max."""
     return Ratings(float(config.v_max), float(tau_max))
 
 

@@ -80,7 +80,7 @@ def check_spec(spec, duration_given: bool, param_keys: tuple[str, ...] | None) -
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import N_DIAG, memory_size
     from wmr_codegen.sim.scenario import check_reachable, load_scenario, time_scenario
-    from wmr_codegen.sim.sweep.spec import timing_tau_max
+    from wmr_codegen.sim.sweep.dists import timing_tau_max
 
     f = spec.source
     scenario = load_scenario(spec.scenario)

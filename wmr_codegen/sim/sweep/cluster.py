@@ -74,11 +74,10 @@ def _connect(address: str):
         raise refused(f"cannot connect to {address} ({exc})") from None
 
 
-def _run_dask(pending: list, finished, client) -> None:
-    """Chunks (sweep.run.ChunkTask) as Dask tasks on `client`'s cluster, each saved as soon as it is done."""
+def _run_dask(pending: list, finished, client, run_chunk) -> None:
+    """Chunks (sweep.run.ChunkTask) as Dask tasks on `client`'s cluster, each run by `run_chunk` (the
+    sweep's, passed in: this module stays below the one that runs the sweep) and saved as soon as it is done."""
     from dask.distributed import as_completed
-
-    from wmr_codegen.sim.sweep.run import run_chunk
 
     by_key, futures = {}, []
     try:

@@ -70,3 +70,14 @@ def _dist(value: Any, file: str, key: str, *, nonnegative: bool = False, positiv
             raise InputError(file, f"{key}.normal", f"reaches {abs(mean) + _GAUSS_REACH * std:g}, above {MAX_MAGNITUDE:g}")
         return Dist("normal", mean, std) if std > 0 else Dist("fixed", mean)
     return Dist("fixed", number(value, file, key, nonnegative=nonnegative, positive=positive, bound=MAX_MAGNITUDE))
+
+
+def timing_tau_max(spec: dict, scenario_tau_max: float) -> float:
+    """The actuator limit a spec's path is timed against (sim.scenario.time_scenario): the lowest a run gets
+    (vary.tau_max; 0, no limit, only if every run has none), so that every run's limit allows the path's
+    accelerations, and the one reference is shared by every run; without vary.tau_max, the scenario's."""
+    given = spec.get("factors", {}).get("tau_max")
+    if given is None:
+        return scenario_tau_max
+    positive = [float(v) for v in (given if isinstance(given, list) else [given]) if float(v) > 0]
+    return min(positive) if positive else 0.0

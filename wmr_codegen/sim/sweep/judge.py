@@ -59,7 +59,7 @@ def feasibility_columns(model, ctl, sc, runs, with_verdicts: bool = False):
     out: list = [None] * len(runs)
     plants = [{**model.params, **(r.params or {})} for r in runs]
     unmod = [model.unmodeled if r.unmodeled is None else r.unmodeled for r in runs]
-    from wmr_codegen.sim.verdict import robot_limits
+    from wmr_codegen.ratings import robot_limits
 
     limits = [robot_limits(ctl.config, r.tau_max) for r in runs]  # the robot's ratings, as simulate takes them
     v_max = limits[0].wheel_speed if runs else 0.0

@@ -26,7 +26,8 @@ from wmr_codegen.interrupt import signals_blocked
 from wmr_codegen.sim.sweep.checks import check_design_rows, check_saved_chunks
 from wmr_codegen.sim.sweep.cluster import CONNECT_TIMEOUT_S, _dask_client, _run_dask  # noqa: F401 (CONNECT_TIMEOUT_S: this module's API)
 from wmr_codegen.sim.sweep.judge import feasibility_columns, load_model, resolve_spec, status_bound, success  # noqa: F401 (this module's API)
-from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, row_sensors, timing_tau_max
+from wmr_codegen.sim.sweep.dists import timing_tau_max
+from wmr_codegen.sim.sweep.spec import DIST_KEYS, NOISE_KEYS, POSE_KEYS, Spec, design, row_sensors
 
 CHUNKS = "chunks"
 RESULTS = "results.parquet"
@@ -331,7 +332,7 @@ def execute(spec: Spec, out: Path | None, *, workers: int | None = None, schedul
             for task in pending:
                 finished(task, run_chunk(task, threads=n_threads))
         else:
-            _run_dask(pending, finished, client)
+            _run_dask(pending, finished, client, run_chunk)
     if out is not None:
         parts = [pd.read_parquet(out / CHUNKS / t.name) for t in all_tasks]
     else:

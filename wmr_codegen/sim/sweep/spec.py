@@ -132,17 +132,6 @@ class Spec:
         return dataclasses.replace(self, runs=check_runs(runs, "command line", "--runs"))
 
 
-def timing_tau_max(spec: dict, scenario_tau_max: float) -> float:
-    """The actuator limit a spec's path is timed against (sim.scenario.time_scenario): the lowest a run gets
-    (vary.tau_max; 0, no limit, only if every run has none), so that every run's limit allows the path's
-    accelerations, and the one reference is shared by every run; without vary.tau_max, the scenario's."""
-    given = spec.get("factors", {}).get("tau_max")
-    if given is None:
-        return scenario_tau_max
-    positive = [float(v) for v in (given if isinstance(given, list) else [given]) if float(v) > 0]
-    return min(positive) if positive else 0.0
-
-
 def _resolve(text: str, base: Path, packaged_dir: str, names: tuple[str, ...] | None, file: str, key: str) -> str:
     """A packaged name (kept as is for scenarios, made a path otherwise) or a path relative to the spec, of a
     regular file: "", a directory or a device (or a link to one) is refused naming the spec and the key."""
