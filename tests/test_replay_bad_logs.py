@@ -49,8 +49,10 @@ def test_a_bad_csv_log_is_one_line_naming_the_row_and_the_column(case, tmp_path,
     log.write_text(text)
     out = tmp_path / "out"
     if case == "encoder counts":
-        # counts are read with the suite's counts_per_rev: a good log in counts replays
-        assert main(["replay", "--log", str(log), "--out", str(out), "--no-plots", "--impl", "c"]) == 0
+        # counts are read with the suite's counts_per_rev: a good log in counts replays (exit 3: without
+        # truth its error cannot be judged)
+        assert main(["replay", "--log", str(log), "--out", str(out), "--no-plots", "--impl", "c"]) == 3
+        assert (out / "summary.json").is_file()
         return
     code = main(["replay", "--log", str(log), "--out", str(out), "--no-plots"])
     err = capsys.readouterr().err.strip().splitlines()
@@ -82,7 +84,7 @@ def test_a_good_log_replays_and_writes_its_outputs(tmp_path, capsys):
     p = tmp_path / "log.csv"
     p.write_text(GOOD)
     out = tmp_path / "out"
-    assert main(["replay", "--log", str(p), "--out", str(out), "--impl", "c"]) == 0
+    assert main(["replay", "--log", str(p), "--out", str(out), "--impl", "c"]) == 3  # written; no truth to judge it by
     names = {f.name for f in out.iterdir()}
     assert {"estimate.csv", "innovations.csv", "summary.json", "log.csv", "manifest.json", "trajectory.png", "innovations.png"} <= names
     assert "errors.png" not in names  # no truth in this log

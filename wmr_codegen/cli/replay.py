@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from wmr_codegen.cli.common import floats, name_arg, path_arg
+from wmr_codegen.cli.common import exit_status, floats, name_arg, path_arg
 from wmr_codegen.errors import InputError
 
 IMPLS = {"c-float": "float", "c": "double", "casadi": "casadi"}
@@ -19,10 +19,21 @@ of the groups below, a group's cells all given or all empty (that sensor had not
   fix_time, fix_x, fix_y[, fix_theta] s..; m | mm; rad | deg   a pose fix and the time it describes
   tau_R, tau_L          (optional)   N m                commanded torques
   true_x, true_y, true_theta (opt.)  m | mm; rad | deg  ground truth: RMS errors, NEES
-rows in order of t, each stream's times strictly increasing; enc, gyro and fix columns required.
+rows in order of t, each stream's times strictly increasing, no two fixes describing one time; enc,
+gyro and fix columns required; a cell's magnitude at most 1e10 s, 1e10 rad (wheel angles), 1e3 rad/s,
+1e7 m, 1e6 rad (headings), 1e6 N m.
 a ROS 2 log (.mcap, .db3 or a rosbag2 directory, pip install ".[ros]"): sensor_msgs/JointState
 (wheel positions), sensor_msgs/Imu (angular_velocity.z), nav_msgs/Odometry or
-geometry_msgs/PoseWithCovarianceStamped / PoseStamped (fixes, stamped with the time they describe)."""
+geometry_msgs/PoseWithCovarianceStamped / PoseStamped (fixes, stamped with the time they describe).
+
+status (summary.json) and exit status:
+  0  ok: the estimate's RMS position error against the log's truth is within the estimator bound
+     (simulate's: 3 x (fix noise + the truth's speed x (latency + one fix gap)), at least 1 mm)
+  1  stopped: the firmware refused a sample; or the machinery failed
+  2  bad input (a bad log, option or suite), one line on stderr; nothing written
+  3  the replay ran and is not ok, one line on stderr: estimator_diverged (above the bound, or the
+     estimate went non-finite), fixes_not_fused (under a tenth of the fixes on the grid fused: dead
+     reckoning) or no_truth (no truth columns: the error cannot be judged)"""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -125,12 +136,13 @@ def run(args: argparse.Namespace) -> int:
         inputs = {"log": str(log_path), "sensors": str(args.sensors), "estimator": args.estimator, "impl": args.impl,
                   "config": str(args.config or "packaged controller_smooth.toml"), "model": None if args.model is None else str(args.model)}
         (tmp / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "replay", "inputs": inputs}, indent=2) + "\n")
-        shown = ("status", "engine", "samples_replayed", "fixes_fused", "fixes_rejected", "resets", "nis_mean", "nis_mean_consistent",
-                 "rms_position_error", "rms_heading_error", "nees_mean", "nees_inside_95")
-        print(json.dumps({k: summary[k] for k in shown if k in summary}, indent=2))
+        shown = ("status", "message", "engine", "samples_replayed", "fixes_fused", "fixes_rejected", "resets", "nis_mean", "nis_mean_consistent",
+                 "rms_position_error", "estimator_bound", "rms_heading_error", "nees_mean", "nees_inside_95")
+        print(json.dumps({k: summary[k] for k in shown if summary.get(k) is not None}, indent=2))
 
     write_directory_atomically(args.out, fill, kind="replay")
-    if rp.summary["status"] != "ok":
-        print(f"wmr-codegen: {rp.summary['message']}", file=sys.stderr)
-        return 1
-    return 0
+    status = rp.summary["status"]
+    if status != "ok":
+        what = {"stopped": "stopped", "no_truth": "cannot be judged"}.get(status, "does not track")
+        print(f"wmr-codegen: the replay of {log_path} {what} ({status}): {rp.summary['message']}", file=sys.stderr)
+    return exit_status(status)

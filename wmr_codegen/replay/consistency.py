@@ -29,36 +29,60 @@ def wrap(a: np.ndarray) -> np.ndarray:
 
 
 def nis_figures(nis: np.ndarray, dof: int) -> dict:
-    """The gate's inputs, every fix the firmware saw (fused, rejected or a reset)."""
+    """The gate's inputs, every fix the firmware saw (fused, rejected or a reset); a NIS that is not
+    finite (S singular: fixes of zero deviation on a collapsed covariance) is counted, not averaged."""
+    finite = np.isfinite(nis)
+    undefined, nis = int(np.sum(~finite)), nis[finite]
     k = int(nis.size)
     if k == 0:
-        return {"nis_count": 0, "nis_dof": dof}
+        return {"nis_count": 0, "nis_undefined_count": undefined, "nis_dof": dof}
     lo, hi = band(dof)
     avg_lo, avg_hi = (b / k for b in band(k * dof))
     mean = float(np.mean(nis))
-    return {"nis_count": k, "nis_dof": dof, "nis_mean": mean, "nis_median": float(np.median(nis)), "nis_max": float(np.max(nis)),
+    return {"nis_count": k, "nis_undefined_count": undefined, "nis_dof": dof, "nis_mean": mean, "nis_median": float(np.median(nis)), "nis_max": float(np.max(nis)),
             "nis_inside_95": float(np.mean((nis >= lo) & (nis <= hi))), "nis_band_95": [lo, hi],
             "nis_mean_band_95": [avg_lo, avg_hi], "nis_mean_consistent": bool(avg_lo <= mean <= avg_hi)}
 
 
-def nees(xi_pose: np.ndarray, P_pose: np.ndarray, truth: np.ndarray) -> np.ndarray:
-    """Per sample: e' P^-1 e for e = xi_pose - truth (3, n), heading wrapped; P_pose (n, 3, 3). NaN without truth."""
+# A covariance's smallest eigenvalue is resolved only above the rounding of its entries (Weyl: an
+# eigenvalue moves by at most the perturbation's norm, eps times the largest): NEES is defined where
+# it exceeds RESOLVED times that, its own error then at most 1 %.
+RESOLVED = 100.0
+
+
+def positive_definite(P: np.ndarray, eps: float = float(np.finfo(np.float64).eps)) -> np.ndarray:
+    """(n,): which of the (n, 3, 3) symmetric matrices, computed with machine epsilon `eps`, are
+    positive definite beyond their rounding: the smallest eigenvalue above RESOLVED eps times the largest."""
+    out = np.zeros(P.shape[0], bool)
+    fin = np.all(np.isfinite(P), axis=(1, 2))
+    if fin.any():
+        ev = np.linalg.eigvalsh(P[fin])
+        out[fin] = ev[:, 0] > RESOLVED * eps * np.abs(ev).max(axis=1)
+    return out
+
+
+def nees(xi_pose: np.ndarray, P_pose: np.ndarray, truth: np.ndarray, eps: float = float(np.finfo(np.float64).eps)) -> np.ndarray:
+    """Per sample: e' P^-1 e for e = xi_pose - truth (3, n), heading wrapped; P_pose (n, 3, 3), computed
+    with machine epsilon eps. NaN without truth, and where P is not positive definite beyond its rounding
+    (`positive_definite`; a fix of zero deviation leaves the position's variance 0, in float32 of either
+    sign): e' P^-1 e is not defined there."""
     e = xi_pose - truth
     e[2] = wrap(e[2])
     out = np.full(e.shape[1], np.nan)
-    ok = np.all(np.isfinite(e), axis=0) & np.all(np.isfinite(P_pose), axis=(1, 2))
+    ok = np.all(np.isfinite(e), axis=0) & positive_definite(P_pose, eps)
     if ok.any():
         sol = np.linalg.solve(P_pose[ok], e[:, ok].T[:, :, None])[:, :, 0]
         out[ok] = np.einsum("ij,ij->i", e[:, ok].T, sol)
     return out
 
 
-def nees_figures(values: np.ndarray) -> dict:
+def nees_figures(values: np.ndarray, undefined: int = 0) -> dict:
+    """values: the NEES of each sample (NaN: none); undefined: the samples with truth whose P was not positive definite."""
     v = values[np.isfinite(values)]
     if v.size == 0:
-        return {"nees_count": 0}
+        return {"nees_count": 0, "nees_undefined_samples": undefined}
     lo, hi = band(3)
-    return {"nees_count": int(v.size), "nees_dof": 3, "nees_mean": float(np.mean(v)), "nees_median": float(np.median(v)),
+    return {"nees_count": int(v.size), "nees_undefined_samples": undefined, "nees_dof": 3, "nees_mean": float(np.mean(v)), "nees_median": float(np.median(v)),
             "nees_inside_95": float(np.mean((v >= lo) & (v <= hi))), "nees_band_95": [lo, hi]}
 
 
@@ -68,7 +92,9 @@ def rms_errors(meas: np.ndarray, truth: np.ndarray) -> dict:
     d[2] = wrap(d[2])
     ok = np.all(np.isfinite(d), axis=0)
     if not ok.any():
-        return {"rms_position_error": None, "rms_heading_error": None, "max_position_error": None}
+        return {"rms_position_error": None, "rms_heading_error": None, "max_position_error": None, "error_samples": 0}
     dist = np.hypot(d[0, ok], d[1, ok])
-    return {"rms_position_error": float(np.sqrt(np.mean(dist**2))), "rms_heading_error": float(np.sqrt(np.mean(d[2, ok] ** 2))),
+    with np.errstate(over="ignore"):  # a diverged double estimate's square is inf: the verdict says so
+        rms = float(np.sqrt(np.mean(dist**2)))
+    return {"rms_position_error": rms, "rms_heading_error": float(np.sqrt(np.mean(d[2, ok] ** 2))),
             "max_position_error": float(dist.max()), "error_samples": int(ok.sum())}

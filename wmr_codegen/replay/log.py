@@ -53,6 +53,26 @@ REQUIRED = ("encoders", "gyro", "fix")
 SI = {"t": "s", "enc_R": "rad", "enc_L": "rad", "gyro": "rad/s", "fix_time": "s", "fix_x": "m", "fix_y": "m", "fix_theta": "rad",
       "tau_R": "N m", "tau_L": "N m", "true_x": "m", "true_y": "m", "true_theta": "rad"}
 _HEADER = re.compile(r"^\s*([A-Za-z_]+)\s*\[([^\]]*)\]\s*$")
+# The largest magnitude of each quantity, in SI (docs/DECISIONS.md, "Replay: its verdict and its
+# limits"): far above any reading, and low enough that the float32 firmware and the figures
+# (squares, NIS, NEES) stay finite. A cell above it is a fault of the log, not a reading.
+LIMITS = {"time": (1e10, "s"), "angle": (1e10, "rad"), "rate": (1e3, "rad/s"), "position": (1e7, "m"), "heading": (1e6, "rad"),
+          "torque": (1e6, "N m")}
+QUANTITY = {"t": "time", "fix_time": "time", "enc_R": "angle", "enc_L": "angle", "gyro": "rate", "fix_x": "position",
+            "fix_y": "position", "true_x": "position", "true_y": "position", "fix_theta": "heading", "true_theta": "heading",
+            "tau_R": "torque", "tau_L": "torque"}
+
+
+def above_limit(name: str, values: np.ndarray) -> np.ndarray:
+    """Which of a column's SI values (NaN: empty) are above its quantity's magnitude limit."""
+    limit = LIMITS[QUANTITY[name]][0]
+    with np.errstate(invalid="ignore"):
+        return np.abs(values) > limit
+
+
+def limit_reason(name: str, shown: str) -> str:
+    limit, unit = LIMITS[QUANTITY[name]]
+    return f"{shown} is above {limit:g} {unit} in magnitude, the limit for a {QUANTITY[name]} (not a reading)"
 
 
 @dataclass(frozen=True)
@@ -156,13 +176,17 @@ def read_csv(path: str | Path, counts_per_rev: int | None = None) -> SensorLog:
         bad = ~empty & ~np.isfinite(values)
         if bad.any():
             r = int(np.argmax(bad))
-            raise InputError(f, f"row {r + 2}, column {table.columns[i]}", f"{text[r]!r} is not a finite number")
+            raise InputError(f, f"row {r + 2}, column {table.columns[i]}", f"{str(text[r])!r} is not a finite number")
         if factor is None:  # encoder counts
             if counts_per_rev is None:
                 raise InputError(f, f"row 1, column {table.columns[i]}", "encoder counts need the counts per revolution "
                                  "(the --sensors suite's encoders.counts_per_rev)")
             factor = 2 * math.pi / counts_per_rev
         data[name], given[name] = np.where(empty, np.nan, values * factor), ~empty
+        huge = above_limit(name, data[name])
+        if huge.any():
+            r = int(np.argmax(huge))
+            raise InputError(f, f"row {r + 2}, column {table.columns[i]}", limit_reason(name, repr(str(text[r]).strip())))
     label = {name: table.columns[i] for name, (i, _, _) in cols.items()}
     bad_t = ~given["t"]
     if bad_t.any():
@@ -170,7 +194,7 @@ def read_csv(path: str | Path, counts_per_rev: int | None = None) -> SensorLog:
     back = np.diff(data["t"]) < 0
     if back.any():
         r = int(np.argmax(back)) + 1
-        raise InputError(f, f"row {r + 2}, column {label['t']}", f"time goes back ({data['t'][r]!r} s after {data['t'][r - 1]!r} s): "
+        raise InputError(f, f"row {r + 2}, column {label['t']}", f"time goes back ({float(data['t'][r])!r} s after {float(data['t'][r - 1])!r} s): "
                          "rows must be in order of arrival")
     rows = {}
     for group, names in GROUPS.items():
@@ -200,7 +224,7 @@ def read_csv(path: str | Path, counts_per_rev: int | None = None) -> SensorLog:
         same = np.diff(t) <= 0
         if same.any():
             r = int(np.flatnonzero(m)[int(np.argmax(same)) + 1])
-            raise InputError(f, f"row {r + 2}, column {label['t']}", f"a second {group} reading at {t[np.argmax(same)]!r} s: a stream's "
+            raise InputError(f, f"row {r + 2}, column {label['t']}", f"a second {group} reading at {float(t[np.argmax(same)])!r} s: a stream's "
                              "times must increase strictly")
         return Stream(t, np.column_stack([data[nm][m] for nm in names]) if names else np.zeros((t.size, 0)))
 
@@ -215,8 +239,16 @@ def read_csv(path: str | Path, counts_per_rev: int | None = None) -> SensorLog:
     late = fix_time > arrival
     if late.any():
         r = int(np.flatnonzero(fm)[int(np.argmax(late))])
-        raise InputError(f, f"row {r + 2}, column {label['fix_time']}", f"the fix describes {fix_time[np.argmax(late)]!r} s, after it "
-                         f"arrived at {arrival[np.argmax(late)]!r} s")
+        raise InputError(f, f"row {r + 2}, column {label['fix_time']}", f"the fix describes {float(fix_time[np.argmax(late)])!r} s, after "
+                         f"it arrived at {float(arrival[np.argmax(late)])!r} s")
+    # Fixes may arrive out of the order they were measured in, but two never describe one time.
+    by_time = np.argsort(fix_time, kind="stable")
+    twice = np.diff(fix_time[by_time]) == 0
+    if twice.any():
+        i = int(by_time[int(np.argmax(twice)) + 1])
+        r = int(np.flatnonzero(fm)[i])
+        raise InputError(f, f"row {r + 2}, column {label['fix_time']}", f"a second fix describing {float(fix_time[i])!r} s: "
+                         "no two fixes may describe the same time")
     fixes = Stream(arrival, fix_vals)
     torque = stream("torque", GROUPS["torque"]) if "torque" in rows else None
     truth = stream("truth", GROUPS["truth"]) if "truth" in rows else None

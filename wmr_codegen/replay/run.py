@@ -19,6 +19,7 @@ from wmr_codegen.errors import InputError
 from wmr_codegen.replay.engines import ENGINES, Replayed
 from wmr_codegen.replay.grid import Grid, infer_rate, on_grid
 from wmr_codegen.replay.log import SensorLog
+from wmr_codegen.replay.verdict import judge
 
 
 @dataclass
@@ -58,6 +59,7 @@ def replay(log: SensorLog, suite, *, kind: str = "ekf", engine: str = "float", r
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {ENGINES} (got {engine!r})")
     m = model if isinstance(model, Model) else Model.load(model)
+    rate_given = rate is not None
     rate = infer_rate(log) if rate is None else float(rate)
     if latency is None:
         lat_s = suite.fix_latency
@@ -68,7 +70,14 @@ def replay(log: SensorLog, suite, *, kind: str = "ekf", engine: str = "float", r
     import dataclasses
 
     firmware_suite = dataclasses.replace(suite, fix_latency=lat_s)
-    L = firmware_suite.latency_samples(rate)
+    try:
+        L = firmware_suite.latency_samples(rate)
+    except InputError as exc:
+        # The suite's latency is to blame only when neither number came from the caller.
+        if latency is not None or rate_given:
+            option = " and ".join(o for o, given in (("--latency", latency is not None), ("--rate", rate_given)) if given)
+            raise InputError("command line", option, exc.reason) from None
+        raise
     heading = suite.fix_heading_sigma > 0  # a log's headings are not fused when the suite's fixes have none
     try:
         grid = on_grid(log, rate, L, timing)
@@ -93,9 +102,7 @@ def replay(log: SensorLog, suite, *, kind: str = "ekf", engine: str = "float", r
     summary = {"log": log.source, "format": log.facts.get("format"), **{k: v for k, v in log.facts.items() if k != "format"},
                "engine": res.engine, "estimator": kind, "sensors": suite.name, "latency_samples": L, "latency_s": lat_s,
                "heading_fix": heading, "initial_pose": list(pose), "initial_pose_from": pose_from, **grid.facts,
-               "status": "ok" if res.stopped_at is None else "stopped",
-               "message": "" if res.stopped_at is None else f"wmr_estimator_step returned {res.status} at sample {res.stopped_at} "
-               f"(t = {grid.t[res.stopped_at]:.6g} s)", "samples_replayed": n_done,
+               "status": None, "message": None, "samples_replayed": n_done,
                "fixes_fused": int(np.sum(rep[4] == DECISION["fused"])), "fixes_rejected": int(np.sum(rep[4] == DECISION["rejected"])),
                "resets": int(np.sum(rep[4] == DECISION["reset"])), "settings": merged,
                **consistency.nis_figures(rep[3, seen], dof)}
@@ -105,7 +112,10 @@ def replay(log: SensorLog, suite, *, kind: str = "ekf", engine: str = "float", r
         # The EKF's estimate is of L samples ago: compare it with the truth of that time.
         ekf_truth = np.full_like(truth, np.nan)
         ekf_truth[:, L:] = truth[:, : n_done - L] if n_done > L else ekf_truth[:, L:]
-        summary.update(consistency.nees_figures(pose_nees(res, ekf_truth)))
+        with_truth = np.all(np.isfinite(ekf_truth), axis=0) & np.all(np.isfinite(res.xi[:3]), axis=0)
+        undefined = int(np.sum(with_truth & ~consistency.positive_definite(pose_covariance(res), engine_eps(res))))
+        summary.update(consistency.nees_figures(pose_nees(res, ekf_truth), undefined))
+    summary.update(judge(summary, res, grid, firmware_suite))
     return Replay(log, grid, res, summary, kind)
 
 
@@ -120,7 +130,12 @@ def pose_covariance(res: Replayed) -> np.ndarray:
     return P
 
 
+def engine_eps(res: Replayed) -> float:
+    """The machine epsilon of the engine's arithmetic: float32 for the float C, double otherwise."""
+    return float(np.finfo(np.float32 if res.engine == "float" else np.float64).eps)
+
+
 def pose_nees(res: Replayed, ekf_truth: np.ndarray) -> np.ndarray:
     from wmr_codegen.replay.consistency import nees
 
-    return nees(res.xi[:3].copy(), pose_covariance(res), ekf_truth)
+    return nees(res.xi[:3].copy(), pose_covariance(res), ekf_truth, engine_eps(res))
