@@ -77,6 +77,7 @@ def test_round_trip_bit_for_bit_in_double_and_within_the_bound_in_float32(lab_ru
         # samples (81 % over 10 s, as with the 6-state filter): the truth's slips (31) are not the
         # filter's random walks, and the first second is the slip rate's start-up.
         assert s["rms_position_error"] < 2e-3 and 0.7 < s["nees_inside_95"] <= 1.0 and s["nis_inside_95"] > 0.8
+        assert s["status"] == "ok" and s["rms_position_error"] <= s["estimator_bound"]
 
 
 def test_a_ros2_mcap_log_and_the_same_log_as_csv_replay_to_equal_results(lab_run, tmp_path):

@@ -25,11 +25,27 @@ def with_row(i: int, row: str) -> str:
     return "\n".join(ls) + "\n"
 
 
+def with_truth(i: int, cells: str) -> str:
+    """GOOD with truth columns (the origin), row i's truth cells replaced."""
+    ls = [ln + ("," + ",".join(f"{c}[{u}]" for c, u in (("true_x", "m"), ("true_y", "m"), ("true_theta", "rad"))) if k == 0 else
+                ("," + cells if k == i else ",0.0,0.0,0.0")) for k, ln in enumerate(lines(GOOD))]
+    return "\n".join(ls) + "\n"
+
+
 CASES = {
-    "non-monotonic time": (with_row(3, "0.0005,0.002,0.001,0.1,,,,"), "row 4, column t[s]", "time goes back"),
+    "non-monotonic time": (with_row(3, "0.0005,0.002,0.001,0.1,,,,"), "row 4, column t[s]", "time goes back (0.0005 s after 0.001 s)"),
     "missing column": ("\n".join(",".join(c for c in ln.split(",")[:3] + ln.split(",")[4:]) for ln in lines(GOOD)) + "\n",
                        "row 1, column gyro", "missing"),
-    "NaN": (with_row(2, "0.001,nan,0.0,0.1,,,,"), "row 3, column enc_R[rad]", "not a finite number"),
+    "NaN": (with_row(2, "0.001,nan,0.0,0.1,,,,"), "row 3, column enc_R[rad]", "'nan' is not a finite number"),
+    # A cell that parses but is no reading: above its quantity's magnitude limit (in SI).
+    "a huge gyro rate": (with_row(2, "0.001,0.001,0.0,1e308,,,,"), "row 3, column gyro[rad/s]", "above 1000 rad/s in magnitude"),
+    "a huge heading": (with_row(6, "0.005,0.005,0.002,0.1,-0.002,0.0001,0.0,1e308"), "row 7, column fix_theta[rad]",
+                       "above 1e+06 rad in magnitude"),
+    "a huge truth": (with_truth(4, "1e308,0.0,0.0"), "row 5, column true_x[m]", "above 1e+07 m in magnitude"),
+    "a huge position in mm": (GOOD.replace("fix_x[m]", "fix_x[mm]").replace("-0.002,0.0001,", "-0.002,2e10,"),
+                              "row 7, column fix_x[mm]", "'2e10' is above 1e+07 m"),
+    "a fix time twice": (with_row(6, "0.005,0.005,0.002,0.1,-0.007,0.0001,0.0,0.0"), "row 7, column fix_time[s]",
+                         "a second fix describing -0.007 s"),
     "text in a cell": (with_row(2, "0.001,0.001,zero,0.1,,,,"), "row 3, column enc_L[rad]", "not a finite number"),
     "wrong unit": (GOOD.replace("gyro[rad/s]", "gyro[m/s]"), "row 1, column gyro[m/s]", "unit 'm/s'"),
     "no unit": (GOOD.replace("gyro[rad/s]", "gyro"), "row 1, column 4", "NAME[UNIT]"),
@@ -58,6 +74,7 @@ def test_a_bad_csv_log_is_one_line_naming_the_row_and_the_column(case, tmp_path,
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1, err
     assert str(log) in err[0] and f"key '{where}" in err[0] and reason in err[0], err[0]
+    assert "np." not in err[0], err[0]  # plain numbers, not numpy's reprs
     assert not out.exists()
 
 
