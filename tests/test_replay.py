@@ -110,6 +110,20 @@ def test_a_ros2_mcap_log_and_the_same_log_as_csv_replay_to_equal_results(lab_run
     assert np.abs(a.result.meas[:2] - run.result.meas[:2]).max() < 1e-4
 
 
+def test_a_ros2_value_above_its_magnitude_limit_names_the_topic_and_the_message(tmp_path):
+    pytest.importorskip("rosbags")
+    from wmr_codegen.errors import InputError
+    from wmr_codegen.replay.ros import read_ros
+
+    log = circle_log(np.random.default_rng(3), duration=0.2)
+    gyro = log.gyro.values.copy()
+    gyro[4, 0] = 1e308
+    bag = tmp_path / "bag"
+    write_mcap(SensorLog(log.encoders, Stream(log.gyro.t, gyro), log.fixes, log.fix_time, None, log.truth, "x"), bag, 10**18)
+    with pytest.raises(InputError, match=r"key '/imu': message 5: 1e\+308 is above 1000 rad/s in magnitude"):
+        read_ros(bag, {"encoders": "/joint_states", "gyro": "/imu", "fix": "/mocap", "truth": "/truth"})
+
+
 def write_mcap(log: SensorLog, path, t0_ns: int) -> None:
     """The log as a ROS 2 bag in MCAP storage: JointState, Imu, PoseWithCovarianceStamped fixes
     stamped with the time they describe and logged at their arrival, PoseStamped truth."""

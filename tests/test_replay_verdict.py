@@ -98,7 +98,7 @@ def test_a_fix_of_zero_deviation_leaves_nees_undefined_not_a_traceback(tmp_path,
     suite.write_text(lab.replace("position_sigma = 2.0e-4", "position_sigma = 0"))
     code, s = run_cli(tmp_path, straight_log(), "--sensors", str(suite))
     capsys.readouterr()
-    assert code in (0, 3) and s["nees_undefined_samples"] > 0
+    assert code == 0 and s["status"] == "ok" and s["nees_undefined_samples"] > 0, s.get("message")
     assert s["nees_count"] == 0 or s["nees_mean"] > 0  # NEES of a positive definite P is positive
 
 

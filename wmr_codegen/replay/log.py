@@ -9,7 +9,9 @@ The CSV format (`read_csv`, `write_csv`; also in the README and `wmr-codegen rep
 one header row of column names with their unit in brackets, then one row per arrival time.
 Every row has `t` (when its readings arrived, on the firmware's clock) and any of the groups
 below; a group's cells are all given or all empty in a row (empty: that sensor had nothing
-then). Rows are in order of t; a stream's times increase strictly.
+then). Rows are in order of t; a stream's times increase strictly, and no two fixes describe
+the same time (they may describe times out of order). Every value, in SI, is within its
+quantity's magnitude limit (LIMITS).
 
   group     columns                                   units
   t         t                                          s, ms, us, ns

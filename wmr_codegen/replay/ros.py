@@ -24,7 +24,20 @@ from pathlib import Path
 import numpy as np
 
 from wmr_codegen.errors import InputError
-from wmr_codegen.replay.log import MAX_ROWS, SensorLog, Stream
+from wmr_codegen.replay.log import MAX_ROWS, SensorLog, Stream, above_limit, limit_reason
+
+# Each role's values, as the CSV columns whose magnitude limits they share (replay.log.LIMITS).
+COLUMNS = {"encoders": ("enc_R", "enc_L"), "gyro": ("gyro",), "torque": ("tau_R", "tau_L"), "fix": ("fix_x", "fix_y", "fix_theta"),
+           "truth": ("true_x", "true_y", "true_theta")}
+
+
+def _check_limits(f: str, topic: str, role: str, vals: np.ndarray) -> None:
+    """A value above its quantity's magnitude limit is one line naming the topic and the message."""
+    for j, name in enumerate(COLUMNS[role]):
+        huge = above_limit(name, vals[:, j])
+        if huge.any():
+            i = int(np.argmax(huge))
+            raise InputError(f, topic, f"message {i + 1}: {limit_reason(name, repr(float(vals[i, j])))}")
 
 TOPICS = {"encoders": "/joint_states", "gyro": "/imu", "fix": "/fix", "truth": None, "torque": None}
 POSE_TYPES = ("nav_msgs/msg/Odometry", "geometry_msgs/msg/PoseWithCovarianceStamped", "geometry_msgs/msg/PoseStamped")
@@ -126,6 +139,8 @@ def read_ros(path: str | Path, topics: dict[str, str | None] | None = None, whee
         stamp = np.array([r[0] for r in rows], dtype=np.int64)
         vals = np.array([r[1:] for r in rows], dtype=float)
         order = np.argsort(stamp, kind="stable")
+        if np.isfinite(vals).all():
+            _check_limits(f, conns[role].topic, role, vals)  # in the order of the messages
         stamp, vals = stamp[order], vals[order]
         bad = ~np.isfinite(vals).all(axis=1)
         if bad.any():
@@ -145,15 +160,19 @@ def read_ros(path: str | Path, topics: dict[str, str | None] | None = None, whee
     vals = fx[order, 2:5] if fx.size else np.zeros((0, 3))
     if fx.size and not np.isfinite(vals).all():
         raise InputError(f, conns["fix"].topic, "a fix is not finite")
+    _check_limits(f, conns["fix"].topic, "fix", vals)
     late = fix_time > arrival
     if late.any():
         raise InputError(f, conns["fix"].topic, f"a fix stamped {int(stamps[order][np.argmax(late)])} ns arrived before it (log time "
                          f"{int(logs[order][np.argmax(late)])} ns)")
     truth = None
     if "truth" in conns:
-        tr = np.array(data["truth"], dtype=float)
+        tr = np.array(data["truth"], dtype=float).reshape(-1, 5)
         ts = np.array([r[0] for r in data["truth"]], dtype=np.int64)
         o = np.argsort(ts, kind="stable")
+        if not np.isfinite(tr[:, 2:5]).all():
+            raise InputError(f, conns["truth"].topic, "a truth pose is not finite")
+        _check_limits(f, conns["truth"].topic, "truth", tr[o, 2:5])
         truth = Stream(seconds(ts[o]), tr[o, 2:5])
     torque = stream("torque") if "torque" in conns else None
     facts = {"format": "ros2", "topics": {role: c.topic for role, c in conns.items()}, "start_time_ns": int(t_ref),
