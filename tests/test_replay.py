@@ -77,6 +77,7 @@ def test_round_trip_bit_for_bit_in_double_and_within_the_bound_in_float32(lab_ru
         # samples (81 % over 10 s, as with the 6-state filter): the truth's slips (31) are not the
         # filter's random walks, and the first second is the slip rate's start-up.
         assert s["rms_position_error"] < 2e-3 and 0.7 < s["nees_inside_95"] <= 1.0 and s["nis_inside_95"] > 0.8
+        assert s["status"] == "ok" and s["rms_position_error"] <= s["estimator_bound"]
 
 
 def test_a_ros2_mcap_log_and_the_same_log_as_csv_replay_to_equal_results(lab_run, tmp_path):
@@ -107,6 +108,20 @@ def test_a_ros2_mcap_log_and_the_same_log_as_csv_replay_to_equal_results(lab_run
     assert a.summary["fixes_fused"] == b.summary["fixes_fused"] == log.fixes.n
     # and close to the run's own estimate (the stamps are whole nanoseconds)
     assert np.abs(a.result.meas[:2] - run.result.meas[:2]).max() < 1e-4
+
+
+def test_a_ros2_value_above_its_magnitude_limit_names_the_topic_and_the_message(tmp_path):
+    pytest.importorskip("rosbags")
+    from wmr_codegen.errors import InputError
+    from wmr_codegen.replay.ros import read_ros
+
+    log = circle_log(np.random.default_rng(3), duration=0.2)
+    gyro = log.gyro.values.copy()
+    gyro[4, 0] = 1e308
+    bag = tmp_path / "bag"
+    write_mcap(SensorLog(log.encoders, Stream(log.gyro.t, gyro), log.fixes, log.fix_time, None, log.truth, "x"), bag, 10**18)
+    with pytest.raises(InputError, match=r"key '/imu': message 5: 1e\+308 is above 1000 rad/s in magnitude"):
+        read_ros(bag, {"encoders": "/joint_states", "gyro": "/imu", "fix": "/mocap", "truth": "/truth"})
 
 
 def write_mcap(log: SensorLog, path, t0_ns: int) -> None:
