@@ -206,3 +206,15 @@ def test_float_kernel_takes_the_cube_root_for_alpha_one_third_and_keeps_powf_oth
     assert "pow(" in step_source(build_controller(model, load_config()), "double", "")  # bit-equal to CasADi
     quarter = step_source(build_controller(model, load_config().replace(alpha=0.25)), "float", "")
     assert "powf(" in quarter and "cbrtf(" not in quarter
+
+
+def test_drop_null_checks_drops_every_test_but_the_kept_results_and_refuses_a_changed_casadi():
+    """The one rewrite of the controller's and the estimator's float kernels (cexport.drop_null_checks)."""
+    from wmr_codegen.cexport import drop_null_checks
+
+    code = "a0=arg[0]? arg[0][3] : 0;\nif (res[0]!=0) res[0][0]=a0;\nif (res[2]!=0) res[2][1]=a0;\nif (res[12]!=0) res[12][0]=a0;\n"
+    out = drop_null_checks(code, keep_results=frozenset({2}))
+    assert out == "a0=arg[0][3];\nres[0][0]=a0;\nif (res[2]!=0) res[2][1]=a0;\nres[12][0]=a0;\n"
+    assert "if (res[2]" not in drop_null_checks(code)
+    with pytest.raises(RuntimeError, match="argument checks have changed"):
+        drop_null_checks("a0=arg[0][3];\n")

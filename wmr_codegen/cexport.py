@@ -78,20 +78,30 @@ def _inline_fmax(code: str) -> str:
 
 
 _ARG_CHECK_RE = re.compile(r"\barg\[(\d+)\]\? (arg\[\1\]\[\d+\]) : 0")
-_RES_CHECK_RE = re.compile(r"\bif \(res\[([013])\]!=0\) ")
+_RES_CHECK_RE = re.compile(r"\bif \(res\[(\d+)\]!=0\) ")
 
 
-def _drop_null_checks(code: str) -> str:
-    """Float kernel: no NULL test on the inputs and on tau, mem_tail, adapt_inc.
+def drop_null_checks(code: str, keep_results: frozenset[int] = frozenset()) -> str:
+    """Float kernels: no NULL test per element on the inputs, nor on the results but `keep_results`.
 
-    wmr_controller.c always passes these pointers (only diag may be NULL, and its test
-    stays); CasADi's generic kernel tests each of them on every element, about 100
-    tests a step, which costs Cortex-M4 code size and cycles. Values are unchanged.
+    The C around a kernel (wmr_controller.c, wmr_estimator.c) always passes these pointers;
+    CasADi's generic kernel tests each of them on every element (about 100 tests a step of
+    the controller), which costs Cortex-M4 code size and cycles. Values are unchanged. The
+    controller keeps its diag (result 2) test: its caller may pass NULL there.
     """
     code, n_arg = _ARG_CHECK_RE.subn(r"\2", code)
-    code, n_res = _RES_CHECK_RE.subn("", code)
+    n_res = 0
+
+    def drop(m: re.Match) -> str:
+        nonlocal n_res
+        if int(m.group(1)) in keep_results:
+            return m.group(0)
+        n_res += 1
+        return ""
+
+    code = _RES_CHECK_RE.sub(drop, code)
     if n_arg == 0 or n_res == 0:
-        raise RuntimeError("CasADi's argument checks have changed; update cexport._drop_null_checks")
+        raise RuntimeError("CasADi's argument checks have changed; update cexport.drop_null_checks")
     return code
 
 
@@ -189,7 +199,7 @@ def step_source(controller: Controller, precision: str, banner: str) -> str:
     cg.add(f)
     code = _silence_unused(cg.dump())
     if precision == "float":
-        code = _cbrt_of_third(_exp_of_floor(_drop_null_checks(_inline_fmax(to_single_precision(code)))))
+        code = _cbrt_of_third(_exp_of_floor(drop_null_checks(_inline_fmax(to_single_precision(code)), keep_results=frozenset({2}))))
     return banner + code
 
 

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import casadi as ca
 
-from wmr_codegen.cexport import _c_banner, _c_literal_array, _silence_unused, arithmetic_operation_count, render_template, to_single_precision
+from wmr_codegen.cexport import (_c_banner, _c_literal_array, _silence_unused, arithmetic_operation_count, drop_null_checks,
+                                 render_template, to_single_precision)
 from wmr_codegen.cfiles import ESTIMATOR_SOURCES
 from wmr_codegen.estimator.firmware import FRAME, N_XI, PARAMS, Firmware, build_firmware
 
@@ -26,8 +27,6 @@ KERNELS = {"double": ("wmr_est_predict_d", "wmr_est_correct_d", "wmr_est_output_
            "float": ("wmr_est_predict_f", "wmr_est_correct_f", "wmr_est_output_f")}
 DEFAULT_SUITE, DEFAULT_RATE, DEFAULT_KIND = "lab", 1000.0, "ekf"
 
-_ARG_CHECK_RE = re.compile(r"\barg\[(\d+)\]\? (arg\[\1\]\[\d+\]) : 0")
-_RES_CHECK_RE = re.compile(r"\bif \(res\[(\d+)\]!=0\) ")
 
 
 def default_firmware(fns: Mapping[str, ca.Function], suite) -> Firmware:
@@ -47,15 +46,6 @@ def kernel_functions(fw: Firmware, precision: str) -> list[ca.Function]:
     return out
 
 
-def _drop_null_checks(code: str) -> str:
-    """Float kernels: no NULL test per element; wmr_estimator.c always passes every pointer."""
-    code, n_arg = _ARG_CHECK_RE.subn(r"\2", code)
-    code, n_res = _RES_CHECK_RE.subn("", code)
-    if n_arg == 0 or n_res == 0:
-        raise RuntimeError("CasADi's argument checks have changed; update estimator.cexport._drop_null_checks")
-    return code
-
-
 def kernel_source(fw: Firmware, precision: str, banner: str) -> str:
     """CasADi's C of both kernels for one precision, with wmr-codegen's banner."""
     opts = {"with_header": False, "casadi_int": "int", "with_export": False,
@@ -65,7 +55,7 @@ def kernel_source(fw: Firmware, precision: str, banner: str) -> str:
         cg.add(f)
     code = _silence_unused(cg.dump())
     if precision == "float":
-        code = _drop_null_checks(to_single_precision(code))
+        code = drop_null_checks(to_single_precision(code))  # wmr_estimator.c passes every pointer
     return banner + code
 
 
