@@ -46,6 +46,9 @@ def simulate(
     estimator: str | None = None,
     tracking_bound: float | tuple[float, float] | None = None,
     allow_infeasible: bool = False,
+    controller_impl: str = "casadi",
+    mode: str = "sampled",
+    integrator: str | None = None,
 ) -> Run:
     """The Python twin of `wmr-codegen simulate` (sampled mode): one closed loop, every sample.
 
@@ -64,8 +67,20 @@ def simulate(
     is "ok" only within it (sim.verdict). A run that no controller within the robot's limits can
     track (sim.feasibility) is refused with an InputError, unless allow_infeasible: it then runs
     and its status says "infeasible".
+    controller_impl: "casadi" (default: the compiled parametric loop), "c" or "c-float" (the
+    exported C controller, and on raw sensors the exported C estimator, in the loop: SIL); mode:
+    "sampled" (default) or "continuous" (the continuous-time law under a CasADi `integrator`,
+    cvodes by default). The other executors take what `wmr-codegen simulate` gives them: a scenario
+    by name or file, a config and a model by path; params, noise, tau_dist and initial_pose are
+    inputs of the parametric loop only.
     Returns a Run: `.result` (every sample) and `.summary` (the figures of summary.json).
     """
+    if controller_impl != "casadi" or mode != "sampled" or integrator is not None:
+        return _other_executor(scenario, controller=controller, config=config, model=model, params=params, noise=noise,
+                               tau_dist=tau_dist, initial_pose=initial_pose, slip_scale=slip_scale, seed=seed, tau_max=tau_max,
+                               duration=duration, rate=rate, backend=backend, sensors=sensors, estimator=estimator,
+                               tracking_bound=tracking_bound, allow_infeasible=allow_infeasible,
+                               controller_impl=controller_impl, mode=mode, integrator=integrator)
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import build_controller
     from wmr_codegen.sim import limits
@@ -130,3 +145,44 @@ def simulate(
     estimator = estimator_for(suite, estimator, "wmr_codegen.simulate", "estimator")
     return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator,
                    feasibility=verdict)
+
+
+def _other_executor(scenario, *, controller, config, model, params, noise, tau_dist, initial_pose, slip_scale, seed, tau_max,
+                    duration, rate, backend, sensors, estimator, tracking_bound, allow_infeasible, controller_impl, mode,
+                    integrator) -> Run:
+    """The SIL and continuous executors, through what `wmr-codegen simulate` runs (sim.single), with
+    the keywords' checks of the command line's options."""
+    from wmr_codegen.sim.results import summarize
+    from wmr_codegen.sim.single import run_single
+
+    def refuse(key: str, why: str) -> InputError:
+        return InputError("wmr_codegen.simulate", key, why)
+
+    if controller_impl not in ("casadi", "c", "c-float"):
+        raise refuse("controller_impl", f"must be 'casadi', 'c' or 'c-float' (got {controller_impl!r})")
+    if mode not in ("sampled", "continuous"):
+        raise refuse("mode", f"must be 'sampled' or 'continuous' (got {mode!r})")
+    if mode == "continuous" and controller_impl != "casadi":
+        raise refuse("controller_impl", "applies to mode='sampled' only (the continuous mode runs the CasADi law)")
+    if mode == "sampled" and integrator is not None:
+        raise refuse("integrator", "applies to mode='continuous' only")
+    for key, given in (("params", params is not None), ("noise", any(noise)), ("tau_dist", tau_dist is not None),
+                       ("initial_pose", initial_pose is not None)):
+        if given:
+            raise refuse(key, "is an input of the parametric loop: needs mode='sampled' with controller_impl='casadi'")
+    for key, value in (("scenario", scenario), ("config", config), ("model", model), ("sensors", sensors)):
+        if isinstance(value, (Scenario, ControllerConfig, Model, SensorSuite)):
+            raise refuse(key, f"a {type(value).__name__} object needs controller_impl='casadi' and mode='sampled'; give its name or file")
+    bound = None
+    if tracking_bound is not None:
+        from wmr_codegen.sim.scenario import tracking_bound as bound_of
+
+        bound = bound_of(list(tracking_bound) if isinstance(tracking_bound, (tuple, list)) else tracking_bound,
+                         "wmr_codegen.simulate", "tracking_bound")
+    one = run_single(scenario, law=controller, config=None if config is None else Path(config), mode=mode, integrator=integrator,
+                     controller_impl=controller_impl, rate=rate, duration=duration, tau_max=tau_max,
+                     model=None if model is None else Path(model), slip_scale=None if mode == "continuous" else slip_scale,
+                     seed=seed, backend=backend, sensors=sensors, estimator=estimator, tracking_bound=bound,
+                     allow_infeasible=allow_infeasible)
+    return Run(one.result, summarize(one.result, one.scenario, one.criteria), one.scenario,
+               RunInputs(slip_scale=float(slip_scale), seed=int(seed), tau_max=tau_max))

@@ -314,7 +314,7 @@ class Run:
     summary: dict
     scenario: Scenario  # with the run's tau_max, tau_dist and initial pose
     inputs: RunInputs
-    loop: ClosedLoop = field(repr=False)
+    loop: ClosedLoop | None = field(default=None, repr=False)  # None: a SIL or continuous run (wmr_codegen.simulate)
 
 
 _LOOPS: dict[tuple, ClosedLoop] = {}
