@@ -30,7 +30,7 @@ import numpy as np
 from wmr_codegen import unmodeled as um
 from wmr_codegen.controller.core import Controller
 from wmr_codegen.sim.loop import accumulator, executors
-from wmr_codegen.sim.loop.definition import IDEAL, NOISE_ROWS, LoopDefinition, initial_state
+from wmr_codegen.sim.loop.definition import IDEAL, NOISE_ROWS, LoopDefinition, ThetaIndex, initial_state
 from wmr_codegen.sensors import stage as sensor_stage
 from wmr_codegen.sensors.suite import SensorSuite
 from wmr_codegen.sim.draws import DRAWS as _DRAWS
@@ -168,6 +168,11 @@ class ClosedLoop:
     def n_par(self) -> int:
         return len(self.layout.param_keys)
 
+    @property
+    def theta_index(self) -> ThetaIndex:
+        """Where each run-time input sits in theta (loop.definition.ThetaIndex)."""
+        return ThetaIndex(self.n_par)
+
     def theta(self, run: RunInputs) -> np.ndarray:
         params = dict(self.model.params)
         if run.params:
@@ -293,7 +298,7 @@ class ClosedLoop:
 
     def figures(self, acc: np.ndarray, theta: np.ndarray, criteria: Criteria) -> dict:
         """The keys of results.summarize (and metrics.torque_metrics) from the accumulator, judged."""
-        out = accumulator.figures(acc, self.times, self.scenario.duration, float(theta[self.n_par + 3]), float(theta[self.n_par + 4]),
+        out = accumulator.figures(acc, self.times, self.scenario.duration, float(theta[self.theta_index.tau_max]), float(theta[self.theta_index.steady_state_from]),
                                   criteria.limits.wheel_speed)
         return {**out, **judge(out, criteria)}
 

@@ -52,6 +52,45 @@ NOISE_ROWS = sensor_stage.IDEAL_DRAWS  # the ideal suite's white noise on x_M, y
 N_X = 5
 N_REF = 4  # [x_D, y_D, x_D', y_D'] a sample: the reference stream's row
 THETA_TAIL = ("slip_scale", "tau_dist_R", "tau_dist_L", "tau_max", "steady_state_from")
+
+
+@dataclass(frozen=True)
+class ThetaIndex:
+    """Where each run-time input sits in theta: the plant's parameters, then THETA_TAIL in its order,
+    then the sensor stage's numbers (and the unmodeled variant's, and the knobs). Made once with the
+    definition, so that no stage reads theta by a bare offset."""
+
+    n_par: int
+
+    @property
+    def params(self) -> slice:
+        return slice(0, self.n_par)
+
+    @property
+    def slip_scale(self) -> int:
+        return self.n_par + THETA_TAIL.index("slip_scale")
+
+    @property
+    def tau_dist(self) -> slice:
+        return slice(self.n_par + THETA_TAIL.index("tau_dist_R"), self.n_par + THETA_TAIL.index("tau_dist_L") + 1)
+
+    @property
+    def tau_max(self) -> int:
+        return self.n_par + THETA_TAIL.index("tau_max")
+
+    @property
+    def steady_state_from(self) -> int:
+        return self.n_par + THETA_TAIL.index("steady_state_from")
+
+    @property
+    def n_plant(self) -> int:
+        """The plant's inputs, theta[:n_plant]: its parameters, the slip scale and tau_dist."""
+        return self.tau_dist.stop
+
+    @property
+    def sensors(self) -> slice:
+        """From the sensor stage's numbers to the end (the stage reads its own, sensors.stage.theta_names)."""
+        return slice(self.n_par + len(THETA_TAIL), None)
 IDEAL = SensorSuite("ideal")
 N_ACT = 2  # the unmodeled variant's actuator state: the motor's torque on each wheel
 
@@ -101,6 +140,7 @@ class LoopDefinition:
         fns, self.param_keys = parametric_functions(model)
         n_par = len(self.param_keys)
         self.n_par = n_par
+        ix = self.theta_index = ThetaIndex(n_par)
         self.n_w = 2 + 2 * controller.config.n_sigma
         dt, sc = self.dt, scenario
         self.n_theta = n_par + len(THETA_TAIL) + len(sensor_stage.theta_names(sensors))
@@ -119,14 +159,14 @@ class LoopDefinition:
         # -- the stages ----------------------------------------------------------------------
         # Sensors: the ideal suite's exact state plus white noise, or encoders, gyro and fixes
         # (sensors.stage); the gyro measures the plant's true yaw rate, its slip included.
-        slip_k = th[n_par] * sc.slip_values(t), th[n_par] * sc.slip_values(t, 1)
-        yaw_rate = fns["xdot"](th[:n_par], x, ca.SX.zeros(2), *slip_k, ca.SX.zeros(2))[2]
+        slip_k = th[ix.slip_scale] * sc.slip_values(t), th[ix.slip_scale] * sc.slip_values(t, 1)
+        yaw_rate = fns["xdot"](th[ix.params], x, ca.SX.zeros(2), *slip_k, ca.SX.zeros(2))[2]
         ekf = None
         if firmware in ("ekf", "cv") and not sensors.ideal:
             from wmr_codegen.estimator.functions import load_functions
 
             ekf = load_functions(model.source).functions  # derived for this robot (generate)
-        meas, sens_mid, frame = sensor_stage.stage(sensors, self.rate, x, sens, noise, k, th[n_par + len(THETA_TAIL) :], yaw_rate,
+        meas, sens_mid, frame = sensor_stage.stage(sensors, self.rate, x, sens, noise, k, th[ix.sensors], yaw_rate,
                                             firmware, ekf)
         self.sensors = ca.Function("sensors", [x, sens, noise, k, th], [meas, sens_mid], ["x", "sens", "noise", "k", "theta"],
                                    ["meas", "sens_mid"])
@@ -136,17 +176,17 @@ class LoopDefinition:
         self.yaw_rate = ca.Function("yaw_rate", [x, k, th], [yaw_rate])  # for the port's raw cut
         x_next_s = ca.SX.sym("x_next", N_X)
         self.advance = ca.Function("sensors_advance", [sens, x, x_next_s], [sensor_stage.advance(sensors, self.rate, sens, x, x_next_s)])
-        self.clip = ca.Function("clip", [tau, th], [ca.if_else(th[n_par + 3] > 0, ca.fmin(ca.fmax(tau, -th[n_par + 3]), th[n_par + 3]), tau)],
+        self.clip = ca.Function("clip", [tau, th], [ca.if_else(th[ix.tau_max] > 0, ca.fmin(ca.fmax(tau, -th[ix.tau_max]), th[ix.tau_max]), tau)],
                                 ["tau", "theta"], ["applied"])
         if self.unmodeled:
             self._unmodeled_plant(fns, x, tau, k, th, t)
         else:
             def xdot(xx, uu, tt, p):
-                slip = p[n_par] * sc.slip_values(tt), p[n_par] * sc.slip_values(tt, 1)
-                return fns["xdot"](p[:n_par], xx, uu, *slip, p[n_par + 1 : n_par + 3])
+                slip = p[ix.slip_scale] * sc.slip_values(tt), p[ix.slip_scale] * sc.slip_values(tt, 1)
+                return fns["xdot"](p[ix.params], xx, uu, *slip, p[ix.tau_dist])
 
-            rk4 = rk4_step(xdot, n_par + 3, dt, substeps)
-            self.plant = ca.Function("plant", [x, tau, k, th], [rk4(x, tau, t, th[: n_par + 3])], ["x", "applied", "k", "theta"], ["x_next"])
+            rk4 = rk4_step(xdot, ix.n_plant, dt, substeps)
+            self.plant = ca.Function("plant", [x, tau, k, th], [rk4(x, tau, t, th[: ix.n_plant])], ["x", "applied", "k", "theta"], ["x_next"])
         mem, ref = ca.SX.sym("mem", controller.n_mem), ca.SX.sym("ref", 4)
         _, e_true = desired_velocity_function(model, controller.config)(x[:3], ref[:2], ref[2:], mem[0])
         self.truth_error = ca.Function("truth_error", [x, ref, mem], [e_true], ["x", "ref", "mem"], ["e"])
@@ -165,7 +205,8 @@ class LoopDefinition:
         solved as v' = (I + M^-1 dM)^-1 (v'_0 - M^-1 (dB v + dtau_slip)) around v'_0, today's xdot at
         tau - f(v): with no payload and no friction that is v'_0 itself, bit for bit.
         """
-        n_par, sc, dt, n_u = self.n_par, self.scenario, self.dt, len(um.KEYS)
+        ix = self.theta_index
+        sc, dt, n_u = self.scenario, self.dt, len(um.KEYS)
         for name in ("payload_M", "payload_B", "payload_tau_slip"):
             if name not in fns:
                 from wmr_codegen.errors import InputError
@@ -173,7 +214,7 @@ class LoopDefinition:
                 raise InputError(str(self.model.source), None, f"its model_functions.py has no {name} (written before the unmodeled variant); "
                                  "regenerate it with 'wmr-codegen generate' for the unmodeled dynamics")
         u, act = th[self.u0 : self.u0 + n_u], ca.SX.sym("act", N_ACT)
-        lag, rate, top, tau_max = u[8], u[9], u[10], th[n_par + 3]
+        lag, rate, top, tau_max = u[8], u[9], u[10], th[ix.tau_max]
         alpha = 1 - ca.exp(-dt / ca.if_else(lag > 0, lag, 1.0))
         step = ca.if_else(lag > 0, alpha, 1.0) * (tau - act)
         step = ca.if_else(rate > 0, ca.fmin(ca.fmax(step, -rate * dt), rate * dt), step)
@@ -189,10 +230,10 @@ class LoopDefinition:
             return 1 - 2 / (1 + ca.exp(2 * z))
 
         def xdot(xx, uu, tt, p):
-            par, uu_, slip = p[:n_par], p[n_par + 3 :], (p[n_par] * sc.slip_values(tt), p[n_par] * sc.slip_values(tt, 1))
+            par, uu_, slip = p[ix.params], p[ix.n_plant :], (p[ix.slip_scale] * sc.slip_values(tt), p[ix.slip_scale] * sc.slip_values(tt, 1))
             v = xx[3:5]
             fric = ca.vertcat(*(uu_[i] * smooth_sign(v[i] / um.FRICTION_EPS) + uu_[2 + i] * v[i] for i in range(2)))
-            f0 = fns["xdot"](par, xx, uu - fric, *slip, p[n_par + 1 : n_par + 3])
+            f0 = fns["xdot"](par, xx, uu - fric, *slip, p[ix.tau_dist])
             pay = uu_[4:8]
             M = fns["M"](par)
             Minv = ca.vertcat(ca.horzcat(M[1, 1], -M[0, 1]), ca.horzcat(-M[1, 0], M[0, 0])) / (M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0])
@@ -203,13 +244,13 @@ class LoopDefinition:
             vdot = ca.vertcat(A[1, 1] * rhs[0] - A[0, 1] * rhs[1], A[0, 0] * rhs[1] - A[1, 0] * rhs[0]) / det
             return ca.vertcat(f0[:3], vdot)
 
-        p = ca.vertcat(th[: n_par + 3], u)
-        rk4 = rk4_step(xdot, n_par + 3 + n_u, dt, self.substeps)
+        p = ca.vertcat(th[: ix.n_plant], u)
+        rk4 = rk4_step(xdot, ix.n_plant + n_u, dt, self.substeps)
         self.plant = ca.Function("plant", [x, tau, k, th], [rk4(x, tau, t, p)], ["x", "wheel", "k", "theta"], ["x_next"])
 
     def _compose(self) -> None:
         """sample(s, k, ref, noise, theta, q) -> (s_next, y): the stages in order, and the figures."""
-        ctl, n_par = self.controller, self.n_par
+        ctl, ix = self.controller, self.theta_index
         n_mem, n_sens, n_acc = ctl.n_mem, self.n_sens, accumulator.N_ACC
         n_act = self.n_act
         s, k = ca.SX.sym("s", N_X + n_mem + n_sens + n_acc + n_act), ca.SX.sym("k")
@@ -235,7 +276,7 @@ class LoopDefinition:
         x_ok, meas_ok = accumulator.all_finite(x), accumulator.all_finite(meas)
         culprit = ca.if_else(x_ok, ca.if_else(meas_ok, 3, 2), 1)  # accumulator.NONFINITE: state, estimate, controller output
         acc_next = accumulator.update(acc, k * self.dt, accumulator.all_finite(y), tau, applied, diag[0:2], diag[4:6],
-                                      diag[8], gains, th[n_par + 3], th[n_par + 4],
+                                      diag[8], gains, th[ix.tau_max], th[ix.steady_state_from],
                                       ca.vertcat(d_meas[0] ** 2 + d_meas[1] ** 2, heading_err**2),
                                       ctl.config.v_max, culprit)
         s_next = ca.vertcat(x_next, mem_next, self.advance(sens_mid, x, x_next), acc_next, *([act_next] if n_act else []))
@@ -271,7 +312,7 @@ class LoopDefinition:
             if self.suite.ideal:
                 raise ValueError("the raw cut needs a raw sensor suite")
             sens = ca.SX.sym("sens", sensor_stage.n_sensor_state(self.suite, self.rate))
-            stage_theta = th[self.n_par + len(THETA_TAIL) :]
+            stage_theta = th[self.theta_index.sensors]
             meas, sens_mid = sensor_stage.raw_frame(self.suite, self.rate, x, sens, noise, k, stage_theta, self.yaw_rate(x, k, th))
             frame = meas
         elif cut == "meas":
