@@ -14,11 +14,12 @@ import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from wmr_codegen.errors import InputError
 from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
-from wmr_codegen.tomlio import read_regular_file
+from wmr_codegen.tomlio import read_json, read_regular_file
 
 MANIFEST = "manifest.json"
 # The manifest's "kind" says which command wrote a directory; one command never
@@ -37,26 +38,36 @@ _PSEUDO_ROOTS = ("/proc", "/sys", "/dev")
 _PSEUDO_ALLOWED = ("/dev/shm",)
 
 
+def read_manifest(directory: Path) -> Any:
+    """The parsed manifest.json of `directory`, or an InputError naming it (unreadable, too
+    large, not JSON, nested too deep). Every manifest wmr-codegen reads back is read here."""
+    return read_json(Path(directory) / MANIFEST, MAX_MANIFEST_BYTES, "manifest")
+
+
 def manifest_kind(directory: Path) -> str | None:
     """The kind of wmr-codegen output in `directory`, or None if it is not ours."""
+    return _kind_and_why(directory)[0]
+
+
+def _kind_and_why(directory: Path) -> tuple[str | None, str]:
+    """The kind of output in `directory`, or None and why it is not ours."""
     try:
-        manifest = json.loads((directory / MANIFEST).read_text())
-    except (OSError, ValueError):
-        return None
+        manifest = read_manifest(directory)
+    except InputError as exc:
+        return None, str(exc)
     if not isinstance(manifest, dict) or manifest.get("generator") != "wmr-codegen":
-        return None
+        return None, f"{Path(directory) / MANIFEST}: not written by wmr-codegen"
     kind = manifest.get("kind", LEGACY_KIND)
-    return kind if isinstance(kind, str) else None
+    return (kind, "") if isinstance(kind, str) else (None, f"{Path(directory) / MANIFEST}: key 'kind' is not a string")
 
 
 def read_generate_manifest(directory: Path) -> dict:
     """The manifest of a directory `wmr-codegen generate` wrote; anything else is an InputError."""
     path = Path(directory) / MANIFEST
-    raw = read_regular_file(path, MAX_MANIFEST_BYTES, "manifest")
     try:
-        manifest = json.loads(raw)
-    except ValueError as exc:
-        raise InputError(str(path), None, f"unreadable manifest ({exc})") from None
+        manifest = read_manifest(directory)
+    except InputError as exc:
+        raise InputError(exc.file, exc.key, f"unreadable manifest ({exc.reason})") from None
     if not (isinstance(manifest, dict) and manifest.get("generator") == "wmr-codegen"
             and manifest.get("kind", LEGACY_KIND) == GENERATE_KIND):
         raise InputError(str(path), None, "not the manifest of a directory written by 'wmr-codegen generate'")
@@ -186,9 +197,9 @@ def _check_output_dir(target: Path, kind: str, shown: str, in_place: bool) -> Pa
         except OSError as exc:
             raise InputError(shown, None, f"exists and cannot be read ({_why(exc)}); refusing to replace it") from None
         if not empty:
-            have = manifest_kind(real)
+            have, why = _kind_and_why(real)
             if have is None:
-                raise InputError(shown, None, "exists and is not a wmr-codegen output directory; refusing to replace it")
+                raise InputError(shown, None, f"exists and is not a wmr-codegen output directory ({why}); refusing to replace it")
             if have != kind:
                 raise InputError(
                     shown, None,
@@ -223,8 +234,8 @@ def _unlisted_file(directory: Path) -> str | None:
     """The first file that a manifest listing its files does not list; None if all are listed
     (or the manifest lists none: outputs written before the listing existed)."""
     try:
-        files = json.loads((directory / MANIFEST).read_text()).get("files")
-    except (OSError, ValueError, AttributeError):
+        files = read_manifest(directory).get("files")
+    except (InputError, AttributeError):
         return None
     if not isinstance(files, dict):
         return None
@@ -236,8 +247,8 @@ def _record_files(directory: Path) -> None:
     already: a later replacement then tells a file the user added from one we wrote."""
     path = directory / MANIFEST
     try:
-        manifest = json.loads(path.read_text())
-    except (OSError, ValueError):
+        manifest = read_manifest(directory)
+    except InputError:
         return
     if not isinstance(manifest, dict) or manifest.get("generator") != "wmr-codegen" or "files" in manifest:
         return

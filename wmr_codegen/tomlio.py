@@ -1,4 +1,4 @@
-"""Reading and checking TOML input with errors that name the file and the key."""
+"""Reading and checking TOML and JSON input with errors that name the file and the key."""
 from __future__ import annotations
 
 import json
@@ -139,6 +139,29 @@ def _probe_path(before: str) -> list[str] | None:
 def _bare(part: str) -> str:
     """A key part as TOML writes it: bare when it can be, quoted otherwise."""
     return part if re.fullmatch(r"[A-Za-z0-9_-]+", part) else json.dumps(part)
+
+
+def read_json(path: str | Path, max_bytes: int, what: str) -> Any:
+    """Parse a JSON file (a manifest, a saved score), turning every failure into an InputError.
+
+    The one reader of the JSON wmr-codegen reads back: a regular file of at most max_bytes,
+    nested at most MAX_NESTING deep (the parser recurses: a file of 10 000 brackets would
+    otherwise end in a RecursionError traceback). `what` names the kind of file ("manifest").
+    """
+    p = Path(path)
+    raw = read_regular_file(p, max_bytes, what)
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(str(p), None, f"not UTF-8 text (byte {exc.start})") from None
+    try:
+        value = json.loads(text)
+    except RecursionError:
+        raise InputError(str(p), None, f"nested more than {MAX_NESTING} levels deep") from None
+    except ValueError as exc:
+        raise InputError(str(p), None, f"not valid JSON ({exc})") from None
+    _check_nesting(value, str(p))
+    return value
 
 
 def read_regular_file(p: Path, max_bytes: int, what: str) -> bytes:

@@ -4,7 +4,6 @@ Loading needs CasADi only and never executes the file (see reader.py).
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -13,7 +12,7 @@ import numpy as np
 
 from wmr_codegen.errors import InputError
 from wmr_codegen.estimator.reader import read_builder
-from wmr_codegen.fsutil import MANIFEST
+from wmr_codegen.fsutil import read_generate_manifest
 from wmr_codegen.model import packaged_generated_dir
 
 MODULE = "estimator_functions.py"
@@ -59,10 +58,7 @@ def load_functions(path: str | Path | None = None) -> EstimatorFunctions:
     module_file = directory / MODULE
     if not module_file.is_file():
         raise InputError(str(directory), None, f"no {MODULE}: not a directory written by 'wmr-codegen generate' (or an older one; regenerate)")
-    try:
-        manifest = json.loads((directory / MANIFEST).read_text())
-    except (OSError, ValueError) as exc:
-        raise InputError(str(directory / MANIFEST), None, f"unreadable manifest ({exc})") from None
+    manifest = read_generate_manifest(directory)
     loaded = from_source(module_file.read_text(), module_file)
     if manifest.get("params") != loaded.params:
         raise InputError(str(directory), None, f"manifest and {MODULE} disagree on the parameters; regenerate")

@@ -26,12 +26,15 @@ from pathlib import Path
 
 from wmr_codegen.errors import InputError
 from wmr_codegen.fsutil import write_file_atomically
+from wmr_codegen.tomlio import read_json
 from wmr_codegen.tune import bounds as bnd
 from wmr_codegen.tune import search, space
 from wmr_codegen.tune.config_file import config_toml
 from wmr_codegen.tune.problem import Evaluator, Problem, spec_text
 
 MANIFEST = "manifest.json"
+# search/start.json holds a score of a few dozen numbers.
+MAX_SCORE_BYTES = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -82,10 +85,11 @@ def _prepare(out: Path, req: Request, resume: bool) -> None:
 
     check_output_dir(out, "tune", in_place=True)
     if out.is_dir() and any(out.iterdir()):
-        try:
-            have = json.loads((out / MANIFEST).read_text())
-        except (OSError, ValueError):
-            raise InputError(str(out), None, "exists and is not a wmr-codegen tune directory; choose another --out") from None
+        from wmr_codegen.fsutil import read_manifest
+
+        have = read_manifest(out)  # check_output_dir read it; an InputError if it changed since
+        if not isinstance(have, dict):
+            raise InputError(str(out / MANIFEST), None, "is not a wmr-codegen tune manifest; choose another --out")
         if not resume:
             raise InputError(str(out), None, "holds a search already; pass --resume to finish it, or choose another --out")
         if have.get("digest") != req.digest():
@@ -174,7 +178,7 @@ def tune(req: Request, out: Path, *, resume: bool = False, progress: bool = True
         ev = Evaluator([spec_file, nominal_file], b, threads=threads, client=client, objective=req.objective, target=req.target)
         start_json = out / "search" / "start.json"
         if start_json.exists():
-            start_score = json.loads(start_json.read_text())
+            start_score = read_json(start_json, MAX_SCORE_BYTES, "saved score")
         else:
             say("tune: the start configuration on the search's set (its own compiled loop)")
             start_score = ev.evaluate("start", start_file, knobs=False)

@@ -31,6 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+from wmr_codegen.errors import InputError
+from wmr_codegen.tomlio import read_json
+
 FORMAT = 1
 # Vector extensions need GNU C; the scalar build is plain C99. No FMA contraction, so that
 # every build computes what the SX virtual machine computes, and the lanes what the scalar does.
@@ -118,12 +121,12 @@ def lookup(inputs: dict) -> Entry | None:
     key = key_of(inputs)
     lib, side = cache_dir() / f"loop_{key}.so", cache_dir() / f"loop_{key}.json"
     try:
-        meta = json.loads(side.read_text())
-        if meta.get("format") != FORMAT or meta.get("inputs") != json.loads(json.dumps(inputs)):
+        meta = read_json(side, 1 << 20, "cache entry")
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT or meta.get("inputs") != json.loads(json.dumps(inputs)):
             return None
         if meta.get("library_sha256") != _sha256(lib):
             return None
-    except (OSError, ValueError):
+    except (OSError, InputError):
         return None
     return Entry(lib, meta)
 

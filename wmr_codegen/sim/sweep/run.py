@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from wmr_codegen.errors import InputError
-from wmr_codegen.fsutil import check_output_dir, missing_parents, write_file_atomically
+from wmr_codegen.fsutil import check_output_dir, missing_parents, read_manifest, write_file_atomically
 from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
 from wmr_codegen.sim.sweep.checks import check_design_rows, check_saved_chunks
@@ -243,10 +243,7 @@ def _check_out(out: Path, spec: Spec, resume: bool) -> None:
     (for a directory written in place) and those of a sweep to resume."""
     check_output_dir(out, "sweep", in_place=True)  # past it, a directory with anything in it holds a sweep
     if out.is_dir() and any(out.iterdir()):
-        try:
-            have = json.loads((out / MANIFEST).read_text())
-        except (OSError, ValueError):  # changed since the check
-            raise InputError(str(out), None, "exists and is not a wmr-codegen sweep directory; choose another --out") from None
+        have = read_manifest(out)  # check_output_dir read it; an InputError if it changed since
         if not isinstance(have, dict):
             raise InputError(str(out / MANIFEST), None, "is not a wmr-codegen sweep manifest; choose another --out")
         if not resume:

@@ -1,0 +1,81 @@
+"""Regressions of the third fuzz of the command line (docs/DECISIONS.md, "Input limits found by
+the third fuzz"): each input here ended in a traceback, a silent acceptance or a wrong blame."""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from wmr_codegen.cli import main
+from wmr_codegen.errors import InputError
+from wmr_codegen.tomlio import MAX_NESTING
+
+REPO = Path(__file__).resolve().parents[1]
+DEEP = "[" * 5000 + "]" * 5000  # past Python's recursion limit: json.loads raised RecursionError
+
+
+def one_line(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    return err
+
+
+# --- a deeply nested manifest.json -------------------------------------------------------------
+
+def test_read_json_refuses_nesting_beyond_the_limit_naming_the_file(tmp_path):
+    from wmr_codegen.tomlio import read_json
+
+    f = tmp_path / "manifest.json"
+    for depth, bad in ((5000, True), (MAX_NESTING + 2, True), (MAX_NESTING + 1, False)):  # the root is level 0
+        f.write_text("[" * depth + "]" * depth)
+        if bad:
+            with pytest.raises(InputError, match="nested more than") as exc:
+                read_json(f, 1 << 20, "manifest")
+            assert exc.value.file == str(f)
+        else:
+            read_json(f, 1 << 20, "manifest")
+
+
+@pytest.mark.parametrize("kind,in_place", [("simulate", False), ("replay", False), ("generate", False),
+                                           ("frontier", False), ("sweep", True), ("tune", True), ("pil", False)])
+def test_an_out_directory_with_a_deep_manifest_is_refused_by_name(tmp_path, kind, in_place):
+    from wmr_codegen.fsutil import check_output_dir
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "manifest.json").write_text(DEEP)
+    with pytest.raises(InputError, match="manifest.json: nested more than") as exc:
+        check_output_dir(out, kind, in_place=in_place)
+    assert "exists and is not a wmr-codegen output directory" in str(exc.value)
+    assert (out / "manifest.json").read_text() == DEEP  # nothing touched
+
+
+def test_simulate_into_an_out_directory_with_a_deep_manifest_exits_2(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "manifest.json").write_text(DEEP)
+    assert main(["simulate", "--duration", "0.2", "--no-plots", "--out", str(out)]) == 2
+    assert "manifest.json: nested more than" in one_line(capsys)
+
+
+def test_a_model_folder_with_a_deep_manifest_exits_2_naming_it(tmp_path, capsys):
+    model = tmp_path / "model"
+    shutil.copytree(REPO / "generated", model, ignore=shutil.ignore_patterns("__pycache__"))
+    (model / "manifest.json").write_text(DEEP)
+    code = main(["simulate", "--model", str(model), "--duration", "0.2", "--no-plots", "--out", str(tmp_path / "run")])
+    line = one_line(capsys)
+    assert code == 2 and f"{model / 'manifest.json'}: unreadable manifest (nested more than" in line
+    from wmr_codegen.estimator.functions import load_functions
+
+    with pytest.raises(InputError, match="nested more than"):
+        load_functions(model)
+
+
+def test_sweep_resume_on_a_deep_manifest_exits_2(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    out.mkdir()
+    (out / "manifest.json").write_text(DEEP)
+    assert main(["sweep", "--spec", "postures", "--runs", "1", "--no-progress", "--resume", "--out", str(out)]) == 2
+    assert "manifest.json: nested more than" in one_line(capsys)
