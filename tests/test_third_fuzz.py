@@ -79,3 +79,41 @@ def test_sweep_resume_on_a_deep_manifest_exits_2(tmp_path, capsys):
     (out / "manifest.json").write_text(DEEP)
     assert main(["sweep", "--spec", "postures", "--runs", "1", "--no-progress", "--resume", "--out", str(out)]) == 2
     assert "manifest.json: nested more than" in one_line(capsys)
+
+
+# --- a tracking bound of metres ----------------------------------------------------------------
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", "--duration", "0.5", "--no-plots", "--tracking-bound", "5"],
+    ["simulate", "--duration", "0.5", "--no-plots", "--tracking-bound", "0.02,1.5"],
+    ["pil", "--duration", "0.2", "--tracking-bound", "100"],
+    ["reproduce", "--tracking-bound", "5"],
+])
+def test_a_tracking_bound_beyond_a_metre_is_refused_on_the_command_line(tmp_path, capsys, argv):
+    assert main([*argv, "--out", str(tmp_path / "out")]) == 2
+    line = one_line(capsys)
+    assert "command line: key '--tracking-bound': must be at most 1 m" in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_tracking_bound_beyond_a_metre_is_refused_in_every_file_and_the_api(tmp_path):
+    import wmr_codegen
+    from wmr_codegen.sim.scenario import MAX_TRACKING_BOUND, load_scenario, tracking_bound
+    from wmr_codegen.sim.sweep.spec import load_spec
+
+    assert tracking_bound(MAX_TRACKING_BOUND, "f", "k") == (1.0, 1.0)  # the limit itself is a bound
+    with pytest.raises(InputError, match="must be at most 1 m") as exc:
+        wmr_codegen.simulate("example1", duration=0.2, tracking_bound=2.0)
+    assert (exc.value.file, exc.value.key) == ("wmr_codegen.simulate", "tracking_bound")
+    sc = tmp_path / "loose.toml"
+    sc.write_text((REPO / "wmr_codegen/data/scenarios/example1.toml").read_text()
+                  .replace("tracking_bound = [0.025, 0.013]", "tracking_bound = [0.025, 5.0]"))
+    with pytest.raises(InputError, match="must be at most 1 m") as exc:
+        load_scenario(sc)
+    assert (exc.value.file, exc.value.key) == (str(sc), "tracking_bound")
+    spec = tmp_path / "spec.toml"
+    spec.write_text('scenario = "example1"\nruns = 2\ntracking_bound = 5.0\n[[controller]]\nname = "proposed"\n'
+                    '[success]\nmax_abs_e = 0.05\nmax_abs_tau = 30.0\n')
+    with pytest.raises(InputError, match="must be at most 1 m") as exc:
+        load_spec(spec)
+    assert (exc.value.file, exc.value.key) == (str(spec), "tracking_bound")

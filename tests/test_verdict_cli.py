@@ -112,9 +112,9 @@ def test_a_bad_tracking_bound_is_refused(tmp_path):
 
 def test_a_scenario_states_its_own_tracking_bound(tmp_path):
     sc = tmp_path / "loose.toml"
-    sc.write_text(data_path("scenarios/example1.toml").read_text().replace("tracking_bound = [0.025, 0.013]", "tracking_bound = 5.0"))
+    sc.write_text(data_path("scenarios/example1.toml").read_text().replace("tracking_bound = [0.025, 0.013]", "tracking_bound = 1.0"))
     code, s, _ = _simulate(tmp_path, "--scenario", str(sc), "--tau-max", "30", "--duration", "4")
-    assert s["tracking_bound"] == [5.0, 5.0] and s["status"] == "ok" and code == EXIT_OK
+    assert s["tracking_bound"] == [1.0, 1.0] and s["status"] == "ok" and code == EXIT_OK
     sc.write_text(data_path("scenarios/example1.toml").read_text().replace("tracking_bound = [0.025, 0.013]", "tracking_bound = [0.1, 0]"))
     code, _, err = cli("simulate", "--scenario", str(sc), "--out", str(tmp_path / "other"))
     assert code == EXIT_BAD_INPUT and "key 'tracking_bound'" in one_error_line(err)

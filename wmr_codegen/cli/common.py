@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 import re
 import sys
 from pathlib import Path
@@ -42,17 +41,17 @@ def verdict_line(where: str, status: str, message: str) -> str:
 
 
 def tracking_bound_option(text: str | None) -> tuple[float, float] | None:
-    """--tracking-bound E or E1,E2 (m, each positive and finite), or None when not given."""
+    """--tracking-bound E or E1,E2 (m), or None when not given; checked by the rule of every
+    tracking bound (sim.scenario.tracking_bound)."""
     if text is None:
         return None
-    parts = text.split(",")
     try:
-        vals = tuple(float(v) for v in parts)
+        vals = [float(v) for v in text.split(",")]
     except ValueError:
-        vals = ()
-    if len(vals) not in (1, 2) or not all(math.isfinite(v) and 0 < v <= 1e6 for v in vals):
-        raise InputError("command line", "--tracking-bound", f"must be a bound in m or E1,E2, each positive and at most 1e6 (got {text!r})")
-    return (vals[0], vals[-1])
+        raise InputError("command line", "--tracking-bound", f"must be a bound in m or E1,E2 (got {text!r})") from None
+    from wmr_codegen.sim.scenario import tracking_bound
+
+    return tracking_bound(vals if len(vals) != 1 else vals[0], "command line", "--tracking-bound")
 
 
 class Parser(argparse.ArgumentParser):

@@ -41,7 +41,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    "the scenario's, else the robot's rated torque_limit)")
     p.add_argument("--slip-scale", type=float, metavar="K", help="factor on every slip signal of (31) (default 1)")
     p.add_argument("--tracking-bound", metavar="E|E1,E2",
-                   help="m: the steady-state max|e| within which the target's loop is ok (default: the scenario's)")
+                   help="m, at most 1: the steady-state max|e| within which the target's loop is ok (default: the scenario's)")
     p.add_argument("--allow-infeasible", action="store_true",
                    help="run a scenario that no controller within the robot's limits can track (refused otherwise)")
     p.add_argument("--out", type=path_arg, required=True, metavar="DIR")

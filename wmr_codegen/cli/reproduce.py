@@ -24,7 +24,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--out", type=path_arg, default=Path("reproduce"), metavar="DIR", help="output directory (default: ./reproduce)")
     p.add_argument("--tracking-bound", metavar="E|E1,E2",
-                   help="m: the steady-state max|e| within which a run is ok (default: each scenario's, [0.025, 0.013])")
+                   help="m, at most 1: the steady-state max|e| within which a run is ok (default: each scenario's, [0.025, 0.013])")
     return p
 
 

@@ -68,7 +68,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "robot_localization models a robot) or hold (the last fix, differenced encoders: the baseline). "
                         "Raw sensors only: the ideal ones give the exact state, and --estimator with them is refused")
     p.add_argument("--tracking-bound", metavar="E|E1,E2",
-                   help="m: the steady-state max|e| (each component) within which the run is ok (default: the scenario's "
+                   help="m, at most 1: the steady-state max|e| (each component) within which the run is ok (default: the scenario's "
                         "tracking_bound, [0.025, 0.013] for both examples)")
     p.add_argument("--allow-infeasible", action="store_true",
                    help="run a scenario that no controller within the robot's limits can track (refused otherwise); "

@@ -38,6 +38,10 @@ MAX_MAGNITUDE = 1e6
 # states no `tracking_bound` of its own: the paper's Example 1 figure (docs/DECISIONS.md,
 # "A run that does not track says so").
 DEFAULT_TRACKING_BOUND = (0.025, 0.013)
+# m: the loosest tracking bound accepted, wherever one is given. Beyond a metre the tracked point
+# may be further off than the robot is long and the packaged paths' tightest corner (0.75 m) is
+# wide: `ok` would say nothing (docs/DECISIONS.md, "Input limits found by the third fuzz").
+MAX_TRACKING_BOUND = 1.0
 
 
 @dataclass(frozen=True)
@@ -193,11 +197,16 @@ def _target(value, f: str, base: Path):
 
 
 def tracking_bound(value, file: str, key: str) -> tuple[float, float]:
-    """A tracking bound: one number (m, both components) or [e_1, e_2], each positive."""
-    pair = value if isinstance(value, list) else [value, value]
+    """A tracking bound: one number (m, both components) or [e_1, e_2], each positive and at most
+    MAX_TRACKING_BOUND. The one rule of every tracking bound: the scenario's, the sweep spec's,
+    the command line's (--tracking-bound) and the Python API's."""
+    pair = list(value) if isinstance(value, (list, tuple)) else [value, value]
     if len(pair) != 2:
         raise InputError(file, key, f"is a bound in m or [e_1, e_2] (got {value!r})")
-    e1, e2 = (number(v, file, key, positive=True, bound=MAX_MAGNITUDE) for v in pair)
+    e1, e2 = (number(v, file, key, positive=True) for v in pair)
+    if max(e1, e2) > MAX_TRACKING_BOUND:
+        raise InputError(file, key, f"must be at most {MAX_TRACKING_BOUND:g} m: beyond it a robot that does not follow the "
+                                    f"path would count as tracking it (got {value!r})")
     return (e1, e2)
 
 
