@@ -117,3 +117,31 @@ def test_a_tracking_bound_beyond_a_metre_is_refused_in_every_file_and_the_api(tm
     with pytest.raises(InputError, match="must be at most 1 m") as exc:
         load_spec(spec)
     assert (exc.value.file, exc.value.key) == (str(spec), "tracking_bound")
+
+
+# --- command-line numbers beyond the scenario files' magnitude limit ---------------------------
+
+@pytest.mark.parametrize("option", ["--noise=1e300,0,0", "--initial-pose=1e300,0,0", "--initial-pose=1e100,0,0",
+                                    "--initial-pose=0,0,1e7", "--tau-dist=0,1e7"])
+def test_a_vector_option_beyond_1e6_is_refused(tmp_path, capsys, option):
+    code = main(["simulate", "--scenario", "figure_eight", "--duration", "0.5", "--no-plots", option,
+                 "--out", str(tmp_path / "out")])
+    line = one_line(capsys)
+    assert code == 2 and f"command line: key '{option.split('=')[0]}': each number must be at most 1e+06" in line
+
+
+def test_the_replay_initial_pose_has_the_same_limit(tmp_path, capsys):
+    log = tmp_path / "sensor_log.csv"
+    log.write_text("t\n")
+    assert main(["replay", "--log", str(log), "--initial-pose=1e300,0,0", "--out", str(tmp_path / "out")]) == 2
+    assert "command line: key '--initial-pose': each number must be at most 1e+06" in one_line(capsys)
+
+
+@pytest.mark.parametrize("keyword,value", [("noise", (1e300, 0.0, 0.0)), ("initial_pose", (1e100, 0.0, 0.0)),
+                                           ("tau_dist", (0.0, -1e7))])
+def test_the_api_keywords_have_the_same_limit(keyword, value):
+    import wmr_codegen
+
+    with pytest.raises(InputError, match="must be at most 1e\\+06 in magnitude") as exc:
+        wmr_codegen.simulate("figure_eight", duration=0.5, **{keyword: value})
+    assert (exc.value.file, exc.value.key) == ("wmr_codegen.simulate", keyword)

@@ -66,7 +66,8 @@ class Parser(argparse.ArgumentParser):
 
 
 def floats(text: str | None, n: int, option: str) -> tuple[float, ...] | None:
-    """'a,b,c' -> n floats, or an InputError naming the option."""
+    """'a,b,c' -> n floats, each at most the scenario files' MAX_MAGNITUDE (1e6) in magnitude
+    (--noise=1e300,0,0 made the controller's output non-finite), or an InputError naming the option."""
     if text is None:
         return None
     try:
@@ -75,6 +76,11 @@ def floats(text: str | None, n: int, option: str) -> tuple[float, ...] | None:
         vals = ()
     if len(vals) != n or not all(v == v and abs(v) != float("inf") for v in vals):
         raise InputError("command line", option, f"must be {n} comma-separated numbers (got {text!r})")
+    from wmr_codegen.sim.scenario import MAX_MAGNITUDE
+
+    if max(abs(v) for v in vals) > MAX_MAGNITUDE:
+        raise InputError("command line", option, f"each number must be at most {MAX_MAGNITUDE:g} in magnitude, as in a "
+                                                 f"scenario file (got {text!r})")
     return vals
 
 

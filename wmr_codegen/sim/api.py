@@ -17,13 +17,13 @@ from wmr_codegen.sim.compiled import Run, RunInputs, effective_scenario, resolve
 from wmr_codegen.sim.scenario import Scenario
 
 
-def _api_number(value, key: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-    """A keyword of the Python API: a finite real, positive or non-negative if asked."""
+def _api_number(value, key: str, *, positive: bool = False, nonnegative: bool = False, bound: float | None = None) -> float:
+    """A keyword of the Python API: a finite real, positive or non-negative if asked, at most bound in magnitude."""
     from wmr_codegen.tomlio import number
 
     if isinstance(value, np.generic):  # numpy scalars are welcome
         value = value.item()
-    return number(value, "wmr_codegen.simulate", key, positive=positive, nonnegative=nonnegative)
+    return number(value, "wmr_codegen.simulate", key, positive=positive, nonnegative=nonnegative, bound=bound)
 
 
 def simulate(
@@ -78,11 +78,13 @@ def simulate(
     for name, value in (("tau_max", tau_max), ("duration", duration)):
         if value is not None:
             _api_number(value, name, positive=name == "duration", nonnegative=True)
+    from wmr_codegen.sim.scenario import MAX_MAGNITUDE  # as in a scenario file: --noise=1e300,0,0 went non-finite
+
     for v in noise:
-        _api_number(v, "noise", nonnegative=True)
+        _api_number(v, "noise", nonnegative=True, bound=MAX_MAGNITUDE)
     for name, vec in (("tau_dist", tau_dist), ("initial_pose", initial_pose)):
         for v in vec or ():
-            _api_number(v, name)
+            _api_number(v, name, bound=MAX_MAGNITUDE)
     seed = limits.seed_option(seed, "wmr_codegen.simulate", "seed")
     m = model if isinstance(model, Model) else Model.load(model)
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
