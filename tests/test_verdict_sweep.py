@@ -42,7 +42,7 @@ def test_a_sweep_judges_its_rows_against_its_tracking_bound_else_its_success_bou
     spec = tmp_path / "spec.toml"
     spec.write_text(body.format(top="", e="5.0"))  # 4 s leave 0.4 m of error: within 5 m
     plain = load_spec(spec)
-    assert plain.status_bound() == (5.0, 5.0) and "tracking_bound" not in plain.to_json()
+    assert plain.status_bound() == (1.0, 1.0) and "tracking_bound" not in plain.to_json()  # ok: within 1 m at most
     assert (wmr_codegen.sweep(str(spec), None, progress=False, threads=1)["status"] == "ok").all()
     spec.write_text(body.format(top="tracking_bound = [0.025, 0.013]\n", e="5.0"))
     df = wmr_codegen.sweep(str(spec), None, progress=False, threads=1)

@@ -4,15 +4,12 @@ from __future__ import annotations
 import numpy as np
 
 from wmr_codegen.errors import InputError
-from wmr_codegen.sim.sweep.spec import Spec, load_spec
+from wmr_codegen.sim.sweep.spec import Spec, load_spec, status_bound_of
 
 
 def status_bound(spec: dict) -> tuple[float, float]:
     """The tracking bound of a row's status (Spec.status_bound, from the spec's JSON)."""
-    if spec.get("tracking_bound") is not None:
-        return tuple(float(v) for v in spec["tracking_bound"])
-    s = spec["success"]
-    return (float(s["max_abs_e"]), float(s.get("max_abs_e_2", s["max_abs_e"])))
+    return status_bound_of(spec.get("tracking_bound"), spec["success"])
 
 
 def finished(df):

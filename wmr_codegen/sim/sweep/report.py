@@ -199,7 +199,10 @@ def status_lines(df, spec: Spec) -> list[str]:
     keys = ["controller", "scenario"] if "scenario" in df else ["controller"]
     seen = [st for st in STATUSES if (df["status"] == st).any()]
     bound = spec.status_bound()
-    source = "the spec's tracking_bound" if spec.tracking_bound is not None else "the [success] max_abs_e"
+    e = spec.success["max_abs_e"]
+    capped = bound != (e, spec.success.get("max_abs_e_2", e))  # status_bound_of: ok never means more than 1 m
+    source = ("the spec's tracking_bound" if spec.tracking_bound is not None
+              else "the [success] max_abs_e" + (", at most 1 m" if capped else ""))
     lines = ["", "## Status", "",
              f"A row's status is `ok` only when its steady-state max\\|e\\| is within the tracking bound [{bound[0]:g}, {bound[1]:g}] m "
              f"({source}); "
