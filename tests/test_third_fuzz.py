@@ -6,6 +6,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from wmr_codegen.cli import main
@@ -119,6 +120,21 @@ def test_a_tracking_bound_beyond_a_metre_is_refused_in_every_file_and_the_api(tm
     assert (exc.value.file, exc.value.key) == (str(spec), "tracking_bound")
 
 
+
+def test_a_sweep_status_never_means_more_than_a_metre(tmp_path):
+    """Without a tracking_bound a sweep judges its status against [success] max_abs_e: that stays the
+    spec's own success criterion, but the status bound is at most 1 m (its rerun line passes it to simulate)."""
+    from wmr_codegen.sim.sweep.judge import status_bound
+    from wmr_codegen.sim.sweep.spec import load_spec
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text('scenario = "example1"\nruns = 2\n[[controller]]\nname = "proposed"\n'
+                    '[success]\nmax_abs_e = [5.0, 0.5]\nmax_abs_tau = 30.0\n')
+    s = load_spec(spec)
+    assert s.status_bound() == (1.0, 0.5) == status_bound(s.to_json())
+    assert s.success["max_abs_e"] == 5.0  # success keeps the spec's own bound
+
+
 # --- command-line numbers beyond the scenario files' magnitude limit ---------------------------
 
 @pytest.mark.parametrize("option", ["--noise=1e300,0,0", "--initial-pose=1e300,0,0", "--initial-pose=1e100,0,0",
@@ -145,3 +161,102 @@ def test_the_api_keywords_have_the_same_limit(keyword, value):
     with pytest.raises(InputError, match="must be at most 1e\\+06 in magnitude") as exc:
         wmr_codegen.simulate("figure_eight", duration=0.5, **{keyword: value})
     assert (exc.value.file, exc.value.key) == ("wmr_codegen.simulate", keyword)
+
+
+# --- [estimator] wheel_bandwidth beyond the observer's stability limit -------------------------
+
+def _wheel_config(tmp_path: Path, bandwidth: float) -> Path:
+    f = tmp_path / f"wb_{bandwidth:g}.toml"
+    f.write_text((REPO / "wmr_codegen/data/controller_smooth.toml").read_text() + f"\n[estimator]\nwheel_bandwidth = {bandwidth}\n")
+    return f
+
+
+def test_the_wheel_observer_limit_is_two_over_dt():
+    from wmr_codegen.estimator.settings import MAX_WHEEL_BANDWIDTH_DT, check_wheel_bandwidth
+
+    for a in (0.5, 1.0, 1.5, 1.99):  # the error's double pole 1 - a: inside the unit circle
+        phi = np.array([[1 - 2 * a, 1.0], [-a * a, 1.0]])
+        assert max(abs(np.linalg.eigvals(phi))) < 1
+        check_wheel_bandwidth(a * 1000.0, 1000.0, "f", "r")
+    for a in (MAX_WHEEL_BANDWIDTH_DT, 3.0, 5.0):
+        assert max(abs(np.linalg.eigvals(np.array([[1 - 2 * a, 1.0], [-a * a, 1.0]])))) >= 1
+        with pytest.raises(InputError) as exc:
+            check_wheel_bandwidth(a * 1000.0, 1000.0, "f.toml", "r")
+        assert (exc.value.file, exc.value.key) == ("f.toml", "estimator.wheel_bandwidth")
+    check_wheel_bandwidth(5000.0, 4000.0, "f", "r")  # the same bandwidth is fine at a higher rate
+
+
+def test_the_error_matrix_is_the_firmware_observer():
+    """The matrix above is the firmware's observer: one predict step from phi_hat = q + e, w_hat = w + d."""
+    import casadi as ca
+
+    from wmr_codegen.estimator.cexport import default_firmware
+    from wmr_codegen.estimator.functions import load_functions
+    from wmr_codegen.estimator.firmware import state_slices
+    from wmr_codegen.sensors.suite import load_suite
+
+    fw = default_firmware(load_functions().functions, load_suite("lab"))
+    sl = state_slices(fw.kind, fw.latency)
+    n_core = fw.predict.size1_in(0)
+    dt, a = 1e-3, 1.5
+    params = np.zeros(fw.predict.size1_in(3))
+    params[9] = a / dt
+    core = np.zeros(n_core)
+    core[sl["started"]] = 1.0
+    core[sl["phi_hat"]] = [0.01, 0.0]  # the estimate 0.01 rad ahead of the reading 0
+    frame = np.zeros(fw.predict.size1_in(1))
+    pred = np.array(ca.DM(fw.predict(core, frame, np.zeros(3), params, dt)[0])).ravel()
+    e_next = pred[sl["phi_hat"]][0], dt * pred[sl["w_hat"]][0]
+    assert e_next == pytest.approx(((1 - 2 * a) * 0.01, -a * a * 0.01))
+
+
+def test_simulate_refuses_an_unstable_wheel_bandwidth_naming_the_file(tmp_path, capsys):
+    cfg = _wheel_config(tmp_path, 5000)
+    code = main(["simulate", "--scenario", "figure_eight", "--sensors", "lab", "--config", str(cfg), "--duration", "0.5",
+                 "--no-plots", "--out", str(tmp_path / "out")])
+    line = one_line(capsys)
+    assert code == 2 and f"{cfg}: key 'estimator.wheel_bandwidth': 5000 rad/s at 1000 Hz" in line
+    assert "wheel_bandwidth < 2 x rate = 2000 rad/s" in line and not (tmp_path / "out").exists()
+    import wmr_codegen
+
+    with pytest.raises(InputError) as exc:
+        wmr_codegen.simulate("figure_eight", config=cfg, sensors="lab", duration=0.5)
+    assert (exc.value.file, exc.value.key) == (str(cfg), "estimator.wheel_bandwidth")
+
+
+def test_generate_refuses_to_write_firmware_with_an_unstable_observer(tmp_path, capsys):
+    cfg = _wheel_config(tmp_path, 1e5)
+    assert main(["generate", "--config", str(cfg), "--out", str(tmp_path / "gen"), "--quiet"]) == 2
+    assert f"{cfg}: key 'estimator.wheel_bandwidth': 100000 rad/s at 1000 Hz" in one_line(capsys)
+    assert not (tmp_path / "gen").exists()
+
+
+def test_a_sweep_of_raw_sensors_refuses_an_unstable_observer(tmp_path):
+    from wmr_codegen.sim.sweep.spec import load_spec
+
+    cfg = _wheel_config(tmp_path, 2500)
+    spec = tmp_path / "spec.toml"
+    spec.write_text(f'scenario = "figure_eight"\nruns = 2\nsensors = "lab"\n[[controller]]\nname = "p"\nconfig = "{cfg}"\n'
+                    '[success]\nmax_abs_e = 0.05\nmax_abs_tau = 30.0\n')
+    with pytest.raises(InputError) as exc:
+        load_spec(spec)
+    assert (exc.value.file, exc.value.key) == (str(cfg), "estimator.wheel_bandwidth")
+    spec.write_text(spec.read_text().replace("runs = 2\n", "runs = 2\nrate = 2000.0\n"))
+    load_spec(spec)  # 2500 rad/s is stable at 2 kHz
+
+
+def test_tune_refuses_an_unstable_start(tmp_path, capsys):
+    cfg = _wheel_config(tmp_path, 5000)
+    assert main(["tune", "--start", str(cfg), "--trials", "1", "--out", str(tmp_path / "tune")]) == 2
+    assert f"{cfg}: key 'estimator.wheel_bandwidth'" in one_line(capsys)
+    assert not (tmp_path / "tune").exists()
+
+
+def test_pil_refuses_an_unstable_wheel_bandwidth_before_the_build(tmp_path, capsys):
+    from wmr_codegen.pil.toolchain import missing_tools
+
+    if missing_tools():
+        pytest.skip(f"{', '.join(missing_tools())} missing")
+    cfg = _wheel_config(tmp_path, 5000)
+    assert main(["pil", "--sensors", "lab", "--config", str(cfg), "--duration", "0.2", "--out", str(tmp_path / "pil")]) == 2
+    assert f"{cfg}: key 'estimator.wheel_bandwidth': 5000 rad/s at 1000 Hz (pil's rate)" in one_line(capsys)

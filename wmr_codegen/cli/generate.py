@@ -50,6 +50,13 @@ def run(args: argparse.Namespace) -> int:
     unmodeled = load_unmodeled(args.params)
     ratings = load_ratings(args.params)
     config = load_config(args.config)
+    from wmr_codegen.controller.config import default_config_path
+    from wmr_codegen.estimator.cexport import DEFAULT_RATE
+    from wmr_codegen.estimator.settings import check_wheel_bandwidth
+
+    # The estimator firmware is exported for DEFAULT_RATE (its latency in samples is built in).
+    check_wheel_bandwidth(config.wheel_bandwidth, DEFAULT_RATE, str(args.config or default_config_path()),
+                          "the rate the estimator firmware is exported for")
     if args.scenario is not None:
         from wmr_codegen.sim.scenario import load_scenario
 

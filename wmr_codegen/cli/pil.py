@@ -90,6 +90,11 @@ def run(args: argparse.Namespace) -> int:
                          "--controller-impl casadi (the parametric loop's unmodeled variant)")
     scenario = scenario.replace(tau_max=tau_max if tau_max is not None else scenario.tau_max or model.ratings.plant_torque_limit)
     config = for_robot(load_config(args.config), model)
+    if not suite.ideal:  # the firmware's wheel observer runs on the target at pil's 1 kHz
+        from wmr_codegen.controller.config import default_config_path
+        from wmr_codegen.estimator.settings import check_wheel_bandwidth
+
+        check_wheel_bandwidth(config.wheel_bandwidth, 1000.0, str(args.config or default_config_path()), "pil's rate")
     scenario = time_scenario(scenario, model, config)  # a path, timed for the robot
     check_reachable(scenario, model.params, config, 1000.0)
     sources = feasibility.limit_sources(model.unmodeled, str(model.source), None if args.config is None else str(args.config),

@@ -6,6 +6,8 @@ sets them in its [estimator] table (controller.config). docs/DECISIONS.md sectio
 """
 from __future__ import annotations
 
+from wmr_codegen.errors import InputError
+
 # Random-walk densities of the slip-aware filter: the gyro's offset b (rad/s/sqrt(s)), the
 # mean longitudinal slip s and the lateral slip eta' (m/s/sqrt(s)), and the rate of s
 # (m/s^2/sqrt(s)); DECISIONS sections 13 and 19.
@@ -34,3 +36,23 @@ SETTINGS: dict[str, float] = {
 }
 UNITS = {"q_bias": "rad/s/sqrt(s)", "q_slip": "m/s/sqrt(s)", "q_lateral": "m/s/sqrt(s)", "q_slip_rate": "m/s^2/sqrt(s)",
          "output_gain": "", "wheel_bandwidth": "rad/s", "innovation_gate": "chi-square value", "reset_after": "fixes"}
+
+# The wheel-speed observer of estimator.firmware steps each encoder angle q with a = wheel_bandwidth x dt:
+#   phi+ = phi + dt w + 2 a (q - phi),   w+ = w + (a^2 / dt) (q - phi).
+# Its error (e_phi, dt e_w) evolves by [[1 - 2a, 1], [-a^2, 1]], whose characteristic polynomial is
+# (lambda - (1 - a))^2: a double pole at 1 - a, stable iff 0 < a < 2 (deadbeat at a = 1). At a >= 2
+# the error grows every sample, (a - 1)^k, and the loop goes non-finite (DECISIONS, "Input limits
+# found by the third fuzz").
+MAX_WHEEL_BANDWIDTH_DT = 2.0
+
+
+def check_wheel_bandwidth(bandwidth: float, rate: float, file: str, rate_from: str) -> None:
+    """Refuse a wheel_bandwidth the observer is unstable with at `rate` (Hz), naming the controller
+    TOML `file` and the key; rate_from says where the rate came from ("--rate", "the default")."""
+    a = bandwidth / rate
+    if not a < MAX_WHEEL_BANDWIDTH_DT:
+        raise InputError(file, "estimator.wheel_bandwidth",
+                         f"{bandwidth:g} rad/s at {rate:g} Hz ({rate_from}) makes the wheel-speed observer unstable: its "
+                         f"double pole 1 - wheel_bandwidth/rate = {1 - a:.3g} must lie inside the unit circle, so "
+                         f"wheel_bandwidth < {MAX_WHEEL_BANDWIDTH_DT:g} x rate = {MAX_WHEEL_BANDWIDTH_DT * rate:g} rad/s "
+                         f"({rate:g} rad/s is deadbeat)")

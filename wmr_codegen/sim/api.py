@@ -130,5 +130,11 @@ def simulate(
     if any(noise) and not suite.ideal:
         raise InputError("wmr_codegen.simulate", "noise", f"white noise applies to the ideal sensors only; {suite.name!r} models its own")
     estimator = estimator_for(suite, estimator, "wmr_codegen.simulate", "estimator")
+    if not suite.ideal and estimator != "hold":  # the firmware's wheel observer runs at the rate
+        from wmr_codegen.controller.config import default_config_path
+        from wmr_codegen.estimator.settings import check_wheel_bandwidth
+
+        shown = config_file or ("wmr_codegen.simulate(config=...)" if config is not None else str(default_config_path()))
+        check_wheel_bandwidth(cfg.wheel_bandwidth, float(rate), shown, "the keyword rate")
     return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator,
                    feasibility=verdict)

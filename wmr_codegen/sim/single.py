@@ -90,6 +90,12 @@ def run_single(
     duration_from = limits.Source("command line", "--duration") if duration is not None else limits.Source(sc.source, "duration")
     rate_from = limits.Source("command line", "--rate") if rate is not None else limits.Source("default", "--rate")
     rate = DEFAULT_RATE if rate is None else rate
+    if mode == "sampled" and not suite.ideal and estimator != "hold":  # the firmware's wheel observer runs at the rate
+        from wmr_codegen.controller.config import default_config_path
+        from wmr_codegen.estimator.settings import check_wheel_bandwidth
+
+        check_wheel_bandwidth(cfg.wheel_bandwidth, rate, str(config or default_config_path()),
+                              "--rate" if rate_from.file == "command line" else "the default rate")
     samples = limits.check_sample_count(sc.duration, rate, mode, duration_from, rate_from, (own_duration, DEFAULT_RATE))
     m = Model.load(model)
     # The actuator limit: the option, else the scenario's, else the robot's rated torque limit.

@@ -147,7 +147,11 @@ def tune(req: Request, out: Path, *, resume: bool = False, progress: bool = True
     start = load_config(req.start)  # checked before anything is written
     dims = space.dimensions(req.knobs)
     sensors = req.sensors if req.sensors in BUILTIN else str(Path(req.sensors).resolve())
-    load_suite(sensors)
+    if not load_suite(sensors).ideal:  # the firmware's EKF and wheel observer run at the search's rate
+        from wmr_codegen.controller.config import default_config_path
+        from wmr_codegen.estimator.settings import check_wheel_bandwidth
+
+        check_wheel_bandwidth(start.wheel_bandwidth, req.rate, str(req.start or default_config_path()), "--rate")
     _prepare(out, req, resume)
     t_start = time.perf_counter()
     model_dir = _model_dir(req, out)

@@ -92,8 +92,14 @@ def check_spec(spec, duration_given: bool, param_keys: tuple[str, ...] | None) -
     nominal = (own, DEFAULT_RATE)
     samples = limits.check_sample_count(scenario.duration, spec.rate, "sampled", duration_from, rate_from, nominal)
     configs = []
+    from wmr_codegen.estimator.settings import check_wheel_bandwidth
+    from wmr_codegen.sensors.suite import load_suite
+
+    raw = not load_suite(spec.sensors).ideal  # the firmware's EKF and wheel observer run at the spec's rate
     for c in spec.controllers:
         cfg = load_config(c.config)
+        if raw:
+            check_wheel_bandwidth(cfg.wheel_bandwidth, spec.rate, str(c.config), f"the rate of {f}")
         configs.append(cfg.replace(law=c.law) if c.law else cfg)
     # One run in flight holds its noise input and nothing else of the horizon's length, far less
     # than the time series `simulate` keeps; that estimate (without mapaccum's work) bounds it.
