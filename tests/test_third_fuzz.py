@@ -3,6 +3,7 @@ the third fuzz"): each input here ended in a traceback, a silent acceptance or a
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -260,3 +261,50 @@ def test_pil_refuses_an_unstable_wheel_bandwidth_before_the_build(tmp_path, caps
     cfg = _wheel_config(tmp_path, 5000)
     assert main(["pil", "--sensors", "lab", "--config", str(cfg), "--duration", "0.2", "--out", str(tmp_path / "pil")]) == 2
     assert f"{cfg}: key 'estimator.wheel_bandwidth': 5000 rad/s at 1000 Hz (pil's rate)" in one_line(capsys)
+
+
+# --- a closed pipe on stdout -------------------------------------------------------------------
+
+class _ClosedPipe:
+    """A stdout whose reader has gone: every write and flush meets EPIPE."""
+
+    def write(self, text):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    def flush(self):
+        raise BrokenPipeError(32, "Broken pipe")
+
+
+def test_simulate_into_a_closed_pipe_keeps_the_run_and_its_status(tmp_path, monkeypatch, capsys):
+    import sys
+
+    out = tmp_path / "run"
+    monkeypatch.setattr(sys, "stdout", _ClosedPipe())
+    code = main(["simulate", "--scenario", "figure_eight", "--duration", "0.5", "--no-plots", "--out", str(out)])
+    monkeypatch.undo()
+    summary = json.loads((out / "summary.json").read_text())
+    assert code == {"ok": 0, "stopped": 1}.get(summary["status"], 3)  # the run's own status
+    assert (out / "manifest.json").is_file() and (out / "timeseries.csv").is_file()
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def _closed_stdout_run(args: list[str], cwd: Path):
+    import subprocess
+    import sys
+
+    r, w = os.pipe()
+    os.close(r)  # the reader has gone before the command writes a byte
+    try:
+        return subprocess.run([sys.executable, "-m", "wmr_codegen.cli", *args], stdout=w, stderr=subprocess.PIPE,
+                              text=True, cwd=cwd, timeout=300)
+    finally:
+        os.close(w)
+
+
+def test_a_closed_stdout_is_no_traceback_in_a_real_process(tmp_path):
+    r = _closed_stdout_run(["--help"], tmp_path)
+    assert (r.returncode, r.stderr) == (0, "")
+    r = _closed_stdout_run(["simulate", "--scenario", "figure_eight", "--duration", "0.2", "--no-plots", "--out", "run"], tmp_path)
+    assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr, r.stderr
+    status = json.loads((tmp_path / "run" / "summary.json").read_text())["status"]
+    assert r.returncode == {"ok": 0, "stopped": 1}.get(status, 3)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -56,10 +57,62 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class QuietPipe:
+    """stdout or stderr of a command whose reader may go away (`simulate ... | head -1`, a pager
+    quit): once a write meets a closed pipe, the rest goes to /dev/null. The command's product is
+    its output directory and its exit status, and stdout is a courtesy copy of what it wrote, so
+    the run goes on, keeps what it writes and exits with its own status (docs/DECISIONS.md,
+    "Input limits found by the third fuzz")."""
+
+    def __init__(self, stream) -> None:
+        self._stream, self.broken = stream, False
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            self._discard()
+            return len(text)
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except BrokenPipeError:
+            self._discard()
+
+    def _discard(self) -> None:
+        self.broken = True
+        try:  # the stream's file descriptor now writes nowhere, so its buffer flushes at exit too
+            fd = self._stream.fileno()
+        except (AttributeError, OSError, ValueError):  # a stream without one (a test's capture)
+            return
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, fd)
+        os.close(devnull)
+        try:
+            self._stream.flush()
+        except OSError:
+            pass
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command. Bad input: one line on stderr, exit 2. SIGINT and SIGTERM
     unwind like an exception (exit 130 and 143), so temporary directories go and
-    earlier output stays."""
+    earlier output stays. A closed stdout or stderr (QuietPipe) changes nothing but what is shown."""
+    streams = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = QuietPipe(sys.stdout), QuietPipe(sys.stderr)
+    try:
+        return _main(argv)
+    finally:
+        sys.stdout.flush()  # a pipe closed on the last, buffered lines (or --help's): met here, not at exit
+        sys.stderr.flush()
+        sys.stdout, sys.stderr = streams
+
+
+def _main(argv: Sequence[str] | None) -> int:
     with interrupt.terminate_as_interrupt():
         try:
             parser = build_parser()

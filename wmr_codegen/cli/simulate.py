@@ -157,9 +157,10 @@ def run(args: argparse.Namespace) -> int:
                   "params": None if args.params is None else str(args.params), "model": None if args.model is None else str(args.model),
                   "sensors": res.meta.get("sensors", "ideal"), "estimator": res.meta.get("estimator", "none")}
         (tmp_dir / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "simulate", "inputs": inputs}, indent=2) + "\n")
-        print(json.dumps({k: summary[k] for k in SUMMARY_KEYS_SHOWN}, indent=2))
+        verdict["shown"] = {k: summary[k] for k in SUMMARY_KEYS_SHOWN}
 
     write_directory_atomically(args.out, fill, kind="simulate")
+    print(json.dumps(verdict["shown"], indent=2))  # once the run is in place: a closed stdout cannot cost it
     if verdict["status"] != "ok":
         print(verdict_line(scenario.name, verdict["status"], verdict["message"]), file=sys.stderr)
     return exit_status(verdict["status"])
