@@ -308,3 +308,61 @@ def test_a_closed_stdout_is_no_traceback_in_a_real_process(tmp_path):
     assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr, r.stderr
     status = json.loads((tmp_path / "run" / "summary.json").read_text())["status"]
     assert r.returncode == {"ok": 0, "stopped": 1}.get(status, 3)
+
+
+# --- the robot's numbers blamed by name; ratings in a plant table ------------------------------
+
+TABLE1 = (REPO / "wmr_codegen/data/table1.toml").read_text()
+
+
+def test_a_motor_top_speed_out_of_the_controllers_range_names_the_table(tmp_path, capsys):
+    table = tmp_path / "fast_motor.toml"
+    table.write_text(TABLE1 + "motor_top_speed = 1e6\n")
+    assert main(["simulate", "--params", str(table), "--duration", "0.2", "--no-plots", "--out", str(tmp_path / "o")]) == 2
+    line = one_line(capsys)
+    assert f"{table}: key 'motor_top_speed': gives the controller a top-speed scale of 1.2e+06 rad/s" in line
+    assert "rbf.input_scale must be from" in line
+
+
+def _model_with_torque_limit(tmp_path: Path, value: float) -> Path:
+    model = tmp_path / f"model_{value:g}"
+    shutil.copytree(REPO / "generated", model, ignore=shutil.ignore_patterns("__pycache__"))
+    manifest = json.loads((model / "manifest.json").read_text())
+    manifest["ratings"]["torque_limit"] = value
+    (model / "manifest.json").write_text(json.dumps(manifest, indent=2))
+    return model
+
+
+def test_a_rated_torque_limit_below_the_magnitude_box_is_refused_in_the_manifest(tmp_path, capsys):
+    model = _model_with_torque_limit(tmp_path, 1e-300)
+    assert main(["simulate", "--model", str(model), "--duration", "0.2", "--no-plots", "--out", str(tmp_path / "o")]) == 2
+    assert f"{model / 'manifest.json'}: key 'ratings.torque_limit': must be at least 1e-12" in one_line(capsys)
+
+
+def test_an_infeasible_rated_torque_limit_is_named_as_the_source(tmp_path, capsys):
+    model = _model_with_torque_limit(tmp_path, 1e-6)
+    assert main(["simulate", "--model", str(model), "--duration", "0.2", "--no-plots", "--out", str(tmp_path / "o")]) == 2
+    line = one_line(capsys)
+    assert f"(ratings.torque_limit of {model.name}/manifest.json)" in line and "plant.tau_max" not in line
+
+
+@pytest.mark.parametrize("edit,key", [("torque_limit = 30.0", "torque_limit = 0.01"), ("top_speed = 20.0", "top_speed = 0.5")])
+def test_ratings_in_a_plant_table_that_differ_from_the_models_are_refused(tmp_path, capsys, edit, key):
+    table = tmp_path / "plant.toml"
+    table.write_text(TABLE1.replace(edit, key))
+    assert main(["simulate", "--params", str(table), "--duration", "0.2", "--no-plots", "--out", str(tmp_path / "o")]) == 2
+    line = one_line(capsys)
+    assert f"{table}: key '{key.split()[0]}'" in line and "ratings come from the model" in line
+    import tomllib
+
+    import wmr_codegen
+
+    with pytest.raises(InputError, match="ratings come from the model"):
+        wmr_codegen.simulate("example1", params=tomllib.loads(table.read_text()), duration=0.2)
+
+
+def test_a_plant_table_may_repeat_the_models_ratings():
+    from wmr_codegen.model import Model
+    from wmr_codegen.sim.plant import plant_params
+
+    plant_params(REPO / "wmr_codegen/data/table1.toml", Model.load())  # the README's copy of table1.toml

@@ -101,7 +101,7 @@ class Model:
 
             recorded = table(manifest["ratings"], str(directory / "manifest.json"), "ratings", RATINGS)
             check_keys(recorded, RATINGS, str(directory / "manifest.json"), prefix="ratings.")
-            model.rated = validate_ratings(recorded, str(directory / "manifest.json"))
+            model.rated = validate_ratings(recorded, str(directory / "manifest.json"), prefix="ratings.")
         return model
 
     def _check_payload(self, file: str) -> None:

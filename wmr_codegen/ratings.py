@@ -22,6 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from wmr_codegen.errors import InputError
+from wmr_codegen.params import MIN_MAGNITUDE
 from wmr_codegen.tomlio import number
 
 # (key, unit, what it measures, upper bound of the magnitude)
@@ -32,6 +33,10 @@ SPEC: tuple[tuple[str, str, str, float], ...] = (
 KEYS: tuple[str, ...] = tuple(k for k, *_ in SPEC)
 UNITS: dict[str, str] = {k: u for k, u, *_ in SPEC}
 MEANING: dict[str, str] = {k: m for k, _, m, _ in SPEC}
+# The smallest rating: the parameters' MIN_MAGNITUDE, the box in which no term of the model (nor
+# the controller's scales, products of a few of them) underflows a double; a torque_limit of 1e-300
+# made the run's torque budget 1e-300 N m and its refusal blame the scenario.
+MIN_RATING = MIN_MAGNITUDE
 # Table 1's ratings (data/table1.toml): the values a table without ratings is given.
 LEGACY = {"top_speed": 20.0, "torque_limit": 30.0}
 # The wheel-speed bound the plant key motor_top_speed used to give: 0.9 x it (unmodeled.V_MAX_MARGIN).
@@ -69,16 +74,18 @@ class Ratings:
         return {k: v for k, v in (("top_speed", self.top_speed), ("torque_limit", self.torque_limit)) if v}
 
 
-def validate_ratings(table: Mapping[str, object], source: str) -> dict[str, float]:
+def validate_ratings(table: Mapping[str, object], source: str, prefix: str = "") -> dict[str, float]:
     """The rating keys present in `table` (others are ignored), checked: finite, positive, in range.
-    Each error names source, key, what the key measures and the reason (InputError, exit 2)."""
+    Each error names source, prefix + key, what the key measures and the reason (InputError, exit 2)."""
     out: dict[str, float] = {}
     for key, unit, meaning, bound in SPEC:
         if key in table:
             try:
                 out[key] = number(table[key], source, key, positive=True, bound=bound)
+                if out[key] < MIN_RATING:
+                    raise InputError(source, key, f"must be at least {MIN_RATING:g} (got {table[key]!r})")
             except InputError as exc:
-                raise InputError(source, key, f"{exc.reason} ({meaning}, in {unit})") from None
+                raise InputError(source, prefix + key, f"{exc.reason} ({meaning}, in {unit})") from None
     return out
 
 

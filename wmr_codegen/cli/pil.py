@@ -88,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
     if model.unmodeled:  # the PIL loop is the plain one, as SIL's
         raise InputError(str(model.source), next(iter(model.unmodeled)), "unmodeled dynamics need 'simulate' with "
                          "--controller-impl casadi (the parametric loop's unmodeled variant)")
+    rated_torque = tau_max is None and not scenario.tau_max  # the limit is the robot's rating
     scenario = scenario.replace(tau_max=tau_max if tau_max is not None else scenario.tau_max or model.ratings.plant_torque_limit)
     config = for_robot(load_config(args.config), model)
     if not suite.ideal:  # the firmware's wheel observer runs on the target at pil's 1 kHz
@@ -98,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
     scenario = time_scenario(scenario, model, config)  # a path, timed for the robot
     check_reachable(scenario, model.params, config, 1000.0)
     sources = feasibility.limit_sources(model.unmodeled, str(model.source), None if args.config is None else str(args.config),
-                                        "--tau-max" if tau_max is not None else None, scenario)
+                                        "--tau-max" if tau_max is not None else
+                                        feasibility.rated_torque_source(model) if rated_torque else None, scenario)
     verdict = feasibility.check_before_run(scenario, model, config, slip_scale=slip_scale, unmodeled=model.unmodeled,
                                            allow=args.allow_infeasible, sources=sources)
     controller = build_controller(model, config)

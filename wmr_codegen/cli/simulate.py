@@ -79,7 +79,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     g = p.add_argument_group("the plant and the run (sampled mode, casadi controller: the compiled parametric loop)")
     g.add_argument("--model", metavar="DIR", type=path_arg, help="a directory 'generate --params F --out DIR' wrote: plant and controller of that robot")
-    g.add_argument("--params", metavar="FILE", type=path_arg, help="the plant's parameter table (Table 1 keys, and the optional friction, payload and motor keys of wmr_codegen/unmodeled.py); the controller keeps the model's (and its ratings), and derives v_max from motor_top_speed")
+    g.add_argument("--params", metavar="FILE", type=path_arg, help="the plant's parameter table (Table 1 keys, and the optional friction, payload and motor keys of wmr_codegen/unmodeled.py); the controller keeps the model's, and derives v_max from motor_top_speed; ratings (top_speed, torque_limit) come from the model: the table may repeat them, not change them")
     g.add_argument("--slip-scale", type=float, metavar="K", help="factor on every slip signal of (31) (default 1; "
                    "sampled mode, any --controller-impl)")
     g.add_argument("--noise", metavar="P,H,V", help="white measurement noise std on the ideal sensors: position (m), heading (rad), wheel speeds (rad/s)")

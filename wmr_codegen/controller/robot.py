@@ -29,8 +29,11 @@ def scales_of(cfg: ControllerConfig, model, ratings: Ratings | None = None,
 
 
 def for_robot(cfg: ControllerConfig, model, ratings: Ratings | None = None,
-              unmodeled: Mapping[str, float] | None = None) -> ControllerConfig:
-    """The absolute configuration of cfg on `model` (its ratings, or these; its plant keys, or these)."""
+              unmodeled: Mapping[str, float] | None = None, speed_from: tuple[str, str] | None = None) -> ControllerConfig:
+    """The absolute configuration of cfg on `model` (its ratings, or these; its plant keys, or these).
+    A configuration the robot's scales put out of range is refused naming the robot's key that set
+    the scale (scale_source; speed_from: the (file, key) of a motor_top_speed, unmodeled.top_speed_source)."""
+    from wmr_codegen.errors import InputError
     from wmr_codegen.unmodeled import robot_config
 
     plant = model.unmodeled if unmodeled is None else unmodeled
@@ -40,4 +43,35 @@ def for_robot(cfg: ControllerConfig, model, ratings: Ratings | None = None,
     values = absolute_values(dict(cfg.relative), scales, cfg.alpha)
     resolved = dataclasses.replace(cfg, relative=(), resolved_scales=(("speed_scale", scales.top_speed), ("torque_scale", scales.torque)),
                                    **values)
-    return validate(resolved, "the controller configuration on this robot")
+    try:
+        return validate(resolved, "the controller configuration on this robot")
+    except InputError as exc:
+        file, key = scale_source(exc.key, scales, model, ratings, speed_from)
+        raise InputError(file, key, f"gives the controller a top-speed scale of {scales.top_speed:.3g} rad/s and a torque "
+                         f"scale of {scales.torque:.3g} N m, with which its {exc.key} {exc.reason}") from None
+
+
+def scale_source(config_key: str | None, scales: RobotScales, model, ratings: Ratings | None,
+                 speed_from: tuple[str, str] | None) -> tuple[str, str]:
+    """(file, key) of the robot's number that set the scale `config_key` of the configuration is
+    in (controller.scales.RULES): the top speed (speed_from, a motor_top_speed, else the rated
+    top_speed) for a speed, the rated torque_limit for a torque; for a gain (torque per speed) the
+    one further from Table 1's (20 rad/s, 30 N m)."""
+    import math
+    from pathlib import Path
+
+    from wmr_codegen.controller.scales import RULES
+    from wmr_codegen.ratings import LEGACY
+
+    manifest = str(Path(model.source) / "manifest.json")
+    speed = speed_from or (manifest if ratings is None else "the robot's ratings", "ratings.top_speed")
+    torque = (manifest if ratings is None else "the robot's ratings", "ratings.torque_limit")
+    field = (config_key or "").split(".")[-1]
+    kind = next((k for rel, (f, k) in RULES.items() if f == field), "speed")
+    if kind in ("speed", "input"):
+        return speed
+    if kind == "torque":
+        return torque
+    off_speed = abs(math.log(scales.top_speed / LEGACY["top_speed"]))
+    off_torque = abs(math.log(scales.torque / LEGACY["torque_limit"]))
+    return speed if off_speed >= off_torque else torque

@@ -101,8 +101,10 @@ def simulate(
 
     unmodeled = None if params is None else plant_unmodeled(params, "wmr_codegen.simulate(params=...)")
     robot = m.unmodeled if unmodeled is None else unmodeled
-    cfg = for_robot(cfg, m, unmodeled=unmodeled)  # normalized keys in the robot's units (its ratings, its M)
-    if tau_max is None and not sc.tau_max:  # the robot's rated torque limit, when the scenario sets none
+    cfg = for_robot(cfg, m, unmodeled=unmodeled, speed_from=run_top_speed_source(  # normalized keys in the robot's units
+        unmodeled, "wmr_codegen.simulate(params=...)" if isinstance(params, dict) else str(params), m))
+    rated_torque = tau_max is None and not sc.tau_max
+    if rated_torque:  # the robot's rated torque limit, when the scenario sets none
         sc = sc.replace(tau_max=m.ratings.plant_torque_limit)
     sc = time_scenario(sc if tau_max is None else sc.replace(tau_max=float(tau_max)), m, cfg)  # a path, timed for this robot
     if tracking_bound is not None:
@@ -120,7 +122,8 @@ def simulate(
     config_file = None if isinstance(config, ControllerConfig) or config is None else str(config)
     robot_file = (str(params) if isinstance(params, (str, Path)) else "params") if unmodeled else str(m.source)
     sources = feasibility.limit_sources(robot, robot_file, config_file,
-                                        "tau_max" if tau_max is not None else None, sc)
+                                        "tau_max" if tau_max is not None else
+                                        feasibility.rated_torque_source(m) if rated_torque else None, sc)
     verdict = feasibility.check_before_run(effective_scenario(sc, resolved_inputs(sc, run)), m, cfg, params=plant,
                                            slip_scale=float(slip_scale), unmodeled=robot, allow=allow_infeasible,
                                            sources=sources, option="allow_infeasible=True")

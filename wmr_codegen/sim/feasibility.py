@@ -236,6 +236,14 @@ def limit_sources(unmodeled: Mapping[str, float] | None, robot_file: str | None,
     return speed, torque
 
 
+def rated_torque_source(model: Model) -> str:
+    """The torque-limit source of a run whose limit is the robot's rating (no option, none in the
+    scenario), for limit_sources' torque_option: the key of the model's manifest.json."""
+    from pathlib import Path
+
+    return f"ratings.torque_limit of {Path(model.source).name}/manifest.json"
+
+
 def check_before_run(sc: Scenario, model: Model, config, *, params: Mapping[str, float] | None = None,
                      slip_scale: float = 1.0, unmodeled: Mapping[str, float] | None = None, allow: bool = False,
                      sources: tuple[str, str] = ("guard.v_max", "tau_max"), option: str = "--allow-infeasible") -> Feasibility:

@@ -62,15 +62,31 @@ def plant_params(path: str | Path | Mapping[str, float], model: Model, source: s
     the table's payload (the matrix the plant integrates), finite, positive definite and well
     conditioned in double (params.check_loaded_inertia, naming the key to blame), evaluated as
     the plant computes them."""
-    from wmr_codegen.params import check_loaded_inertia, load_params, validate_params
+    from wmr_codegen.params import check_loaded_inertia, load_params, validate_params, load_ratings
+    from wmr_codegen.ratings import validate_ratings
 
     if isinstance(path, Mapping):
         params, origin = validate_params(path, source or "params"), source or "params"
+        ratings = validate_ratings(path, origin)
     else:
         params, origin = load_params(path), str(path)
+        ratings = load_ratings(path)
+    check_same_ratings(ratings, model, origin)
     inertia, payload = parametric_inertia(model)
     check_loaded_inertia(params, plant_unmodeled(path, source), origin, inertia, payload)
     return params
+
+
+def check_same_ratings(ratings: Mapping[str, float], model: Model, origin: str) -> None:
+    """The plant's table may repeat the model's ratings (a copy of the robot's table), never change
+    them: the controller's scales and the run's default torque limit are the model's, so a
+    different top_speed or torque_limit would be ignored (README, "Your own robot")."""
+    for key, value in ratings.items():
+        have = model.rated.get(key)
+        if have != value:
+            model_is = f"{have:g}" if have is not None else "not rated"
+            raise InputError(origin, key, f"is {value:g}, the model's is {model_is}: ratings come from the model "
+                             f"('wmr-codegen generate --params' records them); the plant's table changes the plant only")
 
 
 def parametric_inertia(model: Model) -> tuple[Callable, Callable]:

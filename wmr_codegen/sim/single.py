@@ -99,6 +99,7 @@ def run_single(
     samples = limits.check_sample_count(sc.duration, rate, mode, duration_from, rate_from, (own_duration, DEFAULT_RATE))
     m = Model.load(model)
     # The actuator limit: the option, else the scenario's, else the robot's rated torque limit.
+    rated_torque = tau_max is None and not sc.tau_max  # the limit is the robot's rating: name it if it is at fault
     sc = sc.replace(tau_max=tau_max if tau_max is not None else sc.tau_max or m.ratings.plant_torque_limit)
     # The plant's unmodeled dynamics (wmr_codegen.unmodeled): the --params table's optional keys, else the model's.
     from wmr_codegen.sim.plant import plant_unmodeled
@@ -112,7 +113,8 @@ def run_single(
                 if next(iter(robot)) == "motor_top_speed" else "")
         raise InputError(str(params or m.source), next(iter(robot)), "unmodeled dynamics need --mode sampled with "
                          "--controller-impl casadi (the parametric loop's unmodeled variant)" + hint)
-    cfg = for_robot(cfg, m, unmodeled=unmodeled)  # normalized keys in the robot's units (its ratings, its M)
+    # normalized keys in the robot's units (its ratings, its M)
+    cfg = for_robot(cfg, m, unmodeled=unmodeled, speed_from=run_top_speed_source(unmodeled, str(params), m))
     sc = time_scenario(sc, m, cfg)  # a path timed for this robot, its duration and tau_max
     out_rate = rate if mode == "sampled" else 1 / limits.CONTINUOUS_OUTPUT_DT
     check_reachable(sc, m.params, cfg, out_rate, run_top_speed_source(unmodeled, str(params), m))
@@ -124,7 +126,8 @@ def run_single(
     as_run = sc.replace(**({"initial_pose": initial_pose} if initial_pose is not None else {}),
                         **({"tau_dist": tau_dist} if tau_dist is not None else {}))
     sources = feasibility.limit_sources(robot, str(params or m.source), None if config is None else str(config),
-                                        "--tau-max" if tau_max is not None else None, sc)
+                                        "--tau-max" if tau_max is not None else
+                                        feasibility.rated_torque_source(m) if rated_torque else None, sc)
     verdict = feasibility.check_before_run(as_run, m, cfg, params=plant, slip_scale=1.0 if slip_scale is None else slip_scale,
                                            unmodeled=robot, allow=allow_infeasible, sources=sources)
     controller = build_controller(m, cfg)

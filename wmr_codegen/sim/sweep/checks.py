@@ -129,7 +129,7 @@ def check_spec(spec, duration_given: bool, param_keys: tuple[str, ...] | None) -
             sc = sc.replace(duration=spec.duration, steady_state_from=min(sc.steady_state_from, spec.duration / 2))
         sc = sc.replace(tau_max=timing_tau_max(spec.to_json(), sc.tau_max))
         for cfg in configs:
-            rc = for_robot(cfg, model, unmodeled=robot)
+            rc = for_robot(cfg, model, unmodeled=robot, speed_from=top_from)
             check_reachable(time_scenario(sc, model, rc), model.params, rc, spec.rate, top_from)
 
 
