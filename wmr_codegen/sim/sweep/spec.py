@@ -115,7 +115,9 @@ class Spec:
         }
 
     def status_bound(self) -> tuple[float, float]:
-        """The tracking bound a row's status is judged against (status_bound_of)."""
+        """The tracking bound a row's status is judged against (judge.status_bound_of)."""
+        from wmr_codegen.sim.sweep.judge import status_bound_of
+
         return status_bound_of(self.tracking_bound, self.success)
 
     def digest(self) -> str:
@@ -128,17 +130,6 @@ class Spec:
         from wmr_codegen.sim.sweep.checks import check_runs
 
         return dataclasses.replace(self, runs=check_runs(runs, "command line", "--runs"))
-
-
-def status_bound_of(tracking_bound, success: dict) -> tuple[float, float]:
-    """`tracking_bound`, else the [success] max_abs_e, each at most MAX_TRACKING_BOUND: success is the
-    spec's own criterion (any error it likes), but `ok` never means more than a tracking bound may."""
-    from wmr_codegen.sim.scenario import MAX_TRACKING_BOUND
-
-    if tracking_bound is not None:
-        return (float(tracking_bound[0]), float(tracking_bound[1]))
-    e1, e2 = float(success["max_abs_e"]), float(success.get("max_abs_e_2", success["max_abs_e"]))
-    return (min(e1, MAX_TRACKING_BOUND), min(e2, MAX_TRACKING_BOUND))
 
 
 def timing_tau_max(spec: dict, scenario_tau_max: float) -> float:
