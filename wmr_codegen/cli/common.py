@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 import re
 import sys
 from pathlib import Path
@@ -42,17 +41,17 @@ def verdict_line(where: str, status: str, message: str) -> str:
 
 
 def tracking_bound_option(text: str | None) -> tuple[float, float] | None:
-    """--tracking-bound E or E1,E2 (m, each positive and finite), or None when not given."""
+    """--tracking-bound E or E1,E2 (m), or None when not given; checked by the rule of every
+    tracking bound (sim.scenario.tracking_bound)."""
     if text is None:
         return None
-    parts = text.split(",")
     try:
-        vals = tuple(float(v) for v in parts)
+        vals = [float(v) for v in text.split(",")]
     except ValueError:
-        vals = ()
-    if len(vals) not in (1, 2) or not all(math.isfinite(v) and 0 < v <= 1e6 for v in vals):
-        raise InputError("command line", "--tracking-bound", f"must be a bound in m or E1,E2, each positive and at most 1e6 (got {text!r})")
-    return (vals[0], vals[-1])
+        raise InputError("command line", "--tracking-bound", f"must be a bound in m or E1,E2 (got {text!r})") from None
+    from wmr_codegen.sim.scenario import tracking_bound
+
+    return tracking_bound(vals if len(vals) != 1 else vals[0], "command line", "--tracking-bound")
 
 
 class Parser(argparse.ArgumentParser):
@@ -67,7 +66,8 @@ class Parser(argparse.ArgumentParser):
 
 
 def floats(text: str | None, n: int, option: str) -> tuple[float, ...] | None:
-    """'a,b,c' -> n floats, or an InputError naming the option."""
+    """'a,b,c' -> n floats, each at most the scenario files' MAX_MAGNITUDE (1e6) in magnitude
+    (--noise=1e300,0,0 made the controller's output non-finite), or an InputError naming the option."""
     if text is None:
         return None
     try:
@@ -76,6 +76,11 @@ def floats(text: str | None, n: int, option: str) -> tuple[float, ...] | None:
         vals = ()
     if len(vals) != n or not all(v == v and abs(v) != float("inf") for v in vals):
         raise InputError("command line", option, f"must be {n} comma-separated numbers (got {text!r})")
+    from wmr_codegen.sim.scenario import MAX_MAGNITUDE
+
+    if max(abs(v) for v in vals) > MAX_MAGNITUDE:
+        raise InputError("command line", option, f"each number must be at most {MAX_MAGNITUDE:g} in magnitude, as in a "
+                                                 f"scenario file (got {text!r})")
     return vals
 
 

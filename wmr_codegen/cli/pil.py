@@ -41,7 +41,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    "the scenario's, else the robot's rated torque_limit)")
     p.add_argument("--slip-scale", type=float, metavar="K", help="factor on every slip signal of (31) (default 1)")
     p.add_argument("--tracking-bound", metavar="E|E1,E2",
-                   help="m: the steady-state max|e| within which the target's loop is ok (default: the scenario's)")
+                   help="m, at most 1: the steady-state max|e| within which the target's loop is ok (default: the scenario's)")
     p.add_argument("--allow-infeasible", action="store_true",
                    help="run a scenario that no controller within the robot's limits can track (refused otherwise)")
     p.add_argument("--out", type=path_arg, required=True, metavar="DIR")
@@ -88,12 +88,19 @@ def run(args: argparse.Namespace) -> int:
     if model.unmodeled:  # the PIL loop is the plain one, as SIL's
         raise InputError(str(model.source), next(iter(model.unmodeled)), "unmodeled dynamics need 'simulate' with "
                          "--controller-impl casadi (the parametric loop's unmodeled variant)")
+    rated_torque = tau_max is None and not scenario.tau_max  # the limit is the robot's rating
     scenario = scenario.replace(tau_max=tau_max if tau_max is not None else scenario.tau_max or model.ratings.plant_torque_limit)
     config = for_robot(load_config(args.config), model)
+    if not suite.ideal:  # the firmware's wheel observer runs on the target at pil's 1 kHz
+        from wmr_codegen.controller.config import default_config_path
+        from wmr_codegen.estimator.settings import check_wheel_bandwidth
+
+        check_wheel_bandwidth(config.wheel_bandwidth, 1000.0, str(args.config or default_config_path()), "pil's rate")
     scenario = time_scenario(scenario, model, config)  # a path, timed for the robot
     check_reachable(scenario, model.params, config, 1000.0)
     sources = feasibility.limit_sources(model.unmodeled, str(model.source), None if args.config is None else str(args.config),
-                                        "--tau-max" if tau_max is not None else None, scenario)
+                                        "--tau-max" if tau_max is not None else
+                                        feasibility.rated_torque_source(model) if rated_torque else None, scenario)
     verdict = feasibility.check_before_run(scenario, model, config, slip_scale=slip_scale, unmodeled=model.unmodeled,
                                            allow=args.allow_infeasible, sources=sources)
     controller = build_controller(model, config)

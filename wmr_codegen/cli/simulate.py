@@ -68,7 +68,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "robot_localization models a robot) or hold (the last fix, differenced encoders: the baseline). "
                         "Raw sensors only: the ideal ones give the exact state, and --estimator with them is refused")
     p.add_argument("--tracking-bound", metavar="E|E1,E2",
-                   help="m: the steady-state max|e| (each component) within which the run is ok (default: the scenario's "
+                   help="m, at most 1: the steady-state max|e| (each component) within which the run is ok (default: the scenario's "
                         "tracking_bound, [0.025, 0.013] for both examples)")
     p.add_argument("--allow-infeasible", action="store_true",
                    help="run a scenario that no controller within the robot's limits can track (refused otherwise); "
@@ -79,7 +79,7 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     g = p.add_argument_group("the plant and the run (sampled mode, casadi controller: the compiled parametric loop)")
     g.add_argument("--model", metavar="DIR", type=path_arg, help="a directory 'generate --params F --out DIR' wrote: plant and controller of that robot")
-    g.add_argument("--params", metavar="FILE", type=path_arg, help="the plant's parameter table (Table 1 keys, and the optional friction, payload and motor keys of wmr_codegen/unmodeled.py); the controller keeps the model's (and its ratings), and derives v_max from motor_top_speed")
+    g.add_argument("--params", metavar="FILE", type=path_arg, help="the plant's parameter table (Table 1 keys, and the optional friction, payload and motor keys of wmr_codegen/unmodeled.py); the controller keeps the model's, and derives v_max from motor_top_speed; ratings (top_speed, torque_limit) come from the model: the table may repeat them, not change them")
     g.add_argument("--slip-scale", type=float, metavar="K", help="factor on every slip signal of (31) (default 1; "
                    "sampled mode, any --controller-impl)")
     g.add_argument("--noise", metavar="P,H,V", help="white measurement noise std on the ideal sensors: position (m), heading (rad), wheel speeds (rad/s)")
@@ -157,9 +157,10 @@ def run(args: argparse.Namespace) -> int:
                   "params": None if args.params is None else str(args.params), "model": None if args.model is None else str(args.model),
                   "sensors": res.meta.get("sensors", "ideal"), "estimator": res.meta.get("estimator", "none")}
         (tmp_dir / "manifest.json").write_text(json.dumps({"generator": "wmr-codegen", "kind": "simulate", "inputs": inputs}, indent=2) + "\n")
-        print(json.dumps({k: summary[k] for k in SUMMARY_KEYS_SHOWN}, indent=2))
+        verdict["shown"] = {k: summary[k] for k in SUMMARY_KEYS_SHOWN}
 
     write_directory_atomically(args.out, fill, kind="simulate")
+    print(json.dumps(verdict["shown"], indent=2))  # once the run is in place: a closed stdout cannot cost it
     if verdict["status"] != "ok":
         print(verdict_line(scenario.name, verdict["status"], verdict["message"]), file=sys.stderr)
     return exit_status(verdict["status"])

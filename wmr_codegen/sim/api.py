@@ -17,13 +17,13 @@ from wmr_codegen.sim.compiled import Run, RunInputs, effective_scenario, resolve
 from wmr_codegen.sim.scenario import Scenario
 
 
-def _api_number(value, key: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-    """A keyword of the Python API: a finite real, positive or non-negative if asked."""
+def _api_number(value, key: str, *, positive: bool = False, nonnegative: bool = False, bound: float | None = None) -> float:
+    """A keyword of the Python API: a finite real, positive or non-negative if asked, at most bound in magnitude."""
     from wmr_codegen.tomlio import number
 
     if isinstance(value, np.generic):  # numpy scalars are welcome
         value = value.item()
-    return number(value, "wmr_codegen.simulate", key, positive=positive, nonnegative=nonnegative)
+    return number(value, "wmr_codegen.simulate", key, positive=positive, nonnegative=nonnegative, bound=bound)
 
 
 def simulate(
@@ -93,11 +93,13 @@ def simulate(
     for name, value in (("tau_max", tau_max), ("duration", duration)):
         if value is not None:
             _api_number(value, name, positive=name == "duration", nonnegative=True)
+    from wmr_codegen.sim.scenario import MAX_MAGNITUDE  # as in a scenario file: --noise=1e300,0,0 went non-finite
+
     for v in noise:
-        _api_number(v, "noise", nonnegative=True)
+        _api_number(v, "noise", nonnegative=True, bound=MAX_MAGNITUDE)
     for name, vec in (("tau_dist", tau_dist), ("initial_pose", initial_pose)):
         for v in vec or ():
-            _api_number(v, name)
+            _api_number(v, name, bound=MAX_MAGNITUDE)
     seed = limits.seed_option(seed, "wmr_codegen.simulate", "seed")
     m = model if isinstance(model, Model) else Model.load(model)
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
@@ -114,8 +116,10 @@ def simulate(
 
     unmodeled = None if params is None else plant_unmodeled(params, "wmr_codegen.simulate(params=...)")
     robot = m.unmodeled if unmodeled is None else unmodeled
-    cfg = for_robot(cfg, m, unmodeled=unmodeled)  # normalized keys in the robot's units (its ratings, its M)
-    if tau_max is None and not sc.tau_max:  # the robot's rated torque limit, when the scenario sets none
+    cfg = for_robot(cfg, m, unmodeled=unmodeled, speed_from=run_top_speed_source(  # normalized keys in the robot's units
+        unmodeled, "wmr_codegen.simulate(params=...)" if isinstance(params, dict) else str(params), m))
+    rated_torque = tau_max is None and not sc.tau_max
+    if rated_torque:  # the robot's rated torque limit, when the scenario sets none
         sc = sc.replace(tau_max=m.ratings.plant_torque_limit)
     sc = time_scenario(sc if tau_max is None else sc.replace(tau_max=float(tau_max)), m, cfg)  # a path, timed for this robot
     if tracking_bound is not None:
@@ -133,7 +137,8 @@ def simulate(
     config_file = None if isinstance(config, ControllerConfig) or config is None else str(config)
     robot_file = (str(params) if isinstance(params, (str, Path)) else "params") if unmodeled else str(m.source)
     sources = feasibility.limit_sources(robot, robot_file, config_file,
-                                        "tau_max" if tau_max is not None else None, sc)
+                                        "tau_max" if tau_max is not None else
+                                        feasibility.rated_torque_source(m) if rated_torque else None, sc)
     verdict = feasibility.check_before_run(effective_scenario(sc, resolved_inputs(sc, run)), m, cfg, params=plant,
                                            slip_scale=float(slip_scale), unmodeled=robot, allow=allow_infeasible,
                                            sources=sources, option="allow_infeasible=True")
@@ -143,6 +148,12 @@ def simulate(
     if any(noise) and not suite.ideal:
         raise InputError("wmr_codegen.simulate", "noise", f"white noise applies to the ideal sensors only; {suite.name!r} models its own")
     estimator = estimator_for(suite, estimator, "wmr_codegen.simulate", "estimator")
+    if not suite.ideal and estimator != "hold":  # the firmware's wheel observer runs at the rate
+        from wmr_codegen.controller.config import default_config_path
+        from wmr_codegen.estimator.settings import check_wheel_bandwidth
+
+        shown = config_file or ("wmr_codegen.simulate(config=...)" if config is not None else str(default_config_path()))
+        check_wheel_bandwidth(cfg.wheel_bandwidth, float(rate), shown, "the keyword rate")
     return run_one(m, build_controller(m, cfg), sc, run, rate=rate, backend=backend, sensors=suite, firmware=estimator,
                    feasibility=verdict)
 

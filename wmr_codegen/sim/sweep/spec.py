@@ -115,10 +115,10 @@ class Spec:
         }
 
     def status_bound(self) -> tuple[float, float]:
-        """The tracking bound a row's status is judged against: `tracking_bound`, else [success] max_abs_e."""
-        if self.tracking_bound is not None:
-            return self.tracking_bound
-        return (self.success["max_abs_e"], self.success.get("max_abs_e_2", self.success["max_abs_e"]))
+        """The tracking bound a row's status is judged against (judge.status_bound_of)."""
+        from wmr_codegen.sim.sweep.judge import status_bound_of
+
+        return status_bound_of(self.tracking_bound, self.success)
 
     def digest(self) -> str:
         return hashlib.sha256(json.dumps(self.to_json(), sort_keys=True).encode()).hexdigest()
