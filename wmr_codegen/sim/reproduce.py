@@ -117,7 +117,7 @@ def _label(r: Run) -> str:
 def _figure(out: Path, name: str, runs: list[Run], kind: str, title: str, label=_label) -> str:
     plt = _plt()
     if kind == "trajectory":
-        fig, ax = plt.subplots(figsize=(6, 5))
+        fig, ax = plt.subplots(figsize=(6, 5), layout="constrained")
         r0 = runs[0]
         t = r0.result.t[:: max(1, r0.result.t.size // 2000)]
         D = target_path(r0.scenario, t)
@@ -132,7 +132,7 @@ def _figure(out: Path, name: str, runs: list[Run], kind: str, title: str, label=
         ax.legend(fontsize=8)
     else:
         rows = {"errors": (slice(0, 2), "e", "diag"), "velocity": (slice(2, 4), "s", "diag"), "torques": (slice(0, 2), "tau", "tau_applied")}[kind]
-        fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+        fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True, layout="constrained")
         for r in runs:
             res = r.result
             data = getattr(res, rows[2])[rows[0]]
@@ -145,7 +145,7 @@ def _figure(out: Path, name: str, runs: list[Run], kind: str, title: str, label=
         axes[0].set_title(title + " (min/max per pixel column)")
         axes[0].legend(fontsize=8)
         axes[1].set_xlabel("t (s)")
-    fig.savefig(out / name, dpi=110, bbox_inches="tight")
+    fig.savefig(out / name, dpi=110)  # the constrained layout fits it; bbox_inches="tight" would draw it twice
     plt.close(fig)
     return name
 
@@ -153,7 +153,7 @@ def _figure(out: Path, name: str, runs: list[Run], kind: str, title: str, label=
 def _zoom_figure(out: Path, name: str, runs: list[Run], title: str) -> str:
     """The applied torque of each configuration over ZOOM_S of steady state, every sample marked."""
     plt = _plt()
-    fig, axes = plt.subplots(len(runs), 2, figsize=(9, 2.1 * len(runs)), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(len(runs), 2, figsize=(9, 2.1 * len(runs)), sharex=True, squeeze=False, layout="constrained")
     for row, r in zip(axes, runs):
         res = r.result
         keep = (res.t >= ZOOM_FROM) & (res.t < ZOOM_FROM + ZOOM_S)
@@ -164,8 +164,7 @@ def _zoom_figure(out: Path, name: str, runs: list[Run], title: str) -> str:
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(out / name, dpi=110, bbox_inches="tight")
+    fig.savefig(out / name, dpi=110)
     plt.close(fig)
     return name
 

@@ -114,12 +114,12 @@ def plot_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str) -> l
     P = res.x[0:2] + c * np.vstack([np.cos(th), np.sin(th)])
     D = target_path(scenario, t[:: max(1, t.size // 2000)])
 
-    fig, ax = plt.subplots(figsize=(6, 5))
+    fig, ax = plt.subplots(figsize=(6, 5), layout="constrained")
     ax.plot(D[0], D[1], "k--", label="target D")
     ax.plot(P[0], P[1], label="point P", lw=0.9)
     ax.set(xlabel="x (m)", ylabel="y (m)", title=f"{title}: trajectory", aspect="equal")
     ax.legend()
-    fig.savefig(out_dir / "trajectory.png", dpi=110, bbox_inches="tight")
+    fig.savefig(out_dir / "trajectory.png", dpi=110)
     plt.close(fig)
     names.append("trajectory.png")
 
@@ -128,13 +128,13 @@ def plot_run(res: SimResult, scenario: Scenario, out_dir: Path, title: str) -> l
         ("torques.png", res.tau_applied, ["tau_R", "tau_L"], "applied torque (N m)"),
         ("velocity_errors.png", res.diag[2:4], ["s_R", "s_L"], "velocity error s (rad/s)"),
     ):
-        fig, ax = plt.subplots(figsize=(7, 3.2))
+        fig, ax = plt.subplots(figsize=(7, 3.2), layout="constrained")
         for row, lab in zip(rows, labels):
             plot_signal(ax, t, row, label=lab)
         ax.set(xlabel="t (s)", ylabel=ylabel, title=f"{title}: {ylabel} (min/max per column)")
         ax.axvline(scenario.steady_state_from, color="grey", lw=0.5, ls=":")
         ax.legend()
-        fig.savefig(out_dir / fname, dpi=110, bbox_inches="tight")
+        fig.savefig(out_dir / fname, dpi=110)
         plt.close(fig)
         names.append(fname)
     if res.meas is not None and res.meta.get("sensors", "ideal") != "ideal":
