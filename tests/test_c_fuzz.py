@@ -210,6 +210,8 @@ def test_a_step_with_non_finite_outputs_is_refused_and_memory_unchanged(ctl, lib
     assert np.array_equal(lib.mem(), before)
 
 
+# Slow (a million steps): the float build's bound on fuzzed inputs is tested in the default run.
+@pytest.mark.slow
 def test_float_adaptive_gains_follow_double_over_a_million_steps(paper):
     """Issue 10: in float32 dt H |e| falls below half an ULP of Gamma_hat and a plain sum
     stalls. A synthetic converged loop: M at the origin heading 0, D at (c, e_2) with

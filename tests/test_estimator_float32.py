@@ -34,6 +34,9 @@ def _spectrum(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return asym, np.linalg.eigvalsh((P + np.swapaxes(P, 1, 2)) / 2)[:, 0]
 
 
+# Slow (1e5 float32 samples of each form): test_estimator_c's float build keeps P symmetric positive
+# definite on the exported C in the default run.
+@pytest.mark.slow
 def test_joseph_covariance_stays_symmetric_positive_definite_over_1e5_float32_samples(fns, model):
     """100 s at 1 kHz, the slips (31), lab sensors with heading fixes."""
     truth = simulate_truth(model, DT, 100_000, paper_slips)
@@ -69,6 +72,7 @@ def test_the_plain_form_loses_definiteness_on_the_first_fix_from_an_unknown_pose
         assert results[kind, "plain"][0] <= 0 and results[kind, "plain_mirrored"][0] <= 0
 
 
+@pytest.mark.slow  # the mechanism behind the Joseph form's choice, shown once; the choice itself is tested above
 def test_the_plain_form_is_indefinite_most_of_the_time_with_micrometre_fixes_at_1khz(fns, model):
     """The generic filter, fixes of 1 um and 10 urad at every sample for 10 s (what a very good
     motion-capture system at rest approaches): the plain form is indefinite in most samples,
