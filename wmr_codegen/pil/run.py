@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from wmr_codegen.sim.runner import SimResult
     from wmr_codegen.sim.scenario import Scenario
 
-# The goals of the PIL issue, checked and reported (not enforced) in the summary.
+# The PIL goals (docs/DECISIONS.md, section 9), checked and reported (not enforced) in the summary.
 GOALS = {"max_rel_diff_vs_host_float": 1e-4, "instructions_per_step_mean": 2500,
          "controller_text_bytes": 8192, "stack_bytes_measured": 512}
 # With raw sensors, estimator and controller together.

@@ -1,7 +1,7 @@
 """The noise and design frontiers: what the loop gives as the sensors worsen, and over the design's knobs.
 
 Two sweeps of whole closed loops (compiled, every sample, the plant's true error), each point
-judged against the issue's bounds:
+judged against the lab and field rows (docs/DECISIONS.md, "Sensors in the loop"):
 
 - the noise frontier: the lab suite with its fix position deviation from 1 um to 2 cm (heading
   deviation, encoders, gyro and latency as in the suite), the default controller and the linear

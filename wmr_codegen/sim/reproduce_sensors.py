@@ -1,13 +1,13 @@
 """The sensors part of `reproduce`: the default configuration on the lab and field suites.
 
 Each example runs once per raw suite with the float32 C controller in the loop (the exported
-firmware) behind the EKF firmware, and the report judges it by the issue's table: the row of
+firmware) behind the EKF firmware, and the report judges it by the rows of docs/DECISIONS.md, "Sensors in the loop": the row of
 its suite, every figure from every sample, the error the plant's true one.
 """
 from __future__ import annotations
 
 SUITES = ("lab", "field")
-# The issue's bounds per suite: (max |e| per component, ss peak |tau|, tau variation), no sample at the limit.
+# The bounds per suite (the ideal, lab and field rows): (max |e| per component, ss peak |tau|, tau variation), no sample at the limit.
 BOUNDS = {"ideal": ([0.025, 0.013], 2.0, 0.05), "lab": ([0.025, 0.013], 5.0, 0.05), "field": ([0.05, 0.05], 10.0, 0.1)}
 ESTIMATOR_GOAL = {"lab": 1e-3, "field": 1e-2}  # m, steady-state RMS of the position estimate
 
@@ -32,10 +32,10 @@ def meets(suite: str, s: dict) -> bool:
 
 
 def report_section(summaries: dict[tuple[str, str], dict]) -> list[str]:
-    """Markdown: one row per (example, suite), the issue's bounds beside the measured figures."""
+    """Markdown: one row per (example, suite), the suite's bounds beside the measured figures."""
     L = ["## Real sensors", "",
          "The smooth default with the float32 C controller in the loop, behind the firmware's EKF (`--estimator ekf`),",
-         "on the packaged suites (docs/DECISIONS.md, sections 12-13). The bounds are the issue's table, per suite.", "",
+         "on the packaged suites (docs/DECISIONS.md, sections 12-13). The bounds are the ideal, lab and field rows, per suite (docs/DECISIONS.md, 'Sensors in the loop').", "",
          "| example | sensors | ss max abs e (m) | ss peak abs tau (N m) | tau variation (N m / sample) | ss share at the limit "
          "| estimator RMS position (m) | bounds met |",
          "| --- | --- | --- | --- | --- | --- | --- | --- |"]

@@ -335,7 +335,7 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
                prefix="success.", required=("max_abs_e", "max_abs_tau"))
     # a share of clipped samples may be required to be exactly 0; the other bounds must be positive
     pair = success.get("max_abs_e")
-    if isinstance(pair, list):  # per component, [e_1, e_2] (the sensors issue's rows): kept as max_abs_e, max_abs_e_2
+    if isinstance(pair, list):  # per component, [e_1, e_2] (the lab and field rows): kept as max_abs_e, max_abs_e_2
         if len(pair) != 2:
             raise InputError(f, "success.max_abs_e", f"is a bound or [e_1, e_2] (got {pair!r})")
         success = {**success, "max_abs_e": pair[0], "max_abs_e_2": pair[1]}
