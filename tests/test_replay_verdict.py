@@ -45,6 +45,7 @@ def straight_log(truth_offset: float = 0.0, fixes: bool = True, truth: bool = Tr
 
 
 def run_cli(tmp_path, text: str, *extra: str) -> tuple[int, dict]:
+    tmp_path.mkdir(parents=True, exist_ok=True)
     log, out = tmp_path / "log.csv", tmp_path / "out"
     log.write_text(text)
     code = main(["replay", "--log", str(log), "--out", str(out), "--no-plots", *extra])
@@ -59,8 +60,8 @@ def test_a_log_that_tracks_is_ok_by_simulates_estimator_bound_for_the_truths_spe
     s = replay(read_csv(p), suite, engine="double").summary
     assert s["status"] == "ok", s["message"]
     assert s["truth_speed"] == pytest.approx(SPEED, rel=1e-9)
-    # the bound is sim.verdict's, the suite's figures at the replay's latency and the truth's speed
-    assert s["estimator_bound"] == estimator_bound(suite, s["truth_speed"])
+    # the bound is sim.verdict's, the suite's figures at the latency the log measures (7 ms, to rounding)
+    assert s["estimator_bound"] == pytest.approx(estimator_bound(suite, s["truth_speed"]), rel=1e-12)
     assert s["rms_position_error"] < 0.1 * s["estimator_bound"]
 
 
@@ -159,3 +160,49 @@ def test_nees_and_nis_are_not_defined_where_the_covariance_is_singular_and_never
     assert single[0] == pytest.approx(1.0) and np.isnan(single[1]) and np.isnan(single[2])
     f = nis_figures(np.array([1.0, 2.0, np.inf, np.nan]), 2)
     assert f["nis_count"] == 2 and f["nis_undefined_count"] == 2 and f["nis_mean"] == 1.5
+
+
+# -- the second fuzz: the bound is not the bad log's to set ---------------------------------------
+
+def _with_truth_cell(text: str, row: int, value: float) -> str:
+    lines = text.split("\n")
+    cells = lines[row].split(",")
+    cells[-3] = repr(value)
+    lines[row] = ",".join(cells)
+    return "\n".join(lines)
+
+
+def test_one_wrong_truth_cell_does_not_raise_the_bound(tmp_path):
+    """The truth's speed is a high quantile of its windowed speeds: one cell 50 m off set the bound
+    to 150 m (the largest) and the replay said ok at 1.6 m RMS."""
+    _, clean = run_cli(tmp_path / "a", straight_log())
+    code, s = run_cli(tmp_path / "b", _with_truth_cell(straight_log(), 150, 50.0))
+    assert s["estimator_bound"] == pytest.approx(clean["estimator_bound"], rel=0.05)
+    assert s["status"] == "estimator_diverged" and code == 3
+
+
+def test_the_bound_takes_the_latency_the_log_measures_not_the_option(tmp_path):
+    """--latency tells the firmware; the bound is what the log's sensors justify (arrival - fix_time)."""
+    _, clean = run_cli(tmp_path / "a", straight_log())
+    code, s = run_cli(tmp_path / "b", straight_log(), "--latency", "0.2")
+    assert s["estimator_bound"] == pytest.approx(clean["estimator_bound"])
+    assert (s["status"] == "ok") == (s["rms_position_error"] <= s["estimator_bound"]) and code == (0 if s["status"] == "ok" else 3)
+
+
+def test_the_bound_is_never_above_a_metre(tmp_path):
+    slow = tmp_path / "slow.toml"
+    slow.write_text(Path(load_suite("lab").source).read_text().replace("rate = 200.0", "rate = 1e-3"))
+    _, s = run_cli(tmp_path / "a", straight_log(), "--sensors", str(slow))
+    assert s["estimator_bound"] is None or s["estimator_bound"] <= 1.0
+
+
+def test_truth_columns_empty_in_every_row_are_no_truth_not_a_traceback(tmp_path):
+    text = "\n".join(ln if i == 0 else ln.rsplit(",", 3)[0] + ",,," for i, ln in enumerate(straight_log().split("\n")) if ln)
+    code, s = run_cli(tmp_path, text + "\n")
+    assert code == 3 and s["status"] == "no_truth"
+
+
+def test_estimate_csv_has_a_name_for_every_column(tmp_path):
+    run_cli(tmp_path, straight_log())
+    rows = (tmp_path / "out" / "estimate.csv").read_text().splitlines()
+    assert len({len(r.split(",")) for r in rows}) == 1, (rows[0], rows[1])

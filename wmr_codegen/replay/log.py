@@ -252,8 +252,9 @@ def read_csv(path: str | Path, counts_per_rev: int | None = None) -> SensorLog:
         raise InputError(f, f"row {r + 2}, column {label['fix_time']}", f"a second fix describing {float(fix_time[i])!r} s: "
                          "no two fixes may describe the same time")
     fixes = Stream(arrival, fix_vals)
-    torque = stream("torque", GROUPS["torque"]) if "torque" in rows else None
-    truth = stream("truth", GROUPS["truth"]) if "truth" in rows else None
+    # A group whose columns are there but empty in every row has no readings: as if absent.
+    torque = stream("torque", GROUPS["torque"]) if "torque" in rows and rows["torque"].any() else None
+    truth = stream("truth", GROUPS["truth"]) if "truth" in rows and rows["truth"].any() else None
     return SensorLog(enc, gyro, fixes, fix_time, torque, truth, f, {"format": "csv"})
 
 

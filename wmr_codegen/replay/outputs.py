@@ -6,10 +6,13 @@ from pathlib import Path
 
 import numpy as np
 
-from wmr_codegen.estimator.firmware import DECISION
+from wmr_codegen.estimator.firmware import DECISION, N_XI
 from wmr_codegen.replay.run import Replay, pose_nees
 
-STATE_NAMES = {"ekf": ("x_M", "y_M", "theta", "gyro_bias", "slip", "lateral_slip"), "cv": ("x_M", "y_M", "theta", "v", "omega")}
+STATE_NAMES = {"ekf": ("x_M", "y_M", "theta", "gyro_bias", "slip", "lateral_slip", "slip_rate"), "cv": ("x_M", "y_M", "theta", "v", "omega")}
+# One name per state of each filter, so that estimate.csv's header has a name per column.
+if any(len(STATE_NAMES[k]) != N_XI[k] for k in N_XI):
+    raise RuntimeError("replay.outputs.STATE_NAMES is out of step with estimator.firmware.N_XI")
 _DECISION_NAME = {v: k for k, v in DECISION.items()}
 
 

@@ -115,7 +115,9 @@ def replay(log: SensorLog, suite, *, kind: str = "ekf", engine: str = "float", r
         with_truth = np.all(np.isfinite(ekf_truth), axis=0) & np.all(np.isfinite(res.xi[:3]), axis=0)
         undefined = int(np.sum(with_truth & ~consistency.positive_definite(pose_covariance(res), engine_eps(res))))
         summary.update(consistency.nees_figures(pose_nees(res, ekf_truth), undefined))
-    summary.update(judge(summary, res, grid, firmware_suite))
+    # The bound is what the log's sensors justify: the delay its fixes measure (arrival - fix_time).
+    measured = float(np.median(log.fixes.t - log.fix_time)) if log.fixes.n else lat_s
+    summary.update(judge(summary, res, grid, dataclasses.replace(suite, fix_latency=measured)))
     return Replay(log, grid, res, summary, kind)
 
 

@@ -27,6 +27,7 @@ import numpy as np
 from wmr_codegen.estimator.firmware import DECISION
 from wmr_codegen.replay.engines import Replayed
 from wmr_codegen.replay.grid import Grid
+from wmr_codegen.sim.scenario import MAX_TRACKING_BOUND
 from wmr_codegen.sim.verdict import estimator_bound
 
 if TYPE_CHECKING:
@@ -36,14 +37,18 @@ STATUSES = ("ok", "stopped", "estimator_diverged", "fixes_not_fused", "no_truth"
 # Below a tenth of the fixes used, the estimate is dead reckoning with an occasional fix. A
 # consistent filter's gate loses 1e-6 of true fixes; a suite's outliers, their probability.
 FUSED_SHARE_MIN = 0.1
+# The truth's speed for the bound: a high quantile of its windowed speeds, not their maximum.
+SPEED_QUANTILE = 0.95
 WMR_ERR_OUTPUT = 2  # wmr_controller.h: the estimate would not be finite
 
 
 def truth_speed(truth: np.ndarray, dt: float, window: float) -> float:
-    """The truth's peak speed over `window` s: the largest distance between two of its positions
-    (2, n) `window` apart, over that time. It is what holding a fix for the window errs by (the
-    estimator bound's target speed x (latency + gap)), and a truth's noise does not inflate it as
-    it would a difference of successive samples."""
+    """The truth's speed over `window` s: the SPEED_QUANTILE of the distances between two of its
+    positions (2, n) `window` apart, over that time. It is what holding a fix for the window errs
+    by (the estimator bound's target speed x (latency + gap)); a truth's noise does not inflate it
+    as it would a difference of successive samples, and a wrong truth sample, which is an end of
+    two such pairs only, does not set it (the largest distance did: one truth cell 50 m off
+    raised the bound to 150 m and the replay said ok)."""
     p = truth[:2]
     n = p.shape[1]
     w = min(max(int(round(window / dt)), 1), n - 1)
@@ -51,13 +56,14 @@ def truth_speed(truth: np.ndarray, dt: float, window: float) -> float:
         return 0.0
     d = np.hypot(p[0, w:] - p[0, :-w], p[1, w:] - p[1, :-w])
     d = d[np.isfinite(d)]
-    return float(d.max()) / (w * dt) if d.size else 0.0
+    return float(np.quantile(d, SPEED_QUANTILE)) / (w * dt) if d.size else 0.0
 
 
 def judge(summary: dict, res: Replayed, grid: Grid, suite: SensorSuite) -> dict:
     """status, message, estimator_bound and truth_speed of a replay (the module docstring).
     summary: its figures (rms_position_error, error_samples, fixes_placed, fixes_in_log); suite: the
-    firmware's (its latency the replay's)."""
+    sensors as the log has them (the latency the log's fixes measure, not the one the firmware was
+    told: a --latency of 0.5 s on a 7 ms log said ok at 0.26 m, the bound grown with the option)."""
     meas, report, truth, dt = res.meas, res.report, grid.truth, grid.dt
     out: dict = {"estimator_bound": None, "truth_speed": None}
     used = int(np.sum((report[4] == DECISION["fused"]) | (report[4] == DECISION["reset"])))
@@ -67,7 +73,9 @@ def judge(summary: dict, res: Replayed, grid: Grid, suite: SensorSuite) -> dict:
     if truth is not None and summary.get("error_samples", 0) > 0:
         gap = 1.0 / (suite.fix_rate * (1.0 - suite.fix_dropout))
         speed = truth_speed(truth[:, : meas.shape[1]], dt, suite.fix_latency + gap)
-        bound = estimator_bound(suite, speed)
+        # Never above the largest tracking bound (sim.scenario.MAX_TRACKING_BOUND): an estimate a metre
+        # off does not track, whatever the sensors (a fix rate of 1e-6 Hz justified 2.3e6 m).
+        bound = min(estimator_bound(suite, speed), MAX_TRACKING_BOUND)
         out.update(estimator_bound=bound, truth_speed=speed)
     versus = "" if bound is None else (f"the estimate's RMS position error {rms:.3g} m is {'within' if rms <= bound else 'above'} "
                                        f"the {bound:.3g} m the {suite.name} sensors justify")
