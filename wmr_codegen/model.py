@@ -17,6 +17,7 @@ import numpy as np
 from wmr_codegen.errors import InputError
 from wmr_codegen.fsutil import read_generate_manifest, verified_file
 from wmr_codegen.model_reader import read_model
+from wmr_codegen.tomlio import utf8_text
 
 ArrayLike = Sequence[float] | np.ndarray
 MODULE = "model_functions.py"
@@ -81,11 +82,7 @@ class Model:
             raise InputError(str(directory), None, "no model_functions.py: not a directory written by 'wmr-codegen generate'")
         manifest = read_generate_manifest(directory)
         raw = verified_file(directory, manifest, MODULE)
-        try:
-            text = raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise InputError(str(module_file), None, f"not UTF-8 text (byte {exc.start})") from None
-        model = cls.from_source(text, directory)
+        model = cls.from_source(utf8_text(raw, module_file, bom=False), directory)
         if manifest.get("params") != model.params:
             raise InputError(str(directory), None, "manifest and model_functions.py disagree on the parameters; regenerate")
         if "unmodeled" in manifest:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from wmr_codegen.errors import InputError
-from wmr_codegen.tomlio import check_keys, number, read_toml
+from wmr_codegen.tomlio import MAX_MAGNITUDE, MIN_MAGNITUDE, check_keys, number, read_toml  # noqa: F401 (the magnitudes are part of this module's API)
 
 # The keys are the paper's symbols, in Table 1's order.
 PARAMETER_KEYS: tuple[str, ...] = ("m_c", "I_c", "a", "c", "m_w", "I_w", "I_D", "b", "r")
@@ -29,11 +29,7 @@ MEANING: dict[str, str] = {
 }
 # G may sit behind the axle (a < 0) or on it; everything else is a positive size.
 _SIGNED = {"a"}
-# Magnitudes in SI units (kg, m, kg m^2). From a 1 mg micro-robot to a 10^9 kg
-# machine; inside this box no term of the derived model over- or underflows a
-# double (the emitted expressions are products of at most a dozen parameters).
-MIN_MAGNITUDE = 1e-12
-MAX_MAGNITUDE = 1e12
+# The magnitudes a table may hold: tomlio.MIN_MAGNITUDE, MAX_MAGNITUDE (imported above).
 # M of (5) is inverted by every step of the plant. Above this condition number
 # its smaller eigenvalue keeps fewer than 4 significant digits in double. With a payload
 # (wmr_codegen.unmodeled) the matrix the plant integrates is M + dM, and the limit is on that.

@@ -23,8 +23,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from wmr_codegen.errors import InputError
-from wmr_codegen.params import MIN_MAGNITUDE
-from wmr_codegen.tomlio import number
+from wmr_codegen.tomlio import MIN_MAGNITUDE, number
 
 if TYPE_CHECKING:
     from wmr_codegen.controller.config import ControllerConfig

@@ -18,6 +18,11 @@ from wmr_codegen.errors import InputError
 MAX_TOML_BYTES = 1 << 20
 # The deepest schema is three tables (slip.gamma_R.offset); arrays add a level or two.
 MAX_NESTING = 16
+# Magnitudes in SI units (kg, m, kg m^2). From a 1 mg micro-robot to a 10^9 kg
+# machine; inside this box no term of the derived model over- or underflows a
+# double (the emitted expressions are products of at most a dozen parameters).
+MIN_MAGNITUDE = 1e-12
+MAX_MAGNITUDE = 1e12
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
@@ -29,10 +34,7 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     """
     p = Path(path)
     raw = read_regular_file(p, MAX_TOML_BYTES, "TOML file")
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise InputError(str(p), None, f"not UTF-8 text (byte {exc.start})") from None
+    text = utf8_text(raw, p)
     try:
         table = tomllib.loads(text)
     except RecursionError:
@@ -150,10 +152,7 @@ def read_json(path: str | Path, max_bytes: int, what: str) -> Any:
     """
     p = Path(path)
     raw = read_regular_file(p, max_bytes, what)
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise InputError(str(p), None, f"not UTF-8 text (byte {exc.start})") from None
+    text = utf8_text(raw, p)
     try:
         value = json.loads(text)
     except RecursionError:
@@ -162,6 +161,14 @@ def read_json(path: str | Path, max_bytes: int, what: str) -> Any:
         raise InputError(str(p), None, f"not valid JSON ({exc})") from None
     _check_nesting(value, str(p))
     return value
+
+
+def utf8_text(raw: bytes, path: str | Path, bom: bool = True) -> str:
+    """raw as UTF-8 text (a byte-order mark accepted when `bom`), or one line naming the file and the byte."""
+    try:
+        return raw.decode("utf-8-sig" if bom else "utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(str(path), None, f"not UTF-8 text (byte {exc.start})") from None
 
 
 def read_regular_file(p: Path, max_bytes: int, what: str) -> bytes:

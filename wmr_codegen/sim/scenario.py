@@ -334,3 +334,11 @@ def time_scenario(scenario: Scenario, model, config) -> Scenario:
         pose = (float(p0[0] - c * np.cos(heading)), float(p0[1] - c * np.sin(heading)), heading)
         scenario = scenario.replace(initial_pose=pose)
     return scenario
+
+
+def status_bound_of(tracking_bound, success: dict) -> tuple[float, float]:
+    """`tracking_bound`, else the [success] max_abs_e at most MAX_TRACKING_BOUND: success is the spec's own
+    criterion (any error it likes), but `ok` never means more than a tracking bound may."""
+    if tracking_bound is not None:
+        return (float(tracking_bound[0]), float(tracking_bound[1]))
+    return tuple(min(float(success.get(k, success["max_abs_e"])), MAX_TRACKING_BOUND) for k in ("max_abs_e", "max_abs_e_2"))

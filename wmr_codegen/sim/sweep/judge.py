@@ -4,17 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from wmr_codegen.errors import InputError
+from wmr_codegen.sim.scenario import status_bound_of  # noqa: F401 (part of this module's API)
 from wmr_codegen.sim.sweep.spec import Spec, load_spec
-
-
-def status_bound_of(tracking_bound, success: dict) -> tuple[float, float]:
-    """`tracking_bound`, else the [success] max_abs_e at most MAX_TRACKING_BOUND: success is the spec's own
-    criterion (any error it likes), but `ok` never means more than a tracking bound may."""
-    from wmr_codegen.sim.scenario import MAX_TRACKING_BOUND
-
-    if tracking_bound is not None:
-        return (float(tracking_bound[0]), float(tracking_bound[1]))
-    return tuple(min(float(success.get(k, success["max_abs_e"])), MAX_TRACKING_BOUND) for k in ("max_abs_e", "max_abs_e_2"))
 
 
 def status_bound(spec: dict) -> tuple[float, float]:

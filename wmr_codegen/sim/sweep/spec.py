@@ -115,8 +115,8 @@ class Spec:
         }
 
     def status_bound(self) -> tuple[float, float]:
-        """The tracking bound a row's status is judged against (judge.status_bound_of)."""
-        from wmr_codegen.sim.sweep.judge import status_bound_of
+        """The tracking bound a row's status is judged against (sim.scenario.status_bound_of)."""
+        from wmr_codegen.sim.scenario import status_bound_of
 
         return status_bound_of(self.tracking_bound, self.success)
 
