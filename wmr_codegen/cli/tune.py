@@ -9,7 +9,7 @@ from wmr_codegen.errors import InputError
 
 
 def _range(text: str, key: str) -> tuple[float, float]:
-    """LO:HI (or one number) of the command line, LO <= HI, non-negative."""
+    """LO:HI (or one number, the same as N:N: held fixed) of the command line, LO <= HI, non-negative."""
     import math
 
     parts = text.split(":")
@@ -54,9 +54,9 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--max-clipped", type=float, default=0.01, metavar="SHARE",
                    help="and at most this share of a run's samples clipped, the transient too (default: 0.01; 1: no such bound)")
     p.add_argument("--start", metavar="FILE", help="the start configuration (default: the packaged default)")
-    p.add_argument("--mass", default="0.7:1.3", metavar="LO:HI", help="factors on m_c and m_w (default: 0.7:1.3)")
-    p.add_argument("--inertia", default="0.7:1.3", metavar="LO:HI", help="factors on I_c and I_w (default: 0.7:1.3)")
-    p.add_argument("--slip", default="0:1.25", metavar="LO:HI", help="slip scales on (31) (default: 0:1.25)")
+    p.add_argument("--mass", default="0.7:1.3", metavar="LO:HI", help="factors on m_c and m_w; one number (or LO = HI) holds it fixed (default: 0.7:1.3)")
+    p.add_argument("--inertia", default="0.7:1.3", metavar="LO:HI", help="factors on I_c and I_w; one number (or LO = HI) holds it fixed (default: 0.7:1.3)")
+    p.add_argument("--slip", default="0:1.25", metavar="LO:HI", help="slip scales on (31); one number (or LO = HI) holds it fixed (default: 0:1.25)")
     p.add_argument("--points", type=int, default=12, metavar="N", help="design points of the search's set a scenario (default: 12)")
     p.add_argument("--seed", type=int, default=0, help="of the search's design and of the sampler (default: 0)")
     p.add_argument("--trials", type=int, default=150, metavar="N", help="the budget in trials (default: 150)")
@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
                   mass=_range(args.mass, "--mass"), inertia=_range(args.inertia, "--inertia"), slip=_range(args.slip, "--slip"),
                   points=args.points, seed=args.seed, trials=args.trials, timeout_min=args.timeout, sampler=args.sampler,
                   certificate_runs=args.certificate_runs, certificate_seed=args.certificate_seed,
-                  knobs=tuple(args.knobs.split(",")) if args.knobs else None, compare=tuple(compare), duration=args.duration, objective=args.objective,
+                  knobs=None if args.knobs is None else tuple(args.knobs.split(",")), compare=tuple(compare), duration=args.duration, objective=args.objective,
                   target=args.target, max_clipped=None if args.max_clipped >= 1 else args.max_clipped)
     facts = tune(req, args.out, resume=args.resume, progress=not args.no_progress, threads=args.threads, workers=args.workers,
                  scheduler=args.scheduler)

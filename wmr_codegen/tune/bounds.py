@@ -25,6 +25,7 @@ import numpy as np
 
 from wmr_codegen.sim.sweep.judge import finished
 from wmr_codegen.errors import InputError
+from wmr_codegen.sim.scenario import MAX_MAGNITUDE
 
 ROWS: dict[str, dict[str, float]] = {
     "ideal": {"max_abs_e": 0.05, "max_abs_tau": 2.0, "max_saturated_fraction": 0.0, "max_tau_variation": 0.05},
@@ -51,18 +52,22 @@ def load_bounds(text: str) -> tuple[str, dict[str, float]]:
     t = read_toml(path)
     f = str(path)
     keys = ("max_abs_e", "max_abs_tau", "max_saturated_fraction", "max_tau_variation", "max_clipped_fraction")
-    check_keys(t, keys, f, required=("max_abs_e", "max_abs_tau"))
+    check_keys(t, keys, f)
+    # The values given are checked before the keys missing, so that a bad value is named as such; the
+    # bound is the sweep spec's (its [success] carries them), so a value it would refuse is refused here.
     out: dict[str, float] = {}
-    e = t["max_abs_e"]
+    e = t.get("max_abs_e")
     if isinstance(e, list):
         if len(e) != 2:
             raise InputError(f, "max_abs_e", f"is a bound or [e_1, e_2] (got {e!r})")
-        out["max_abs_e"], out["max_abs_e_2"] = (number(v, f, "max_abs_e", positive=True) for v in e)
-    else:
-        out["max_abs_e"] = number(e, f, "max_abs_e", positive=True)
+        out["max_abs_e"], out["max_abs_e_2"] = (number(v, f, "max_abs_e", positive=True, bound=MAX_MAGNITUDE) for v in e)
+    elif e is not None:
+        out["max_abs_e"] = number(e, f, "max_abs_e", positive=True, bound=MAX_MAGNITUDE)
     for k in keys[1:]:
         if k in t:
-            out[k] = number(t[k], f, k, nonnegative=True, positive=k not in ("max_saturated_fraction", "max_clipped_fraction"))
+            out[k] = number(t[k], f, k, nonnegative=True, positive=k not in ("max_saturated_fraction", "max_clipped_fraction"),
+                            bound=MAX_MAGNITUDE)
+    check_keys(t, keys, f, required=("max_abs_e", "max_abs_tau"))
     return path.stem, out
 
 

@@ -16,6 +16,7 @@ Output directory (every file written through a temporary file and renamed):
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -29,6 +30,7 @@ from wmr_codegen.fsutil import write_file_atomically
 from wmr_codegen.tomlio import read_json
 from wmr_codegen.tune import bounds as bnd
 from wmr_codegen.tune import search, space
+from wmr_codegen.tune.checks import check_numbers, check_request
 from wmr_codegen.tune.config_file import config_toml
 from wmr_codegen.tune.problem import Evaluator, Problem, spec_text
 
@@ -100,6 +102,24 @@ def _prepare(out: Path, req: Request, resume: bool) -> None:
                                        "request": req.to_json()}, indent=2) + "\n")
 
 
+@contextlib.contextmanager
+def _removed_if_refused(out: Path):
+    """Undo a fresh start refused before its search: remove DIR when it did not exist (or was empty)
+    before, so that the corrected command is not told the directory "holds a search already"."""
+    fresh = not out.exists() or (out.is_dir() and not any(out.iterdir()))
+    existed = out.exists()
+    try:
+        yield
+    except InputError:
+        if fresh and out.is_dir() and not out.is_symlink():
+            if existed:
+                for p in out.iterdir():
+                    shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+            else:
+                shutil.rmtree(out)
+        raise
+
+
 def _model_dir(req: Request, out: Path) -> Path:
     """The robot as a model directory: given, or generated from its table into out/model."""
     from wmr_codegen.model import Model
@@ -129,7 +149,6 @@ def tune(req: Request, out: Path, *, resume: bool = False, progress: bool = True
     """Run the whole of `wmr-codegen tune`; returns the report's facts (also in report.json).
 
     certify=False stops after tuned.toml and the report of the search (no certificate)."""
-    import contextlib
     import time
 
     from wmr_codegen.controller.config import load_config
@@ -141,10 +160,12 @@ def tune(req: Request, out: Path, *, resume: bool = False, progress: bool = True
     if req.estimator != "ekf":
         raise InputError("command line", "--estimator", "the search runs the firmware's EKF (the sweep's estimator); got "
                          f"{req.estimator!r}")
+    # Everything is checked before anything is written (tune.checks): a refusal leaves no directory behind.
+    check_numbers(req)
     bounds_name, b = bnd.load_bounds(req.bounds)
     if req.max_clipped is not None and "max_clipped_fraction" not in b:
         b["max_clipped_fraction"] = float(req.max_clipped)
-    start = load_config(req.start)  # checked before anything is written
+    start = load_config(req.start)
     dims = space.dimensions(req.knobs)
     sensors = req.sensors if req.sensors in BUILTIN else str(Path(req.sensors).resolve())
     if not load_suite(sensors).ideal:  # the firmware's EKF and wheel observer run at the search's rate
@@ -152,18 +173,20 @@ def tune(req: Request, out: Path, *, resume: bool = False, progress: bool = True
         from wmr_codegen.estimator.settings import check_wheel_bandwidth
 
         check_wheel_bandwidth(start.wheel_bandwidth, req.rate, str(req.start or default_config_path()), "--rate")
-    _prepare(out, req, resume)
-    t_start = time.perf_counter()
-    model_dir = _model_dir(req, out)
-    model = Model.load(model_dir)
-    tau_max = req.tau_max if req.tau_max is not None else model.ratings.plant_torque_limit
-    if not tau_max:
-        raise InputError("command line", "--tau-max", "the robot has no rated torque_limit: give the limit to tune under")
-    problem = Problem(str(model_dir), tuple(req.scenarios), sensors, req.rate, float(tau_max), b, bounds_name, tuple(req.mass),
-                      tuple(req.inertia), tuple(req.slip), req.duration)
-    structure = space.complete_structure(start)
-    scales = scales_of(structure, model)
-    x0 = space.start_point(start, scales, start.alpha, dims)
+    inputs = check_request(req, b, bounds_name, sensors)
+    with _removed_if_refused(out):
+        _prepare(out, req, resume)
+        t_start = time.perf_counter()
+        model_dir = _model_dir(req, out)
+        model = Model.load(model_dir)
+        tau_max = req.tau_max if req.tau_max is not None else model.ratings.plant_torque_limit
+        if not tau_max:
+            raise InputError("command line", "--tau-max", "the robot has no rated torque_limit: give the limit to tune under")
+        problem = Problem(str(model_dir), inputs.scenarios, sensors, req.rate, float(tau_max), b, bounds_name, tuple(req.mass),
+                          tuple(req.inertia), tuple(req.slip), req.duration)
+        structure = space.complete_structure(start)
+        scales = scales_of(structure, model)
+        x0 = space.start_point(start, scales, start.alpha, dims)
     knob_names = tuple(d.knob for d in dims)
     start_file = out / "search" / "start.toml"
     _write(start_file, config_toml(start, [f"the start configuration of the search ({req.start or 'the packaged default'})"]))
@@ -221,9 +244,7 @@ def tune(req: Request, out: Path, *, resume: bool = False, progress: bool = True
         # The certificate: the plain sweep of a fresh design (another seed), never seen by the search.
         from wmr_codegen.sim.sweep import sweep
 
-        cseed = req.certificate_seed if req.certificate_seed is not None else req.seed + 1
-        if cseed == req.seed:
-            raise InputError("command line", "--certificate-seed", "must differ from --seed (the search's design)")
+        cseed = inputs.certificate_seed
         points = math.ceil(req.certificate_runs / len(problem.scenarios))
         controllers = [("tuned", str(tuned.resolve()))]
         for i, c in enumerate(req.compare):

@@ -56,11 +56,47 @@ def open_study(path: Path, sampler, resume: bool):
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
-    storage = JournalStorage(JournalFileBackend(str(path)))
-    study = optuna.create_study(study_name=STUDY, storage=storage, sampler=sampler, direction="maximize", load_if_exists=resume)
-    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
-        storage.set_trial_state_values(t._trial_id, optuna.trial.TrialState.FAIL)  # cut short: asked anew
+    if resume:
+        check_journal(path)  # before Optuna appends to it: after a cut line, its next record would be garbled too
+    try:
+        storage = JournalStorage(JournalFileBackend(str(path)))
+        study = optuna.create_study(study_name=STUDY, storage=storage, sampler=sampler, direction="maximize", load_if_exists=resume)
+        for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+            storage.set_trial_state_values(t._trial_id, optuna.trial.TrialState.FAIL)  # cut short: asked anew
+    except (ValueError, KeyError, TypeError, IndexError, AttributeError) as exc:  # json.JSONDecodeError is a ValueError
+        from wmr_codegen.errors import InputError
+
+        raise InputError(str(path), None, f"is not a readable Optuna journal ({type(exc).__name__}: {exc}); it was cut short "
+                         "or changed: move it away to search afresh, or choose another --out") from None
     return study
+
+
+def check_journal(path: Path) -> None:
+    """Refuse a journal Optuna cannot replay: each line one JSON record, the last one ended. A journal
+    cut short (a kill during a write, a full disk) would have Optuna skip the cut record and append
+    the next to it, so that neither reads again."""
+    import json
+
+    from wmr_codegen.errors import InputError
+
+    try:
+        data = Path(path).read_bytes()
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise InputError(str(path), None, f"cannot read ({exc.strerror})") from None
+    lines = data.split(b"\n")
+    if lines[-1] != b"":
+        raise InputError(str(path), None, f"its line {len(lines)} is cut short (no end of line): the study journal is "
+                         "damaged; move it away to search afresh, or choose another --out")
+    for i, line in enumerate(lines[:-1], 1):
+        try:
+            record = json.loads(line)
+        except (ValueError, UnicodeDecodeError):
+            record = None
+        if not isinstance(record, dict) or "op_code" not in record:
+            raise InputError(str(path), None, f"its line {i} is not an Optuna journal record: the study journal is damaged; "
+                             "move it away to search afresh, or choose another --out")
 
 
 def distributions(dims) -> dict:
