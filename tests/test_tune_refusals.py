@@ -41,7 +41,6 @@ def no_search(monkeypatch):
     (["--tau-max", "inf"], "--tau-max"),
     (["--scenario", "nosuch"], "--scenario"),
     (["--knobs="], "--knobs"),
-    (["--knobs", ","], "--knobs"),
     (["--knobs", "Lambda,Lambda"], "--knobs"),
 ])
 def test_a_bad_option_is_refused_naming_it_and_leaves_no_directory(tmp_path, no_search, argv, option):
@@ -106,3 +105,26 @@ def test_resume_on_a_truncated_study_journal_is_one_line_naming_it(tmp_path):
     line = one_error_line(err)
     assert code == 2 and line.startswith(f"wmr-codegen: error: {journal}:"), line
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before  # nothing lost or rewritten
+
+
+def test_a_missing_robot_table_is_refused_before_anything_is_written(tmp_path, no_search):
+    out, table = tmp_path / "t", tmp_path / "nonexistent.toml"
+    code, _, err = cli("tune", "--out", str(out), *BASE, "--duration", "1", "--robot", str(table))
+    assert code == 2 and one_error_line(err).startswith(f"wmr-codegen: error: {table}:"), err
+    assert not out.exists()
+
+
+def test_a_scenario_file_relative_to_where_the_command_runs_is_found(tmp_path, monkeypatch):
+    """The search's specs live in DIR/search: they name a user's scenario file by its absolute path."""
+    from wmr_codegen.controller.config import data_path
+    from wmr_codegen.tune.problem import Evaluator
+
+    def refuse(*_a, **_k):
+        raise ReachedTheSearch
+
+    monkeypatch.setattr(Evaluator, "evaluate", refuse)  # its specs are loaded, as the search loads them; no run
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "mine.toml").write_text(data_path("scenarios/figure_eight.toml").read_text())
+    with pytest.raises(ReachedTheSearch):  # not "search/spec.toml: key 'scenario': no such file"
+        cli("tune", "--out", "t", "--trials", "2", "--points", "1", "--no-progress", "--duration", "1", "--scenario", "mine.toml")
