@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
@@ -294,3 +295,13 @@ def _not_float(s: str) -> bool:
         return not math.isfinite(float(s)) or float(s) < 0
     except ValueError:
         return True
+
+
+@pytest.mark.parametrize("pair", ["[1.0, 0.0]", "[0.0, 1.0]", "[1.0, -2.0]"])
+def test_a_bad_entry_of_a_per_component_error_bound_names_the_key_the_user_wrote(box, pair):
+    """max_abs_e = [e_1, e_2] is kept as max_abs_e and max_abs_e_2; an error names max_abs_e (hypothesis found
+    'success.max_abs_e_2', a key the spec does not have)."""
+    doc = spec_doc()
+    doc["success"]["max_abs_e"] = pair
+    line = sweep_refused(box, doc, "success.max_abs_e")
+    assert "entry" in line

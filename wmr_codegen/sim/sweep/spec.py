@@ -339,9 +339,16 @@ def load_spec(name_or_path: str | Path, param_keys: tuple[str, ...] | None = Non
         if len(pair) != 2:
             raise InputError(f, "success.max_abs_e", f"is a bound or [e_1, e_2] (got {pair!r})")
         success = {**success, "max_abs_e": pair[0], "max_abs_e_2": pair[1]}
-    success = {k: number(v, f, f"success.{k}", positive=k not in ("max_saturated_fraction", "max_clipped_fraction"), nonnegative=True,
-                         bound=MAX_MAGNITUDE)
-               for k, v in success.items()}
+    def bound_of(k: str, v) -> float:
+        try:
+            return number(v, f, f"success.{k}", positive=k not in ("max_saturated_fraction", "max_clipped_fraction"), nonnegative=True,
+                          bound=MAX_MAGNITUDE)
+        except InputError as exc:  # the key the user wrote: max_abs_e_2 is max_abs_e's second entry
+            if k.startswith("max_abs_e") and isinstance(pair, list):
+                raise InputError(f, "success.max_abs_e", f"its {'second' if k.endswith('_2') else 'first'} entry {exc.reason}") from None
+            raise
+
+    success = {k: bound_of(k, v) for k, v in success.items()}
     duration = number(t["duration"], f, "duration", positive=True) if "duration" in t else None
     rate = number(t.get("rate", 1000.0), f, "rate", positive=True)
     from wmr_codegen.sim.scenario import tracking_bound
