@@ -148,6 +148,21 @@ def check_output_dir(target: Path, kind: str, in_place: bool = False) -> Path:
         raise InputError(shown, None, f"unusable as an output directory ({why})") from None
 
 
+
+def check_resumable_output(out: Path, kind: str, resume: bool, held: str, digest_key: str, digest: str, differs: str) -> None:
+    """--out of a command that writes in place and can --resume (sweep, tune): simulate's checks of the
+    directory, then, if it holds anything, a manifest of `kind` whose `digest_key` is `digest`; `held`
+    names what it holds ("a sweep"), `differs` says what differs when the digest does not match."""
+    check_output_dir(out, kind, in_place=True)  # past it, a directory with anything in it holds this kind's output
+    if out.is_dir() and any(out.iterdir()):
+        have = read_manifest(out)  # check_output_dir read it; an InputError if it changed since
+        if not isinstance(have, dict):
+            raise InputError(str(out / MANIFEST), None, f"is not a wmr-codegen {kind} manifest; choose another --out")
+        if not resume:
+            raise InputError(str(out), None, f"holds {held} already; pass --resume to finish it, or choose another --out")
+        if have.get(digest_key) != digest:
+            raise InputError(str(out), None, differs)
+
 def _check_output_dir(target: Path, kind: str, shown: str, in_place: bool) -> Path:
     if os.path.islink(target):
         link = os.readlink(target)

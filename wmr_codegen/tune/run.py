@@ -83,20 +83,11 @@ def _write(path: Path, text: str) -> None:
 
 
 def _prepare(out: Path, req: Request, resume: bool) -> None:
-    from wmr_codegen.fsutil import check_output_dir
+    from wmr_codegen.fsutil import check_resumable_output
 
-    check_output_dir(out, "tune", in_place=True)
-    if out.is_dir() and any(out.iterdir()):
-        from wmr_codegen.fsutil import read_manifest
-
-        have = read_manifest(out)  # check_output_dir read it; an InputError if it changed since
-        if not isinstance(have, dict):
-            raise InputError(str(out / MANIFEST), None, "is not a wmr-codegen tune manifest; choose another --out")
-        if not resume:
-            raise InputError(str(out), None, "holds a search already; pass --resume to finish it, or choose another --out")
-        if have.get("digest") != req.digest():
-            raise InputError(str(out), None, "was started with other inputs (robot, sensors, scenarios, bounds, set, seed or "
-                             "sampler); --resume needs the same ones")
+    check_resumable_output(out, "tune", resume, "a search", "digest", req.digest(),
+                           "was started with other inputs (robot, sensors, scenarios, bounds, set, seed or sampler); "
+                           "--resume needs the same ones")
     out.mkdir(parents=True, exist_ok=True)
     _write(out / MANIFEST, json.dumps({"generator": "wmr-codegen", "kind": "tune", "digest": req.digest(),
                                        "request": req.to_json()}, indent=2) + "\n")

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from wmr_codegen.errors import InputError
-from wmr_codegen.fsutil import check_output_dir, missing_parents, read_manifest, write_file_atomically
+from wmr_codegen.fsutil import check_resumable_output, missing_parents, write_file_atomically
 from wmr_codegen.interrupt import check as check_signals
 from wmr_codegen.interrupt import signals_blocked
 from wmr_codegen.sim.sweep.checks import check_design_rows, check_saved_chunks
@@ -242,15 +242,8 @@ def _write_parquet(df, path: Path) -> None:
 def _check_out(out: Path, spec: Spec, resume: bool) -> None:
     """Refuse an unusable --out before anything is computed or written: the checks of `simulate`
     (for a directory written in place) and those of a sweep to resume."""
-    check_output_dir(out, "sweep", in_place=True)  # past it, a directory with anything in it holds a sweep
-    if out.is_dir() and any(out.iterdir()):
-        have = read_manifest(out)  # check_output_dir read it; an InputError if it changed since
-        if not isinstance(have, dict):
-            raise InputError(str(out / MANIFEST), None, "is not a wmr-codegen sweep manifest; choose another --out")
-        if not resume:
-            raise InputError(str(out), None, "holds a sweep already; pass --resume to finish it, or choose another --out")
-        if have.get("spec_sha256") != spec.digest():
-            raise InputError(str(out), None, "was started with another spec (or --runs); --resume needs the same one")
+    check_resumable_output(out, "sweep", resume, "a sweep", "spec_sha256", spec.digest(),
+                           "was started with another spec (or --runs); --resume needs the same one")
 
 
 def _prepare_out(out: Path, spec: Spec) -> None:
