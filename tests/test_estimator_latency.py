@@ -188,5 +188,5 @@ def test_the_exported_estimator_keeps_4_fixes_in_flight_bounded_in_both_precisio
     f = tmp_path / "lab20ms.toml"
     f.write_text(load_suite("lab").to_toml().replace("latency = 0.007", "latency = 0.02"))
     one = run_single("example1", controller_impl=impl, sensors=f, duration=3.0, tau_max=30.0, seed=1)
-    rms = summarize(one.result, one.scenario)["estimator_rms_position_error"]
+    rms = summarize(one.result, one.scenario, one.criteria)["estimator_rms_position_error"]
     assert rms < 2e-3, rms

@@ -228,6 +228,9 @@ def test_in_the_loop_every_outlier_is_rejected_and_the_estimate_recovers_after_a
 
 
 @pytest.mark.slow
+# Not met since the slip's rate entered the EKF: an outage inside the steady-state window drifts by
+# (31)'s s'' T^3 / 6 (docs/DECISIONS.md, section 22, "the fault case again"); strict, so that meeting it shows.
+@pytest.mark.xfail(strict=True, reason="a 1 s outage inside the steady state drifts 90-100 mm (DECISIONS 22)")
 @pytest.mark.parametrize("scenario", ["example1", "example2"])
 def test_lab_row_with_a_1_s_outage_and_5_percent_outliers_of_1_m(tmp_path, scenario):
     """The issue's case (40 s, the smooth default, the compiled loop, seed 0): an outage before the

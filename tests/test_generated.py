@@ -57,8 +57,10 @@ def test_changed_mass_regenerates_and_M_changes_as_the_closed_form_predicts(tmp_
 
 @pytest.mark.slow  # two full derivations; test_regeneration_is_byte_identical keeps the property by default
 def test_render_is_pure_and_check_of_fresh_dir_is_empty(tmp_path):
-    params = load_params()
-    one, two = render_all(params, load_config()), render_all(params, load_config())
+    from wmr_codegen.params import default_params_path, load_ratings
+
+    params, ratings = load_params(), load_ratings(default_params_path())  # what `generate` renders from the table
+    one, two = (render_all(params, load_config(), unmodeled={}, ratings=ratings) for _ in range(2))
     assert one.files == two.files
     main(["generate", "--out", str(tmp_path / "g"), "--quiet"])
     assert stale_report(one, tmp_path / "g") == []

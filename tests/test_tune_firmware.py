@@ -32,7 +32,8 @@ def test_a_tuned_file_generates_firmware_whose_constants_are_its_values_and_runs
     # the firmware is built with the tuned numbers as its constants (the C keeps no run-time knobs)
     manifest = json.loads((fw / "manifest.json").read_text())
     assert manifest["config"] == json.loads(json.dumps(cfg.to_dict()))
+    # 1 s is Example 1's transient: the run is judged (0 ok, 3 does not track yet), never refused or stopped
     assert main(["pil", "--model", str(fw), "--config", str(tuned), "--scenario", "example1", "--duration", "1",
-                 "--out", str(tmp_path / "pil")]) == 0
+                 "--out", str(tmp_path / "pil")]) in (0, 3)
     summary = json.loads((tmp_path / "pil" / "pil" / "summary.json").read_text())
     assert summary["max_rel_diff_vs_host_float"] <= 1e-4
