@@ -206,3 +206,24 @@ def test_estimate_csv_has_a_name_for_every_column(tmp_path):
     run_cli(tmp_path, straight_log())
     rows = (tmp_path / "out" / "estimate.csv").read_text().splitlines()
     assert len({len(r.split(",")) for r in rows}) == 1, (rows[0], rows[1])
+
+
+def _fix_clock_off(text: str, offset: float) -> str:
+    """The fixes' timestamps `offset` s early, their positions unchanged: a clock offset of the fix source."""
+    lines = text.split("\n")
+    out = [lines[0]]
+    for ln in lines[1:]:
+        cells = ln.split(",")
+        if len(cells) > 4 and cells[4]:
+            cells[4] = repr(float(cells[4]) - offset)
+        out.append(",".join(cells))
+    return "\n".join(out)
+
+
+def test_a_fix_clock_that_is_off_does_not_widen_the_bound(tmp_path):
+    """The bound takes the smaller of the firmware's latency and the log's measured delay: the log's alone
+    widened the bound with the very error a wrong fix clock causes (third fuzz: ok at 0.8 m RMS)."""
+    _, clean = run_cli(tmp_path / "a", straight_log(n=600))
+    code, s = run_cli(tmp_path / "b", _fix_clock_off(straight_log(n=600), 0.2))
+    assert s["estimator_bound"] == pytest.approx(clean["estimator_bound"])
+    assert (s["status"] == "ok") == (s["rms_position_error"] <= s["estimator_bound"]) and code == (0 if s["status"] == "ok" else 3)

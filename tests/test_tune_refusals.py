@@ -128,3 +128,14 @@ def test_a_scenario_file_relative_to_where_the_command_runs_is_found(tmp_path, m
     (tmp_path / "mine.toml").write_text(data_path("scenarios/figure_eight.toml").read_text())
     with pytest.raises(ReachedTheSearch):  # not "search/spec.toml: key 'scenario': no such file"
         cli("tune", "--out", "t", "--trials", "2", "--points", "1", "--no-progress", "--duration", "1", "--scenario", "mine.toml")
+
+
+def test_a_rate_whose_fix_delay_is_too_long_is_refused_before_anything_is_written(tmp_path):
+    """The suite's latency x --rate over the delay line's limit names --rate, and --out is not created
+    (third fuzz: it named the packaged lab.toml and left a search that blocked the corrected command)."""
+    from wmr_codegen.cli import main
+
+    out = tmp_path / "t"
+    code = main(["tune", "--out", str(out), "--trials", "1", "--points", "1", "--duration", "0.5", "--certificate-runs", "500",
+                 "--scenario", "example1", "--rate", "1.000001e6", "--no-progress"])
+    assert code == 2 and not out.exists()

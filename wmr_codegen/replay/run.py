@@ -115,9 +115,12 @@ def replay(log: SensorLog, suite, *, kind: str = "ekf", engine: str = "float", r
         with_truth = np.all(np.isfinite(ekf_truth), axis=0) & np.all(np.isfinite(res.xi[:3]), axis=0)
         undefined = int(np.sum(with_truth & ~consistency.positive_definite(pose_covariance(res), engine_eps(res))))
         summary.update(consistency.nees_figures(pose_nees(res, ekf_truth), undefined))
-    # The bound is what the log's sensors justify: the delay its fixes measure (arrival - fix_time).
+    # The bound is what both the firmware and the log justify: the smaller of the latency the firmware
+    # was given and the delay the log's fixes measure (arrival - fix_time). Either alone can be wrong
+    # and would widen the bound with the very error it causes: a --latency of 0.5 s on a 7 ms log, or
+    # a log whose fix clock is 0.4 s off (both said ok at 0.26-0.8 m).
     measured = float(np.median(log.fixes.t - log.fix_time)) if log.fixes.n else lat_s
-    summary.update(judge(summary, res, grid, dataclasses.replace(suite, fix_latency=measured)))
+    summary.update(judge(summary, res, grid, dataclasses.replace(suite, fix_latency=min(lat_s, measured))))
     return Replay(log, grid, res, summary, kind)
 
 

@@ -171,6 +171,12 @@ def check_request(req, bounds: dict, bounds_name: str, sensors: str) -> Inputs:
     for c in req.compare:
         load_config(c)  # the user's file, its own error
         compare.append(str(Path(c).resolve()))
+    from wmr_codegen.sensors.suite import load_suite
+
+    try:  # the fix delay in samples at this rate (the suite's latency x --rate) has a limit of its own
+        load_suite(sensors).latency_samples(req.rate)
+    except InputError as exc:
+        raise InputError(CL, "--rate", exc.reason) from None
     problem = Problem(model_dir, scenarios, sensors, req.rate, float(tau_max), bounds, bounds_name, tuple(req.mass),
                       tuple(req.inertia), tuple(req.slip), req.duration)
     knobs = tuple(req.knobs) if req.knobs is not None else ()

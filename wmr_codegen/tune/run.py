@@ -245,7 +245,7 @@ def tune(req: Request, out: Path, *, resume: bool = False, progress: bool = True
         text = spec_text(problem, seed=cseed, points=points, controllers=controllers,
                          title=f"the certificate of {tuned.name}: a fresh design (seed {cseed}) the search never saw")
         if cert_spec.exists() and cert_spec.read_text() != text:  # a new best since: the old certificate is stale
-            shutil.rmtree(cert_dir)
+            shutil.rmtree(cert_dir, ignore_errors=True)  # it may be gone already (a damaged output to resume)
         _write(cert_spec, text)
         say(f"tune: the certificate, {points * len(problem.scenarios) * len(controllers)} runs (seed {cseed})")
         df = sweep(cert_spec, cert_dir, resume=True, progress=progress, workers=workers, scheduler=scheduler)
