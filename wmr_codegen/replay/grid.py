@@ -92,7 +92,7 @@ def on_grid(log: SensorLog, rate: float, latency: int, timing: str = "measured",
              "longest_gap_fixes_s": longest_gap(log.fixes.t)}
     delay = log.fixes.t - log.fix_time
     if log.fixes.n:
-        facts.update({"fix_delay_median_s": float(np.median(delay)), "fix_delay_min_s": float(delay.min()),
+        facts.update({"fix_delay_median_s": log.median_fix_delay, "fix_delay_min_s": float(delay.min()),
                       "fix_delay_max_s": float(delay.max())})
     if timing == "measured":
         j = np.rint((log.fix_time - t0) / dt).astype(np.int64) + latency

@@ -107,6 +107,11 @@ class SensorLog:
     def fix_heading(self) -> bool:
         return bool(self.fixes.n) and not np.isnan(self.fixes.values[:, 2]).all()
 
+    @property
+    def median_fix_delay(self) -> float | None:
+        """The median of arrival - fix_time over the fixes, s (None without fixes): the latency the log measures."""
+        return float(np.median(self.fixes.t - self.fix_time)) if self.fixes.n else None
+
 
 def _parse_header(names: list[str], f: str) -> dict[str, tuple[int, float | None, str]]:
     """column name -> (index, factor to SI, unit): every column named and with a known unit."""

@@ -64,7 +64,7 @@ def replay(log: SensorLog, suite, *, kind: str = "ekf", engine: str = "float", r
     if latency is None:
         lat_s = suite.fix_latency
     elif latency == "median":
-        lat_s = float(np.median(log.fixes.t - log.fix_time)) if log.fixes.n else 0.0
+        lat_s = log.median_fix_delay if log.fixes.n else 0.0
     else:
         lat_s = float(latency)
     import dataclasses
@@ -119,7 +119,7 @@ def replay(log: SensorLog, suite, *, kind: str = "ekf", engine: str = "float", r
     # was given and the delay the log's fixes measure (arrival - fix_time). Either alone can be wrong
     # and would widen the bound with the very error it causes: a --latency of 0.5 s on a 7 ms log, or
     # a log whose fix clock is 0.4 s off (both said ok at 0.26-0.8 m).
-    measured = float(np.median(log.fixes.t - log.fix_time)) if log.fixes.n else lat_s
+    measured = log.median_fix_delay if log.fixes.n else lat_s
     summary.update(judge(summary, res, grid, dataclasses.replace(suite, fix_latency=min(lat_s, measured))))
     return Replay(log, grid, res, summary, kind)
 
