@@ -75,12 +75,6 @@ def simulate(
     inputs of the parametric loop only.
     Returns a Run: `.result` (every sample) and `.summary` (the figures of summary.json).
     """
-    if controller_impl != "casadi" or mode != "sampled" or integrator is not None:
-        return _other_executor(scenario, controller=controller, config=config, model=model, params=params, noise=noise,
-                               tau_dist=tau_dist, initial_pose=initial_pose, slip_scale=slip_scale, seed=seed, tau_max=tau_max,
-                               duration=duration, rate=rate, backend=backend, sensors=sensors, estimator=estimator,
-                               tracking_bound=tracking_bound, allow_infeasible=allow_infeasible,
-                               controller_impl=controller_impl, mode=mode, integrator=integrator)
     from wmr_codegen.controller.config import load_config
     from wmr_codegen.controller.core import build_controller
     from wmr_codegen.sim import limits
@@ -101,6 +95,19 @@ def simulate(
         for v in vec or ():
             _api_number(v, name, bound=MAX_MAGNITUDE)
     seed = limits.seed_option(seed, "wmr_codegen.simulate", "seed")
+    bound = None  # the tracking bound, checked as a scenario's is (at most 1 m)
+    if tracking_bound is not None:
+        from wmr_codegen.sim.scenario import tracking_bound as bound_of
+
+        bound = bound_of(list(tracking_bound) if isinstance(tracking_bound, (tuple, list)) else tracking_bound,
+                         "wmr_codegen.simulate", "tracking_bound")
+    # The same keyword checks above for every executor; the SIL and continuous ones from here on.
+    if controller_impl != "casadi" or mode != "sampled" or integrator is not None:
+        return _other_executor(scenario, controller=controller, config=config, model=model, params=params, noise=noise,
+                               tau_dist=tau_dist, initial_pose=initial_pose, slip_scale=slip_scale, seed=seed, tau_max=tau_max,
+                               duration=duration, rate=rate, backend=backend, sensors=sensors, estimator=estimator,
+                               bound=bound, allow_infeasible=allow_infeasible,
+                               controller_impl=controller_impl, mode=mode, integrator=integrator)
     m = model if isinstance(model, Model) else Model.load(model)
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if duration is not None:
@@ -122,11 +129,8 @@ def simulate(
     if rated_torque:  # the robot's rated torque limit, when the scenario sets none
         sc = sc.replace(tau_max=m.ratings.plant_torque_limit)
     sc = time_scenario(sc if tau_max is None else sc.replace(tau_max=float(tau_max)), m, cfg)  # a path, timed for this robot
-    if tracking_bound is not None:
-        from wmr_codegen.sim.scenario import tracking_bound as bound_of
-
-        sc = sc.replace(tracking_bound=bound_of(list(tracking_bound) if isinstance(tracking_bound, (tuple, list)) else tracking_bound,
-                                                "wmr_codegen.simulate", "tracking_bound"))
+    if bound is not None:
+        sc = sc.replace(tracking_bound=bound)
     check_reachable(sc, m.params, cfg, rate, run_top_speed_source(
         unmodeled, "wmr_codegen.simulate(params=...)" if isinstance(params, dict) else str(params), m))
     run = RunInputs(params=dict(plant) if plant else None, unmodeled=unmodeled, slip_scale=float(slip_scale),
@@ -159,7 +163,7 @@ def simulate(
 
 
 def _other_executor(scenario, *, controller, config, model, params, noise, tau_dist, initial_pose, slip_scale, seed, tau_max,
-                    duration, rate, backend, sensors, estimator, tracking_bound, allow_infeasible, controller_impl, mode,
+                    duration, rate, backend, sensors, estimator, bound, allow_infeasible, controller_impl, mode,
                     integrator) -> Run:
     """The SIL and continuous executors, through what `wmr-codegen simulate` runs (sim.single), with
     the keywords' checks of the command line's options."""
@@ -184,12 +188,6 @@ def _other_executor(scenario, *, controller, config, model, params, noise, tau_d
     for key, value in (("scenario", scenario), ("config", config), ("model", model), ("sensors", sensors)):
         if isinstance(value, (Scenario, ControllerConfig, Model, SensorSuite)):
             raise refuse(key, f"a {type(value).__name__} object needs controller_impl='casadi' and mode='sampled'; give its name or file")
-    bound = None
-    if tracking_bound is not None:
-        from wmr_codegen.sim.scenario import tracking_bound as bound_of
-
-        bound = bound_of(list(tracking_bound) if isinstance(tracking_bound, (tuple, list)) else tracking_bound,
-                         "wmr_codegen.simulate", "tracking_bound")
     one = run_single(scenario, law=controller, config=None if config is None else Path(config), mode=mode, integrator=integrator,
                      controller_impl=controller_impl, rate=rate, duration=duration, tau_max=tau_max,
                      model=None if model is None else Path(model), slip_scale=None if mode == "continuous" else slip_scale,
